@@ -8,14 +8,20 @@ as PX4, the simulator cannot tell it from PX4.
     python -m firmware_bridge.firmware --vehicle vehicles/xsf.toml --hil udp:127.0.0.1:14560
 
 (UDP: the firmware binds the port, as PX4 with ``simulator_mavlink -u``; TCP: it connects to the simulator.)
+
+MAVLink 2 signing on the ground-station endpoint: ``--signing-key FILE`` (the 32-byte key, raw or as 64 hex digits)
+or the environment variable ``XSF_SIGNING_KEY`` (64 hex digits; the flag wins).  SIGINT or SIGTERM ends the run; the
+last lines are the ground-station counters (``gcs.GroundStationLink.summary``) and why it ended.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
-from typing import Callable, Sequence
+from pathlib import Path
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -32,6 +38,8 @@ from .hil_link import HilLink, HilLinkClosed
 from .params import Params
 
 DEFAULT_GCS_OUTPUTS = (("127.0.0.1", 14550), ("127.0.0.1", 14540))
+SIGNING_KEY_ENV = "XSF_SIGNING_KEY"
+SIGNING_KEY_BYTES = 32
 IDLE_POLL_S = 0.05  # while the simulator holds (no sensor frame), the ground-station link is still served
 
 
@@ -55,7 +63,12 @@ class BuiltinFirmware:
         self._truth_home: Home | None = None
 
     def stop(self) -> None:
+        """End ``run()`` at the next frame (safe from a signal handler)."""
         self._stop = True
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop
 
     def _ensure_commander(self) -> None:
         if self.commander is None and self.estimator.home is not None:
@@ -88,7 +101,11 @@ class BuiltinFirmware:
     def run(self, connect_timeout_s: float = 60.0) -> str:
         """Serve until the simulator goes away or ``stop()``; returns why it ended."""
         rotation_matrix(np.array([1.0, 0.0, 0.0, 0.0]))  # load the compiled helper now, not at the first frame
-        self.hil.connect(connect_timeout_s)
+        try:
+            self.hil.connect(connect_timeout_s, stop=lambda: self._stop)
+        except HilLinkClosed:
+            self.hil.close()
+            raise
         self.log(f"firmware: connected to the simulator ({self.hil.transport} {self.hil.host}:{self.hil.port})")
         try:
             while not self._stop:
@@ -105,6 +122,62 @@ class BuiltinFirmware:
             if self.gcs is not None:
                 self.gcs.close()
         return "stopped"
+
+
+def parse_signing_key(data: bytes, source: str) -> bytes:
+    """A MAVLink 2 signing key file's content: exactly 32 bytes, or 64 hex digits (white space around ignored).
+
+    Raises ValueError naming ``source`` and what was found."""
+    key = _hex_key(data.strip())
+    if key is not None:
+        return key
+    if len(data) == SIGNING_KEY_BYTES:
+        return bytes(data)
+    raise ValueError(f"{source}: a MAVLink 2 signing key is {SIGNING_KEY_BYTES} bytes or {2 * SIGNING_KEY_BYTES} "
+                     f"hex digits, found {len(data)} bytes")
+
+
+def _hex_key(text: bytes) -> bytes | None:
+    """The key written as 64 hex digits, or None."""
+    if len(text) != 2 * SIGNING_KEY_BYTES:
+        return None
+    try:
+        return bytes.fromhex(text.decode("ascii"))
+    except ValueError:  # UnicodeDecodeError included
+        return None
+
+
+def load_signing_key(path: str | None, environ: Mapping[str, str] = os.environ) -> bytes | None:
+    """The key from ``--signing-key FILE``, else from ``XSF_SIGNING_KEY`` (hex digits), else None (signing off)."""
+    if path:
+        try:
+            data = Path(path).read_bytes()
+        except OSError as exc:
+            raise ValueError(f"--signing-key {path}: cannot read: {exc.strerror or exc}") from None
+        return parse_signing_key(data, f"--signing-key {path}")
+    text = environ.get(SIGNING_KEY_ENV, "").strip()
+    if not text:
+        return None
+    key = _hex_key(text.encode("utf-8"))
+    if key is None:
+        found = "characters that are not all hex digits" if len(text) == 2 * SIGNING_KEY_BYTES else "characters"
+        raise ValueError(f"{SIGNING_KEY_ENV}: a MAVLink 2 signing key is {2 * SIGNING_KEY_BYTES} hex digits, "
+                         f"found {len(text)} {found}")
+    return key
+
+
+def _overrides(items: Sequence[str]) -> dict[str, float]:
+    """``--param NAME=VALUE`` values; ValueError naming the bad one."""
+    overrides = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            overrides[name] = float(value)
+        except ValueError:
+            raise ValueError(f"--param {item!r}: expected NAME=VALUE with a number") from None
+        if not sep or not name:
+            raise ValueError(f"--param {item!r}: expected NAME=VALUE with a number")
+    return overrides
 
 
 def _endpoint(text: str) -> tuple[str, str, int]:
@@ -134,21 +207,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--gcs-bind", default="127.0.0.1")
     p.add_argument("--gcs-output", type=_address, action="append",
                    help="HOST:PORT to stream to (repeatable; default 127.0.0.1:14550 and 127.0.0.1:14540)")
-    p.add_argument("--signing-key", help="file holding the 32-byte MAVLink 2 signing key")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help=f"MAVLink 2 signing key file (32 bytes or 64 hex digits); default: ${SIGNING_KEY_ENV} (hex), "
+                        "else no signing")
     p.add_argument("--param", action="append", default=[], help="NAME=VALUE (repeatable)")
     args = p.parse_args(argv)
+    stop_requested: list[int] = []  # a signal before the firmware exists still ends the run, at its start
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, _frame: stop_requested.append(signum))
     try:
         vehicle = load_vehicle(args.vehicle)
-        overrides = {}
-        for item in args.param:
-            name, _, value = item.partition("=")
-            overrides[name] = float(value)
-        key = None
-        if args.signing_key:
-            with open(args.signing_key, "rb") as fh:
-                key = fh.read().strip()
-            if len(key) != 32:
-                raise ValueError(f"{args.signing_key}: a signing key has 32 bytes, found {len(key)}")
+        overrides = _overrides(args.param)
+        key = load_signing_key(args.signing_key)
         transport, host, port = args.hil
         firmware = BuiltinFirmware(vehicle, HilLink(transport, host, port), tuple(args.gcs_output or DEFAULT_GCS_OUTPUTS),
                                    args.gcs_port, args.gcs_bind, key, overrides,
@@ -156,15 +226,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (VehicleError, ValueError, OSError) as exc:
         print(f"firmware: error: {exc}", file=sys.stderr)
         return 2
+    if key is not None:
+        print(f"firmware: MAVLink 2 signing on ({'--signing-key ' + args.signing_key if args.signing_key else SIGNING_KEY_ENV}"
+              "): unsigned commands, mission and parameter traffic are rejected", flush=True)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: firmware.stop())
+    if stop_requested:
+        firmware.stop()
     try:
         reason = firmware.run()
-    except HilLinkClosed as exc:
-        print(f"firmware: {exc}", file=sys.stderr)
-        return 1
-    print(f"firmware: ended: {reason}", flush=True)
-    return 0
+    except HilLinkClosed as exc:  # no simulator came (or a signal came first)
+        reason, code = str(exc), 0 if firmware.stopping else 1
+    else:
+        code = 0
+    if firmware.gcs is not None:
+        print(firmware.gcs.summary(), flush=True)
+    print(f"firmware: ended: {reason}", flush=True, file=sys.stderr if code else sys.stdout)
+    return code
 
 
 if __name__ == "__main__":

@@ -26,15 +26,28 @@ not): it is dropped, the vehicle keeps its own home.  Download MISSION_REQUEST_L
 MISSION_REQUEST_INT / MISSION_REQUEST answered in kind.  MISSION_CLEAR_ALL, MISSION_SET_CURRENT.
 
 Parameters: PARAM_REQUEST_LIST, PARAM_REQUEST_READ (name or index), PARAM_SET (answered with the stored value; a
-rejected value with the unchanged one and a STATUSTEXT).  All are REAL32, integers with integral values.
+rejected value with the unchanged one and a STATUSTEXT).  Floats are REAL32; the parameters ``params.INTEGER``
+declares are INT32 with PX4's byte-wise encoding (the int32's four bytes in the float field, as MAVSDK, QGroundControl
+and MAVProxy expect from PX4); PARAM_SET takes an integer type byte-wise or C-cast (2 as 2.0).
 
 Signing (``signing_key``, 32 bytes): outgoing messages are signed; incoming ones must be signed with the key,
-except HEARTBEAT and RADIO_STATUS.  Malformed datagrams, bad CRCs, unknown ids, bad signatures and messages for
-other systems are dropped and counted in ``stats``; nothing raises out of :meth:`poll`.
+except HEARTBEAT and RADIO_STATUS (discovery: an unsigned heartbeat's sender is streamed to, but it cannot push a
+signed station out of the peer table and does not hold off the link-loss failsafe).  A replayed frame (timestamp
+not newer than its stream's last) is rejected; a wrongly signed frame leaves the stream's timestamp alone (pymavlink's
+own check records it first, so one forged frame with a far-future timestamp would lock the real station out).
+
+Bad input: malformed datagrams, bad CRCs, truncated frames, unknown ids, unsigned or wrongly signed frames and
+messages for other systems are dropped and counted in ``stats`` (``DROPPED``: the kinds; :meth:`dropped`: their
+sum).  The counts go out in SYS_STATUS: ``errors_comm`` all dropped frames, ``errors_count1`` bad CRC or framing
+(truncated included), ``errors_count2`` unknown message ids, ``errors_count3`` signing rejections, ``errors_count4``
+frames for another system or component, ``drop_rate_comm`` dropped per received frame in 1/100 %.  A frame whose
+payload is longer than the message's (a newer dialect's extension fields) is accepted, the unknown tail ignored.
+Nothing raises out of :meth:`poll`.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import socket
@@ -60,7 +73,7 @@ from .commander import (  # noqa: E402
 )
 from .mission import MAX_ITEMS, MISSION_ACCEPTED, NAV_WAYPOINT  # noqa: E402
 from .mission_file import GLOBAL_FRAMES, MissionItem  # noqa: E402
-from .params import ParamError, Params  # noqa: E402
+from .params import INTEGER, ParamError, Params  # noqa: E402
 
 Address = tuple[str, int]
 DEFAULT_OUTPUTS: tuple[Address, ...] = (("127.0.0.1", 14550), ("127.0.0.1", 14540))
@@ -98,6 +111,17 @@ SIGNING_EPOCH_S = 1420070400  # 2015-01-01: MAVLink 2 signing timestamps count 1
 # MISSION_CURRENT's total/mission_state/mission_mode (MAVLink, 2023) exist in pymavlink builds from then on
 MISSION_CURRENT_EXTENDED = "mission_state" in M.MAVLink_mission_current_message.fieldnames
 UINT16_MAX, UINT8_MAX, INT32_MAX = 65535, 255, 2**31 - 1
+SIGNATURE_NEW_STREAM_S = 60.0  # a new signed stream may start at most this far behind our signing clock (MAVLink)
+# the kinds of dropped input in ``stats`` and what they mean; SYS_STATUS reports them (module docstring)
+DROPPED = {
+    "bad_data": "bad CRC or framing",
+    "truncated": "truncated frame",
+    "unknown_id": "unknown message id",
+    "unsigned": "unsigned (signing on)",
+    "bad_signature": "wrong signature or replayed",
+    "other_target": "for another system or component",
+}
+SIGNING_REJECTIONS = ("unsigned", "bad_signature")
 
 
 HEARTBEAT_WALL_S = 1.0  # longest wall-clock gap between two heartbeats
@@ -129,22 +153,32 @@ class _Upload:
 
 
 class _UdpFanout:
-    """What pymavlink writes to: every packet goes to each output and to each peer that has written to us."""
+    """What pymavlink writes to: every packet goes to each output and to each peer that has written to us.
+
+    Peers are kept in two tables of ``MAX_PEERS`` each, the least recently heard first out: those that sent an
+    accepted frame and, with signing on, guests heard only through an unsigned heartbeat (they cannot crowd out
+    the others)."""
 
     def __init__(self, sock: socket.socket, outputs: Iterable[Address], stats: Counter[str]) -> None:
         self.sock = sock
         self.outputs = [(socket.gethostbyname(host), int(port)) for host, port in outputs]
         self.peers: OrderedDict[Address, None] = OrderedDict()
+        self.guests: OrderedDict[Address, None] = OrderedDict()
         self.stats = stats
 
-    def remember(self, address: Address) -> None:
-        self.peers[address] = None
-        self.peers.move_to_end(address)
-        while len(self.peers) > MAX_PEERS:
-            self.peers.popitem(last=False)
+    def remember(self, address: Address, trusted: bool = True) -> None:
+        if not trusted and address in self.peers:
+            return
+        table = self.peers if trusted else self.guests
+        if trusted:
+            self.guests.pop(address, None)
+        table[address] = None
+        table.move_to_end(address)
+        while len(table) > MAX_PEERS:
+            table.popitem(last=False)
 
     def destinations(self) -> list[Address]:
-        return list(dict.fromkeys([*self.outputs, *self.peers]))
+        return list(dict.fromkeys([*self.outputs, *self.peers, *self.guests]))
 
     def write(self, data: bytes) -> None:
         for address in self.destinations():
@@ -152,6 +186,28 @@ class _UdpFanout:
                 self.sock.sendto(data, address)
             except OSError:  # nobody listening there (ICMP refusal), buffer full, socket closed
                 self.stats["send_errors"] += 1
+
+
+class _Parser(mavlink2.MAVLink):
+    """pymavlink's parser with a signature check that verifies the signature before it touches the stream's
+    timestamp (pymavlink records the timestamp first: a forged frame could set it far ahead)."""
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
+        signing = self.signing
+        digest = hashlib.sha256(signing.secret_key + bytes(msgbuf[:-6])).digest()[:6]
+        if digest != bytes(msgbuf[-6:]):
+            return False
+        low, high = self.mav_sign_unpacker.unpack(msgbuf[-12:-6])
+        timestamp = low + (high << 32)
+        stream = (msgbuf[-13], srcSystem, srcComponent)
+        last = signing.stream_timestamps.get(stream)
+        if last is not None and timestamp <= last:
+            return False  # replayed, or older than what the stream already sent
+        if last is None and timestamp + SIGNATURE_NEW_STREAM_S * 100_000 < signing.timestamp:
+            return False
+        signing.stream_timestamps[stream] = timestamp
+        signing.timestamp = max(signing.timestamp, timestamp)
+        return True
 
 
 class GroundStationLink:
@@ -240,8 +296,18 @@ class GroundStationLink:
     # ---------------------------------------------------------------------------------------------- public
     @property
     def peers(self) -> list[Address]:
-        """The addresses that have written to us, most recent last."""
+        """The addresses that have written to us (accepted frames), most recent last."""
         return list(self._out.peers)
+
+    def dropped(self) -> int:
+        """Frames dropped so far, all ``DROPPED`` kinds together."""
+        return sum(self.stats[kind] for kind in DROPPED)
+
+    def summary(self) -> str:
+        """One line: what was received, sent and dropped (by kind)."""
+        kinds = ", ".join(f"{DROPPED[k]} {self.stats[k]}" for k in DROPPED if self.stats[k]) or "none"
+        return (f"gcs: {self.stats['received']} messages received in {self.stats['datagrams']} datagrams, "
+                f"{self.stats['sent']} sent; dropped {self.dropped()}: {kinds}")
 
     def poll(self, now_s: float) -> None:
         """Handle every pending datagram, then send the commander's events and the streams due at ``now_s``."""
@@ -283,7 +349,7 @@ class GroundStationLink:
 
     def _handle_datagram(self, data: bytes, address: Address) -> None:
         # a parser per datagram: a truncated frame cannot swallow the start of the next datagram
-        parser = mavlink2.MAVLink(None, self.system_id, self.component_id)
+        parser = _Parser(None, self.system_id, self.component_id)
         parser.robust_parsing = True
         parser.signing = self.mav.signing
         try:
@@ -299,7 +365,11 @@ class GroundStationLink:
     def _dispatch(self, msg: mavlink2.MAVLink_message, address: Address) -> None:
         kind = msg.get_type()
         if kind == "BAD_DATA":
-            self.stats["bad_signature" if "signature" in str(msg.reason) else "bad_data"] += 1
+            if "signature" not in str(msg.reason):
+                self.stats["bad_data"] += 1
+            else:  # MAVLink 2 and the signed flag set: a signature that does not check out
+                signed = msg.data[:1] == b"\xfd" and len(msg.data) > 2 and msg.data[2] & M.MAVLINK_IFLAG_SIGNED
+                self.stats["bad_signature" if signed else "unsigned"] += 1
             return
         if isinstance(msg, mavlink2.MAVLink_unknown):
             self.stats["unknown_id"] += 1
@@ -308,7 +378,8 @@ class GroundStationLink:
             self.stats["own_echo"] += 1  # our own traffic looped back
             return
         self.stats["received"] += 1
-        self._out.remember(address)
+        trusted = msg.get_signed() or not self.mav.signing.sign_outgoing
+        self._out.remember(address, trusted)
         handler = self._handlers.get(kind)
         if handler is None:
             self.stats["ignored"] += 1
@@ -317,6 +388,8 @@ class GroundStationLink:
                 getattr(msg, "target_component", 0) not in (0, self.component_id):
             self.stats["other_target"] += 1
             return
+        if not trusted and kind == "HEARTBEAT":
+            return  # discovery only: an unsigned heartbeat does not count as the ground station's
         try:
             handler(msg)
         except Exception as exc:  # an absurd field must not stop the other messages
@@ -410,8 +483,13 @@ class GroundStationLink:
     def _sys_status(self) -> mavlink2.MAVLink_message:
         status = self._status()
         health = SENSORS if status.gps_ok else SENSORS & ~(M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_PREARM_CHECK)
-        # no battery model: voltage UINT16_MAX, current and remaining -1 (unknown)
-        return self.mav.sys_status_encode(SENSORS, SENSORS, health, 0, UINT16_MAX, -1, -1, 0, 0, 0, 0, 0, 0)
+        # no battery model: voltage UINT16_MAX, current and remaining -1 (unknown); input errors as the module says
+        stats, dropped = self.stats, self.dropped()
+        rate = round(10_000 * dropped / max(dropped + stats["received"], 1))
+        counts = (dropped, stats["bad_data"] + stats["truncated"], stats["unknown_id"],
+                  sum(stats[k] for k in SIGNING_REJECTIONS), stats["other_target"])
+        return self.mav.sys_status_encode(SENSORS, SENSORS, health, 0, UINT16_MAX, -1, -1, rate,
+                                          *(min(n, UINT16_MAX) for n in counts))
 
     def _extended_sys_state(self) -> mavlink2.MAVLink_message:
         return self.mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, self._status().landed_state)
@@ -689,8 +767,10 @@ class GroundStationLink:
     # ---------------------------------------------------------------------------------------------- parameters
     def _param_value(self, name: str) -> None:
         names = self.params.names()
-        self._send(self.mav.param_value_encode(name.encode("ascii"), self.params[name], M.MAV_PARAM_TYPE_REAL32,
-                                               len(names), names.index(name)))
+        value, kind = self.params[name], M.MAV_PARAM_TYPE_REAL32
+        if name in INTEGER:  # PX4's byte-wise encoding: the int32's bytes in the float field
+            value, kind = struct.unpack("<f", struct.pack("<i", int(value)))[0], M.MAV_PARAM_TYPE_INT32
+        self._send(self.mav.param_value_encode(name.encode("ascii"), value, kind, len(names), names.index(name)))
 
     def _on_param_request_list(self, msg: mavlink2.MAVLink_message) -> None:
         for name in self.params.names():
@@ -759,8 +839,9 @@ def _item_from_message(msg: mavlink2.MAVLink_message, seq: int) -> MissionItem:
 
 
 def _param_from_wire(value: float, param_type: int) -> float:
-    """PARAM_SET's value.  An integer type may come C-cast (2 as 2.0) or bytewise (2 as the float whose bits are
-    the int32 2, what MAVSDK sends to PX4); a non-integral value of an integer type is taken as bytewise."""
-    if param_type in INTEGER_PARAM_TYPES and math.isfinite(value) and value != int(value):
+    """PARAM_SET's value.  An integer type may come C-cast (2 as 2.0) or byte-wise (2 as the float whose bits are
+    the int32 2, what MAVSDK, QGroundControl and MAVProxy send to PX4); a value of an integer type that is not a
+    finite whole number (small ints byte-wise are denormals, negative ones NaN) is taken as byte-wise."""
+    if param_type in INTEGER_PARAM_TYPES and not (math.isfinite(value) and value == int(value)):
         return float(struct.unpack("<i", struct.pack("<f", value))[0])
     return value

@@ -18,7 +18,7 @@ import select
 import socket
 import time
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Callable, Sequence
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
@@ -26,6 +26,7 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 LOCKSTEP_FLAG = 1
+CONNECT_POLL_S = 0.05  # while connecting, how often ``stop`` is asked
 
 
 class HilLinkClosed(Exception):
@@ -64,9 +65,18 @@ class HilLink:
         self._state = None
 
     # ---------------------------------------------------------------------------------------------- connect
-    def connect(self, timeout_s: float = 30.0) -> None:
-        """TCP: connect, retrying; UDP: bind and wait for the simulator's first datagram."""
+    def connect(self, timeout_s: float = 30.0, stop: Callable[[], bool] = lambda: False) -> None:
+        """TCP: connect, retrying; UDP: bind and wait for the simulator's first datagram.
+
+        Raises HilLinkClosed after ``timeout_s``, or as soon as ``stop()`` is true (checked every 50 ms)."""
         deadline = time.monotonic() + timeout_s
+
+        def give_up(what: str) -> None:
+            if stop():
+                raise HilLinkClosed(f"stopped while waiting for {what}")
+            if time.monotonic() > deadline:
+                raise HilLinkClosed(f"no {what}")
+
         if self.transport == "tcp":
             while True:
                 sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
@@ -75,9 +85,8 @@ class HilLink:
                     break
                 except OSError:
                     sock.close()
-                    if time.monotonic() > deadline:
-                        raise HilLinkClosed(f"no simulator accepted a connection on TCP {self.host}:{self.port}")
-                    time.sleep(0.05)
+                    give_up(f"simulator accepting a connection on TCP {self.host}:{self.port}")
+                    time.sleep(CONNECT_POLL_S)
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             self.sock = sock
         else:
@@ -85,10 +94,8 @@ class HilLink:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             sock.bind((self.host, self.port))
             self.sock = sock
-            remaining = deadline - time.monotonic()
-            ready, _, _ = select.select([sock], [], [], max(0.0, remaining))
-            if not ready:
-                raise HilLinkClosed(f"no datagram from a simulator on UDP {self.host}:{self.port}")
+            while not select.select([sock], [], [], CONNECT_POLL_S)[0]:
+                give_up(f"datagram from a simulator on UDP {self.host}:{self.port}")
             data, self.peer = sock.recvfrom(65536)
             self._queue(data)
         self._send(self.mav.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, 0, 0, 0))

@@ -1,7 +1,8 @@
 """The built-in firmware's parameters: controller gains and mission settings, by PX4-style names.
 
 Readable and settable over MAVLink's parameter protocol (``gcs.py``); values are floats (MAV_PARAM_TYPE_REAL32)
-except where ``INTEGER`` lists them.  Gains are for the XSF in vehicles/xsf.toml (2.2 kg, flexible arms): the
+except the enumerations and switches ``INTEGER`` lists, which go over the wire as MAV_PARAM_TYPE_INT32 (PX4's
+byte-wise encoding) and are stored as whole numbers.  Gains are for the XSF in vehicles/xsf.toml (2.2 kg, flexible arms): the
 rate loop stays well below the arms' first bending mode (9.4 Hz) so the controller does not excite it.
 """
 
@@ -55,7 +56,7 @@ SPECS: dict[str, ParamSpec] = {
     "EST_GROUND_TRUTH": ParamSpec(0.0, 0.0, 1.0, "1: fly on HIL_STATE_QUATERNION ground truth, 0: estimator"),
 }
 
-INTEGER = {"NAV_DLL_ACT", "EST_GROUND_TRUTH"}
+INTEGER = frozenset({"NAV_DLL_ACT", "EST_GROUND_TRUTH"})  # INT32 parameters (as in PX4)
 
 
 class ParamError(ValueError):

@@ -298,7 +298,7 @@ def test_mavsdk_flies_the_urban_mission(tmp_path):
                 assert_same_item(got, want, k)
 
             await _wait_armable(telemetry)
-            assert await params.get_param_float("NAV_DLL_ACT") == 2.0  # the default: RTL on link loss
+            assert await params.get_param_int("NAV_DLL_ACT") == 2  # the default: RTL on link loss (an INT32, as PX4)
             await raw.upload_mission(raw_items(mission))
             downloaded = await raw.download_mission()
             assert len(downloaded) == len(mission.items)

@@ -26,7 +26,7 @@ from firmware_bridge import mission as store  # noqa: E402
 from firmware_bridge.commander import Commander, Estimate, Setpoint  # noqa: E402
 from firmware_bridge.gcs import GroundStationLink  # noqa: E402
 from firmware_bridge.mission_file import GLOBAL_FRAMES, MissionItem  # noqa: E402
-from firmware_bridge.params import SPECS, Params  # noqa: E402
+from firmware_bridge.params import INTEGER, SPECS, Params  # noqa: E402
 from xsf_sitl.geodesy import DEFAULT_HOME  # noqa: E402
 
 if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # mavutil was imported before MAVLINK20 was set
@@ -486,7 +486,10 @@ def test_parameter_protocol(station) -> None:
     assert set(values) == set(SPECS)
     assert {m.param_count for m in values.values()} == {len(SPECS)}
     assert sorted(m.param_index for m in values.values()) == list(range(len(SPECS)))
-    assert {m.param_type for m in values.values()} == {mavlink.MAV_PARAM_TYPE_REAL32}
+    # floats REAL32; the integers INT32 with PX4's byte-wise encoding (the int32's bytes in the float field)
+    assert {n for n, m in values.items() if m.param_type == mavlink.MAV_PARAM_TYPE_INT32} == INTEGER
+    assert {m.param_type for n, m in values.items() if n not in INTEGER} == {mavlink.MAV_PARAM_TYPE_REAL32}
+    assert int32_of(values["NAV_DLL_ACT"].param_value) == 2
     assert values["MIS_TAKEOFF_ALT"].param_value == 2.5
     conn.mav.param_request_read_send(1, 1, b"MIS_TAKEOFF_ALT", -1)
     assert param_value(conn, "MIS_TAKEOFF_ALT").param_value == 2.5
@@ -511,10 +514,28 @@ def test_parameter_protocol(station) -> None:
     assert any(m.get_type() == "STATUSTEXT" and "NO_SUCH_PARAM" in m.text for _, m in after)
     conn.mav.param_request_read_send(1, 1, b"NO_SUCH_PARAM", -1)
     assert wait(conn, "PARAM_VALUE", 0.3) is None
-    # an integer sent bytewise as MAVSDK does for PX4 (int32 3 in the float's bits)
-    bytewise = struct.unpack("<f", struct.pack("<i", 3))[0]
-    conn.mav.param_set_send(1, 1, b"NAV_DLL_ACT", bytewise, mavlink.MAV_PARAM_TYPE_INT32)
-    assert param_value(conn, "NAV_DLL_ACT").param_value == 3.0
+    # an integer sent byte-wise as MAVSDK, QGroundControl and MAVProxy do for PX4 (int32 3 in the float's bits),
+    # C-cast (0 as 0.0), or as REAL32: each answered INT32 byte-wise
+    for value, kind, stored in ((float_of(3), mavlink.MAV_PARAM_TYPE_INT32, 3), (0.0, mavlink.MAV_PARAM_TYPE_INT32, 0),
+                                (2.0, mavlink.MAV_PARAM_TYPE_REAL32, 2)):
+        conn.mav.param_set_send(1, 1, b"NAV_DLL_ACT", value, kind)
+        answer = param_value(conn, "NAV_DLL_ACT")
+        assert (answer.param_type, int32_of(answer.param_value)) == (mavlink.MAV_PARAM_TYPE_INT32, stored)
+        assert vehicle.params["NAV_DLL_ACT"] == stored
+    # -1 byte-wise is a NaN in the float field: decoded, and refused as out of range (not taken for NaN)
+    conn.mav.param_set_send(1, 1, b"NAV_DLL_ACT", float_of(-1), mavlink.MAV_PARAM_TYPE_INT32)
+    after = [m for _, m in collect(conn, 0.3) if m.get_type() in ("PARAM_VALUE", "STATUSTEXT")]
+    assert [int32_of(m.param_value) for m in after if m.get_type() == "PARAM_VALUE"] == [2]
+    assert any(m.get_type() == "STATUSTEXT" and "got -1.0" in m.text for m in after), after
+
+
+def float_of(n: int) -> float:
+    """PX4's byte-wise encoding: the float whose bits are the int32 ``n``."""
+    return struct.unpack("<f", struct.pack("<i", n))[0]
+
+
+def int32_of(value: float) -> int:
+    return struct.unpack("<i", struct.pack("<f", value))[0]
 
 
 # ------------------------------------------------------------------------------------------------- the link
@@ -587,7 +608,8 @@ def test_signing() -> None:
         unsigned.mav.mission_clear_all_send(1, 1, 0)
         time.sleep(0.1)
         assert vehicle.commander.armed and vehicle.params["MIS_TAKEOFF_ALT"] == 2.5
-        assert vehicle.link.stats["bad_signature"] >= 4
+        # three unsigned frames, one with the wrong key: each counted once, in its kind
+        assert (vehicle.link.stats["unsigned"], vehicle.link.stats["bad_signature"]) == (3, 1)
         assert len(vehicle.link.peers) == 1  # rejected senders are not streamed to
         unsigned.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)  # allowed
         assert wait(unsigned, "HEARTBEAT", 1.5) is not None
