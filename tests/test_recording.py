@@ -26,6 +26,7 @@ from xsf_sitl.recording import (
     TIMELINE,
     RecordingError,
     Recorder,
+    RecordingSession,
     SceneGeometry,
     build_blueprint,
     default_exaggeration,
@@ -345,6 +346,24 @@ def test_two_runs_in_one_recording(vehicle, tmp_path):
     names = static_values(chunks["/world/rigid/series/arm_tip_deflection_mm/arm2"], "SeriesLines:names")
     assert names == ["rigid arm2 lateral", "rigid arm2 vertical"]  # the run named in shared plots
     assert verify(path).returncode == 0
+
+
+def test_runs_one_after_the_other_in_one_session(vehicle, tmp_path):
+    """As ``compare`` does: the session outlives the first run's recorder, which is closed before the second starts."""
+    path = tmp_path / "session.rrd"
+    with RecordingSession(path, prefixes=["world/flexible", "world/rigid"], name="two runs") as session:
+        for prefix, steps in (("world/flexible", 40), ("world/rigid", 60)):
+            sim = rigid_sim(vehicle)
+            with Recorder(sim, recording=session.recording, prefix=prefix) as recorder:
+                run_rigid(recorder, sim, steps)
+    chunks = read_rrd(path)
+    assert temporal_rows(chunks["/world/flexible/series/position_m"]) == 40
+    assert temporal_rows(chunks["/world/rigid/series/position_m"]) == 60
+    times, _ = column(chunks["/world/rigid/series/position_m"], "Scalars:scalars")
+    assert times[0] == pytest.approx(EXCHANGE_S)  # both runs from t = 0 on the one sim_time timeline
+    assert verify(path).returncode == 0
+    with pytest.raises(ValueError, match="nothing to record"):
+        RecordingSession()
 
 
 def test_exception_inside_the_block_leaves_a_complete_file(vehicle, tmp_path):

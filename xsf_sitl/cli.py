@@ -7,6 +7,7 @@ import json
 import math
 import socket
 import sys
+from pathlib import Path
 from typing import Sequence
 
 from .vehicle import VehicleError, default_vehicle_path, load_vehicle
@@ -160,6 +161,25 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     return 0 if summary.completed else 1
 
 
+def _cmd_compare(args: argparse.Namespace) -> int:
+    import signal
+
+    from .compare import compare_mission
+
+    vehicle = load_vehicle(args.vehicle)
+    if args.speed < 0:
+        raise ValueError(f"--speed must be 0 (as fast as possible) or positive, got {args.speed}")
+    signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM ends the flights like Ctrl-C
+    record = {"path": args.record} if args.record else None
+    result = compare_mission(vehicle, args.mission, args.seed, args.speed, record, args.png, args.quiet)
+    print(result.text(), flush=True)
+    if args.record:
+        print(f"recording written to {args.record} (world/flexible, world/rigid)")
+    if args.png:
+        print(f"figure written to {args.png}, its data to {Path(args.png).with_suffix('.npz')}")
+    return 0 if result.completed else 1
+
+
 def _cmd_upload(args: argparse.Namespace) -> int:
     from firmware_bridge.uploader import main as upload_main
 
@@ -232,6 +252,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ground-truth", action="store_true", help="the firmware flies on ground truth, not its estimator")
     _add_recording(p)
     p.set_defaults(func=_cmd_fly)
+
+    p = sub.add_parser("compare", help="fly a mission on the flexible and the rigid model and compare (Figs. 5-7)")
+    p.add_argument("mission", help="mission file (.waypoints or .plan), e.g. missions/urban_square.plan")
+    _add_vehicle(p)
+    p.add_argument("--seed", type=int, default=0, help="sensor noise seed of both runs (default %(default)s)")
+    p.add_argument("--speed", type=float, default=0.0,
+                   help="0: as fast as possible (default); X: X times real time")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--record", metavar="FILE.rrd", help="record both runs into this Rerun file")
+    p.add_argument("--png", metavar="FILE.png", help="draw the three comparisons (needs matplotlib); data in FILE.npz")
+    p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser("upload", help="upload a mission file to any MAVLink vehicle (tools/upload_mission.py)",
                        add_help=False)

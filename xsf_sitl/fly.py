@@ -21,7 +21,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -197,8 +197,12 @@ class FlySummary:
 
 def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "flexible", seed: int = 0,
                 speed: float = 0.0, csv_path: str | None = None, record: dict | None = None, quiet: bool = False,
-                ground_truth: bool = False, log: Callable[[str], None] | None = None) -> FlySummary:
-    """Fly one mission file end to end; see the module docstring."""
+                ground_truth: bool = False, log: Callable[[str], None] | None = None,
+                trajectory_observers: Sequence[Callable[[State], None]] = ()) -> FlySummary:
+    """Fly one mission file end to end; see the module docstring.
+
+    ``trajectory_observers`` are called with the same true states as the CSV rows (every exchange, up to 0.5 s
+    after touch-down: the same states in every run of a seed); ``compare`` collects its data with one."""
     from firmware_bridge.mission_file import load_mission
     from firmware_bridge.uploader import upload_mission
 
@@ -217,11 +221,13 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
     writer = TrajectoryWriter(csv_path) if csv_path else None
     gate = StartGate(START_AT_S)
     observers = [gate.observe, flight.observe, progress.observe]
-    if writer:
+    trajectory = ([writer.write] if writer else []) + list(trajectory_observers)
+    if trajectory:
         def write(s: State) -> None:  # the trajectory ends 0.5 s after touch-down (before the firmware disarms, 1 s
             # after it detects the landing): the same rows in every run
             if flight.landing_s is None or s.time_s <= flight.landing_s + 0.5:
-                writer.write(s)
+                for observe in trajectory:
+                    observe(s)
 
         observers.append(write)
     recorder = None

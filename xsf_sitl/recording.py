@@ -212,87 +212,52 @@ def _rot_z(angle: np.ndarray) -> np.ndarray:
     return np.stack([c, -s, zero, s, c, zero, zero, zero, one], axis=-1).reshape(*angle.shape, 3, 3)
 
 
-class Recorder:
-    """Records states of one simulation to Rerun; a context manager (closes on exit).
+class RecordingSession:
+    """One Rerun recording stream and the sinks it sends to; a context manager (closes on exit).
 
-    ``sim``: read once, at construction (vehicle, layout, mode shapes).  Sinks, any combination, at least one:
-    ``path`` an ``.rrd`` file; ``spawn`` a native viewer on 127.0.0.1:``viewer_port`` (reused if one is already
-    listening there); ``connect`` the gRPC URL of a running viewer or server (``rerun+http://HOST:PORT/proxy``);
-    ``serve_web`` a gRPC server on 127.0.0.1:``grpc_port`` and a web viewer on 127.0.0.1:``web_port``
-    (:attr:`web_url`).  Or ``recording``: an open stream of another recorder (a side-by-side comparison, with
-    another ``prefix``); that recorder owns the sinks and must be closed last.
+    A :class:`Recorder` given sinks opens its own session.  Runs shown side by side in one recording share one
+    session that outlives their recorders, which may then be built and closed one after the other: ``xsf-sitl
+    compare`` flies the flexible and then the rigid model (the paper's Figs. 5-7) into one stream, each recorder
+    with its ``prefix`` ("world/flexible", "world/rigid") and ``recording=session.recording``.
 
-    ``scene_rate_hz``: rate of the 3D scene; ``exaggeration``: deflection scale of the 3D scene (default
-    :func:`default_exaggeration`); ``prefix``: entity path of this run ("world"; e.g. "world/flexible" and
-    "world/rigid" for two runs in one recording); ``batch_s``: simulated seconds of data per send (the latency of
-    a live viewer).
+    Sinks (any combination, at least one): ``path`` an ``.rrd`` file; ``spawn`` a native viewer on
+    127.0.0.1:``viewer_port``; ``connect`` a running viewer's gRPC URL; ``serve_web`` a gRPC server on
+    127.0.0.1:``grpc_port`` and a web viewer on 127.0.0.1:``web_port`` (:attr:`web_url`).  ``prefixes``: the runs'
+    entity paths, for the default blueprint (:func:`build_blueprint`); ``name``: the recording's name in the viewer.
     """
 
     def __init__(
         self,
-        sim: Simulation,
         path: str | Path | None = None,
         *,
         spawn: bool = False,
         connect: str | None = None,
         serve_web: bool = False,
-        scene_rate_hz: float = 50.0,
-        exaggeration: float | None = None,
+        prefixes: Sequence[str] = ("world",),
+        name: str | None = None,
         application_id: str = "xsf_sitl",
-        prefix: str = "world",
-        recording: rr.RecordingStream | None = None,
-        batch_s: float = 0.25,
         viewer_port: int = VIEWER_PORT,
         grpc_port: int = SERVE_GRPC_PORT,
         web_port: int = SERVE_WEB_PORT,
     ) -> None:
-        if exaggeration is None:
-            exaggeration = default_exaggeration(sim.vehicle)
-        for name, value in (("scene_rate_hz", scene_rate_hz), ("exaggeration", exaggeration), ("batch_s", batch_s)):
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"{name} must be positive and finite, got {value!r}")
-        prefix = prefix.strip("/")
-        if not prefix:
-            raise ValueError("prefix must name an entity path, e.g. 'world'")
-        has_sink = path is not None or spawn or connect is not None or serve_web
-        if recording is not None and has_sink:
-            raise ValueError("a recorder given a recording uses its sinks: pass no path, spawn, connect or serve_web")
-        if recording is None and not has_sink:
+        if not (path is not None or spawn or connect is not None or serve_web):
             raise ValueError("nothing to record to: give a path, spawn, connect or serve_web")
-        self.prefix = prefix
-        self.exaggeration = float(exaggeration)
-        self.scene_rate_hz = float(scene_rate_hz)
         self.web_url: str | None = None
-        self._geometry = SceneGeometry(sim, self.exaggeration)
-        self._batch_s = float(batch_s)
-        self._scene_period_s = 1.0 / self.scene_rate_hz
-        self._next_scene_s = -math.inf
-        self._last_time_s = 0.0
-        self._trail_end: np.ndarray | None = None
-        self._scene_rows: list[int] = []
-        self._state = _Buffer(_MODAL + sim.layout.flexible_dofs)
-        self._imu = _Buffer(6)
-        self._actuators = _Buffer(len(ACTUATOR_NAMES))
-        self._series = _state_series(sim)
         self._web_process: subprocess.Popen | None = None
         self._closed = False
-        self._owner = recording is None
-        if recording is None:
-            recording = rr.RecordingStream(application_id)
-            try:
-                recording.set_sinks(
-                    *self._open_sinks(path, spawn, connect, serve_web, viewer_port, grpc_port, web_port),
-                    default_blueprint=build_blueprint([prefix]),
-                )
-            except BaseException:
-                self._stop_web_viewer()
-                raise
-            recording.send_recording_name(f"{sim.vehicle.name} {sim.model}")
-        self.recording = recording
-        self._log_static(sim)
+        self.recording = rr.RecordingStream(application_id)
+        try:
+            self.recording.set_sinks(
+                *self._open_sinks(path, spawn, connect, serve_web, viewer_port, grpc_port, web_port),
+                default_blueprint=build_blueprint(prefixes),
+            )
+        except BaseException:
+            self._stop_web_viewer()
+            raise
+        if name is not None:
+            self.recording.send_recording_name(name)
         atexit.register(self.close)
 
-    # ------------------------------------------------------------------------------------------------ sinks
     def _open_sinks(
         self,
         path: str | Path | None,
@@ -329,6 +294,108 @@ class Recorder:
         proc, self._web_process = self._web_process, None
         if proc is not None:
             _stop_process(proc)
+
+    def close(self) -> None:
+        """Flush (an unreachable viewer is given up with a warning; the file still gets its footer), disconnect
+        the sinks and stop the web viewer this session started: idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        atexit.unregister(self.close)
+        try:
+            self.recording.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        except RuntimeError as exc:
+            warnings.warn(f"Rerun recording: {exc}", RuntimeWarning, stacklevel=2)
+        finally:
+            self.recording.disconnect()
+            self._stop_web_viewer()
+
+    def __enter__(self) -> RecordingSession:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class Recorder:
+    """Records states of one simulation to Rerun; a context manager (closes on exit).
+
+    ``sim``: read once, at construction (vehicle, layout, mode shapes).  Sinks, any combination, at least one:
+    ``path`` an ``.rrd`` file; ``spawn`` a native viewer on 127.0.0.1:``viewer_port`` (reused if one is already
+    listening there); ``connect`` the gRPC URL of a running viewer or server (``rerun+http://HOST:PORT/proxy``);
+    ``serve_web`` a gRPC server on 127.0.0.1:``grpc_port`` and a web viewer on 127.0.0.1:``web_port``
+    (:attr:`web_url`); these open the recorder's own :class:`RecordingSession`, closed with it.  Or ``recording``:
+    an open stream of another recorder or of a :class:`RecordingSession` (a side-by-side comparison, with another
+    ``prefix``); its owner holds the sinks and must be closed last.
+
+    ``scene_rate_hz``: rate of the 3D scene; ``exaggeration``: deflection scale of the 3D scene (default
+    :func:`default_exaggeration`); ``prefix``: entity path of this run ("world"; e.g. "world/flexible" and
+    "world/rigid" for two runs in one recording); ``batch_s``: simulated seconds of data per send (the latency of
+    a live viewer).
+    """
+
+    def __init__(
+        self,
+        sim: Simulation,
+        path: str | Path | None = None,
+        *,
+        spawn: bool = False,
+        connect: str | None = None,
+        serve_web: bool = False,
+        scene_rate_hz: float = 50.0,
+        exaggeration: float | None = None,
+        application_id: str = "xsf_sitl",
+        prefix: str = "world",
+        recording: rr.RecordingStream | None = None,
+        batch_s: float = 0.25,
+        viewer_port: int = VIEWER_PORT,
+        grpc_port: int = SERVE_GRPC_PORT,
+        web_port: int = SERVE_WEB_PORT,
+    ) -> None:
+        if exaggeration is None:
+            exaggeration = default_exaggeration(sim.vehicle)
+        for name, value in (("scene_rate_hz", scene_rate_hz), ("exaggeration", exaggeration), ("batch_s", batch_s)):
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be positive and finite, got {value!r}")
+        prefix = prefix.strip("/")
+        if not prefix:
+            raise ValueError("prefix must name an entity path, e.g. 'world'")
+        if recording is not None and (path is not None or spawn or connect is not None or serve_web):
+            raise ValueError("a recorder given a recording uses its sinks: pass no path, spawn, connect or serve_web")
+        self.prefix = prefix
+        self.exaggeration = float(exaggeration)
+        self.scene_rate_hz = float(scene_rate_hz)
+        self._geometry = SceneGeometry(sim, self.exaggeration)
+        self._batch_s = float(batch_s)
+        self._scene_period_s = 1.0 / self.scene_rate_hz
+        self._next_scene_s = -math.inf
+        self._last_time_s = 0.0
+        self._trail_end: np.ndarray | None = None
+        self._scene_rows: list[int] = []
+        self._state = _Buffer(_MODAL + sim.layout.flexible_dofs)
+        self._imu = _Buffer(6)
+        self._actuators = _Buffer(len(ACTUATOR_NAMES))
+        self._series = _state_series(sim)
+        self._closed = False
+        self._session: RecordingSession | None = None
+        if recording is None:
+            self._session = RecordingSession(
+                path,
+                spawn=spawn,
+                connect=connect,
+                serve_web=serve_web,
+                prefixes=[prefix],
+                name=f"{sim.vehicle.name} {sim.model}",
+                application_id=application_id,
+                viewer_port=viewer_port,
+                grpc_port=grpc_port,
+                web_port=web_port,
+            )
+            recording = self._session.recording
+        self.recording = recording
+        self.web_url = self._session.web_url if self._session is not None else None
+        self._log_static(sim)
+        atexit.register(self.close)
 
     # ------------------------------------------------------------------------------------------------ static
     def _log_static(self, sim: Simulation) -> None:
@@ -460,7 +527,7 @@ class Recorder:
         self.recording.flush(timeout_sec=FLUSH_TIMEOUT_S)
 
     def close(self) -> None:
-        """Send what is buffered, then (if this recorder owns the stream) close the sinks: idempotent.
+        """Send what is buffered, then (if this recorder opened its own session) close the sinks: idempotent.
 
         A sink that cannot be flushed (an unreachable viewer) is given up with a warning; the file sink still gets
         its footer.
@@ -471,15 +538,9 @@ class Recorder:
         atexit.unregister(self.close)
         try:
             self._emit()
-            if self._owner:
-                try:
-                    self.recording.flush(timeout_sec=FLUSH_TIMEOUT_S)
-                except RuntimeError as exc:
-                    warnings.warn(f"Rerun recording: {exc}", RuntimeWarning, stacklevel=2)
         finally:
-            if self._owner:
-                self.recording.disconnect()
-                self._stop_web_viewer()
+            if self._session is not None:
+                self._session.close()
 
     def __enter__(self) -> Recorder:
         return self
