@@ -9,8 +9,11 @@ Behaviour (documented in README, "Built-in firmware"):
 - Mission: items are flown in order; a waypoint is reached within NAV_ACC_RAD; NAV_LOITER_TIME waits param1 s;
   DO_CHANGE_SPEED sets the cruise speed; NAV_LAND lands and disarms; NAV_RETURN_TO_LAUNCH returns and lands.
   The vehicle faces its direction of travel unless the item's param4 (yaw, deg) is given.
-- Land: descend at MPC_LAND_SPEED over the current point; landed when below 0.3 m above home, slower than 0.3 m/s,
-  for 1 s; then disarm.
+- Land: descend at MPC_LAND_SPEED over the current point. Land detector (as PX4's, on the vertical speed and the
+  thrust, not on the estimated height or the horizontal speed, which estimation errors bias): once a descent was
+  seen, ground contact is |v_down| < 0.25 m/s with the collective below 90 % of hover thrust for 0.3 s (below 1 m
+  estimated height); in contact the vehicle is held level with the swivels centred and the thrust ramps down;
+  landed after 1 s more of contact; then disarm.
 - RTL: climb to at least 3 m above home, fly home, land.
 - Failsafes: GPS lost for COM_POS_FS_DELAY (simulated time) while flying -> LAND; ground-station link lost (a
   station was heard, then none for COM_DL_LOSS_T of wall-clock time, the clock ground stations send heartbeats
@@ -49,9 +52,13 @@ SEVERITY_CRITICAL, SEVERITY_WARNING, SEVERITY_NOTICE, SEVERITY_INFO = 2, 4, 5, 6
 
 PX4_MAIN_POSCTL, PX4_MAIN_AUTO = 3, 4
 RTL_MIN_ALT_M = 3.0
-LANDED_ALT_M = 0.3
-LANDED_SPEED_M_S = 0.3
-LANDED_TIME_S = 1.0
+LIFTOFF_ALT_M = 0.3  # on the ground -> in the air above this estimated height
+DESCENT_SEEN_M_S = 0.3  # a landing's descent has started once v_down exceeded this
+CONTACT_SPEED_M_S = 0.25  # ground contact: |v_down| below this ...
+CONTACT_THRUST_SHARE = 0.9  # ... with the collective below this share of hover thrust ...
+CONTACT_TIME_S = 0.3  # ... for this long, below CONTACT_MAX_ALT_M estimated height
+CONTACT_MAX_ALT_M = 1.0
+LANDED_TIME_S = 1.0  # ground contact for this long more: landed
 
 
 class FlightMode(Enum):
@@ -109,7 +116,7 @@ class Estimate:
 class Setpoint:
     """What the controller should do: motors off, idle on the ground, or fly to a position."""
 
-    kind: str  # "off", "idle", "position"
+    kind: str  # "off", "idle", "position", "touchdown" (ground contact while landing)
     position_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
     velocity_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))  # feed-forward
     yaw_rad: float = 0.0
@@ -156,7 +163,10 @@ class Commander:
         self._hold_yaw = 0.0
         self._takeoff_alt = 0.0
         self._cruise = params["MPC_XY_CRUISE"]
-        self._landed_since: float | None = None
+        self._contact_since: float | None = None
+        self._descent_seen = False
+        self.ground_contact = False
+        self._touchdown_yaw = 0.0
         self._gps_lost_since: float | None = None
         self._gcs_seen: float | None = None
         self._mission_revision = -1
@@ -316,11 +326,12 @@ class Commander:
         )
 
     # ------------------------------------------------------------------------------------------- cycle
-    def update(self, est: Estimate) -> Setpoint:
-        """One control cycle: land detection, failsafes, mode logic -> setpoint."""
+    def update(self, est: Estimate, thrust_share: float = 1.0) -> Setpoint:
+        """One control cycle: land detection, failsafes, mode logic -> setpoint.  ``thrust_share``: the last
+        collective thrust command over hover thrust (the land detector's low-thrust test)."""
         self._estimate = est
         now = est.time_s
-        self._detect_landing(est)
+        self._detect_landing(est, thrust_share)
         self._failsafes(est)
         if not self.armed:
             return Setpoint("off")
@@ -336,32 +347,40 @@ class Commander:
             return Setpoint("idle")
         return Setpoint("position", self._hold_point.copy(), yaw_rad=self._hold_yaw)
 
-    def _detect_landing(self, est: Estimate) -> None:
+    def _detect_landing(self, est: Estimate, thrust_share: float) -> None:
+        """Landed state; ground contact and landing (module docstring, "Land")."""
         altitude = -float(est.position_ned[2])
-        speed = float(np.linalg.norm(est.velocity_ned))
-        if not self.armed:
-            self.landed_state = ON_GROUND
-            return
-        descending = self.mode in (FlightMode.LAND, FlightMode.RTL) or self._landing_in_mission()
-        if altitude < LANDED_ALT_M and speed < LANDED_SPEED_M_S:
-            if self.landed_state == TAKING_OFF or (self.landed_state == ON_GROUND and not descending):
-                return
-            self._landed_since = self._landed_since if self._landed_since is not None else est.time_s
-            if est.time_s - self._landed_since >= LANDED_TIME_S and descending:
+        v_down = float(est.velocity_ned[2])
+        descending = self.armed and (self.mode in (FlightMode.LAND, FlightMode.RTL) or self._landing_in_mission())
+        if not descending:
+            self._contact_since, self._descent_seen, self.ground_contact = None, False, False
+            if not self.armed:
                 self.landed_state = ON_GROUND
-                self._landed_since = None
-                if self.mode == FlightMode.MISSION:
-                    self._finish_mission()
-                self._set_mode(FlightMode.HOLD)
-                self._disarm("landed: disarmed")
+            elif self.landed_state == ON_GROUND and altitude > LIFTOFF_ALT_M:
+                self.landed_state = IN_AIR
+            elif self.landed_state == TAKING_OFF and altitude > 0.5 * self._takeoff_alt:
+                self.landed_state = IN_AIR
             return
-        self._landed_since = None
-        if self.landed_state == ON_GROUND and altitude > LANDED_ALT_M:
-            self.landed_state = IN_AIR
-        elif self.landed_state == TAKING_OFF and altitude > 0.5 * self._takeoff_alt:
-            self.landed_state = IN_AIR
-        elif descending and self.landed_state == IN_AIR:
+        if self.landed_state == IN_AIR:
             self.landed_state = LANDING
+        self._descent_seen |= v_down > DESCENT_SEEN_M_S
+        contact = ((self._descent_seen or self.landed_state == ON_GROUND) and abs(v_down) < CONTACT_SPEED_M_S
+                   and thrust_share < CONTACT_THRUST_SHARE and altitude < CONTACT_MAX_ALT_M)
+        if not contact:
+            self._contact_since, self.ground_contact = None, False
+            return
+        self._contact_since = self._contact_since if self._contact_since is not None else est.time_s
+        in_contact = est.time_s - self._contact_since
+        if not self.ground_contact and in_contact >= CONTACT_TIME_S:
+            self.ground_contact = True
+            self._touchdown_yaw = est.yaw
+        if in_contact >= CONTACT_TIME_S + LANDED_TIME_S:
+            self.landed_state = ON_GROUND
+            if self.mode == FlightMode.MISSION:
+                self._finish_mission()
+            self._set_mode(FlightMode.HOLD)
+            self._disarm("landed: disarmed")
+            self._contact_since, self._descent_seen, self.ground_contact = None, False, False
 
     def _landing_in_mission(self) -> bool:
         items = self.mission.items
@@ -400,7 +419,10 @@ class Commander:
         return Setpoint("position", target, yaw_rad=self._hold_yaw)
 
     def _land_setpoint(self, est: Estimate) -> Setpoint:
-        """Descend over the hold point; above 1 m, only once settled over it (no landing while still swinging)."""
+        """Descend over the hold point; above 1 m, only once settled over it (no landing while still swinging);
+        on ground contact, touch down (level, swivels centred, thrust ramping down)."""
+        if self.ground_contact:
+            return Setpoint("touchdown", yaw_rad=self._touchdown_yaw)
         offset = float(np.linalg.norm(est.position_ned[:2] - self._hold_point[:2]))
         settled = offset < 0.5 and float(np.linalg.norm(est.velocity_ned[:2])) < 0.4
         descend = settled or -float(est.position_ned[2]) < 1.0 or self.landed_state == LANDING and offset < 1.0

@@ -36,6 +36,8 @@ IDLE_COMMAND = 0.15  # armed on the ground: rotors turning slowly
 MIN_THRUST_SHARE = 0.05  # in flight no rotor goes below 5 % of its maximum thrust
 MAX_RATE_RAD_S = np.array([3.0, 3.0, 1.5])
 INTEGRATOR_LIMIT = np.array([3.0, 3.0, 3.0])
+TOUCHDOWN_THRUST_SHARE = 0.2  # collective on the ground after touch-down, share of hover thrust
+TOUCHDOWN_RAMP_PER_S = 1.0  # how fast it gets there: hover thrust per second
 
 
 @dataclass
@@ -61,6 +63,7 @@ class FlightController:
     def reset(self) -> None:
         self._vel_integral = np.zeros(3)
         self._rate_integral = np.zeros(3)
+        self._thrust = 0.0
 
     # ---------------------------------------------------------------------------------------------- cascade
     def update(self, est: Estimate, sp: Setpoint, dt: float) -> Actuation:
@@ -70,6 +73,8 @@ class FlightController:
         if sp.kind == "idle":
             self.reset()
             return Actuation([IDLE_COMMAND] * 4, [0.0, 0.0])
+        if sp.kind == "touchdown":
+            return self._touchdown(est, sp, dt)
         p = self.params
         af = self.airframe
         # position -> velocity
@@ -94,7 +99,6 @@ class FlightController:
         force = af.mass_kg * (acc_sp - np.array([0.0, 0.0, GRAVITY_M_S2]))
         force[2] = min(force[2], -0.2 * af.hover_thrust_n)  # always some upward thrust
         yaw_sp = sp.yaw_rad
-        heading = np.array([math.cos(yaw_sp), math.sin(yaw_sp), 0.0])
         rot = rotation_matrix(est.attitude_wxyz)
         # the swivels take a share of the force along the body's actual (horizontal) x axis; half of their range
         # at most, so that the differential swivel keeps its authority over yaw
@@ -110,7 +114,14 @@ class FlightController:
             tilt_force[:2] *= -tilt_force[2] * math.tan(tilt_max) / h
         b3 = -tilt_force / np.linalg.norm(tilt_force)
         thrust = float(-tilt_force @ rot[:, 2])
-        # attitude: desired frame from b3 and the yaw set-point (geometric error, Lee et al.)
+        self._thrust = thrust
+        return self.mix(thrust, self._torque(est, rot, b3, yaw_sp, dt), forward)
+
+    def _torque(self, est: Estimate, rot: np.ndarray, b3: np.ndarray, yaw_sp: float, dt: float) -> np.ndarray:
+        """Attitude (thrust axis ``b3`` and yaw set-point) --P--> body rates --PI--> torques."""
+        p = self.params
+        heading = np.array([math.cos(yaw_sp), math.sin(yaw_sp), 0.0])
+        # desired frame from b3 and the yaw set-point (geometric error, Lee et al.)
         b2 = cross3(b3, heading)
         b2 /= np.linalg.norm(b2)
         rot_d = np.column_stack([cross3(b2, b3), b2, b3])
@@ -118,19 +129,35 @@ class FlightController:
         e_r = 0.5 * np.array([e[2, 1], e[0, 2], e[1, 0]])
         k_att = np.array([p["MC_ROLL_P"], p["MC_PITCH_P"], p["MC_YAW_P"]])
         rate_sp = np.clip(-k_att * e_r, -MAX_RATE_RAD_S, MAX_RATE_RAD_S)
-        # body rates -> torques
         rerr = rate_sp - est.rates_frd
         k_rate = np.array([p["MC_ROLLRATE_P"], p["MC_PITCHRATE_P"], p["MC_YAWRATE_P"]])
         k_rate_i = np.array([p["MC_ROLLRATE_I"], p["MC_PITCHRATE_I"], p["MC_YAWRATE_I"]])
         self._rate_integral = np.clip(self._rate_integral + k_rate_i * rerr * dt, -2.0, 2.0)
-        inertia = af.inertia_kg_m2
+        inertia = self.airframe.inertia_kg_m2
         omega = est.rates_frd
-        torque = inertia * (k_rate * rerr + self._rate_integral) + cross3(omega, inertia * omega)
-        return self.mix(thrust, torque, forward)
+        return inertia * (k_rate * rerr + self._rate_integral) + cross3(omega, inertia * omega)
+
+    def _touchdown(self, est: Estimate, sp: Setpoint, dt: float) -> Actuation:
+        """On the ground with the motors still on (land detector's ground contact): level, no integrators (they
+        would wind up against the ground), swivels centred, collective ramped down to ``TOUCHDOWN_THRUST_SHARE``
+        of hover at ``TOUCHDOWN_RAMP_PER_S`` (PX4 likewise lowers the thrust once it senses ground contact)."""
+        hover = self.airframe.hover_thrust_n
+        self._vel_integral[:] = 0.0
+        self._thrust = max(TOUCHDOWN_THRUST_SHARE * hover, self._thrust - TOUCHDOWN_RAMP_PER_S * hover * dt)
+        rot = rotation_matrix(est.attitude_wxyz)
+        torque = self._torque(est, rot, np.array([0.0, 0.0, -1.0]), sp.yaw_rad, dt)
+        self._rate_integral[:] = 0.0  # P only: an integral would wind up against the ground
+        return self.mix(self._thrust, torque, 0.0, yaw_by_swivel=False)
+
+    @property
+    def thrust_share(self) -> float:
+        """The last collective thrust command as a share of hover thrust (the land detector's low-thrust test)."""
+        return self._thrust / self.airframe.hover_thrust_n
 
     # ---------------------------------------------------------------------------------------------- mixer
-    def mix(self, thrust: float, torque: np.ndarray, forward: float) -> Actuation:
-        """Collective thrust, body torques and the swivels' forward force -> motor and swivel commands."""
+    def mix(self, thrust: float, torque: np.ndarray, forward: float, yaw_by_swivel: bool = True) -> Actuation:
+        """Collective thrust, body torques and the swivels' forward force -> motor and swivel commands
+        (``yaw_by_swivel`` False: swivels centred, no yaw torque)."""
         af = self.airframe
         r, c = af.arm_radius_m, af.torque_ratio_m
         f_max, f_min = af.max_thrust_n, MIN_THRUST_SHARE * af.max_thrust_n
@@ -153,7 +180,7 @@ class FlightController:
             scale = min(1.0, max(0.0, (f_max - f_min) / (2 * spread))) if spread > 0 else 1.0
         # yaw by the swivels: what the motors' drag torque does not give
         tz_motors = c * (-f[0] - f[1] + f[2] + f[3])
-        delta = (tz - tz_motors) / r
+        delta = (tz - tz_motors) / r if yaw_by_swivel else 0.0
         sw_forces = np.array([(forward - delta) / 2.0, (forward + delta) / 2.0])  # rotors 1, 3
         swivels = []
         for k, j in enumerate((0, 2)):

@@ -100,6 +100,7 @@ class StateEstimator:
             self.position[2] += K_BARO * (baro_z - self.position[2])
         if gps is not None:
             self._gps(time_s, gps)
+        self._update_acceleration(dt)
         self._history.append((time_s, self.position.copy(), self.velocity.copy()))
 
     def _align(self, reading: ImuReading) -> None:
@@ -144,10 +145,18 @@ class StateEstimator:
         acc = rotation_matrix(self.q) @ reading.accel_frd + np.array([0.0, 0.0, GRAVITY_M_S2])
         self.position += self.velocity * dt + 0.5 * acc * dt * dt
         self.velocity += acc * dt
-        if dt > 0.0:  # the acceleration estimate: velocity estimate differentiated, low-passed (0.2 s)
-            previous = self._history[-1][2] if self._history else self.velocity
-            blend = dt / (ACC_FILTER_S + dt)
-            self._acc_ned += blend * ((self.velocity - previous) / dt - self._acc_ned)
+
+    def _update_acceleration(self, dt: float) -> None:
+        """The acceleration estimate that the attitude filter expects the accelerometer to feel: the *corrected*
+        velocity estimate differentiated (GPS corrections included), low-passed (``ACC_FILTER_S``).
+
+        The GPS corrections must be in it: the predicted part alone is R_est f + g, which holds the attitude
+        error itself, so the accelerometer correction would cancel and the attitude drift on the gyro alone
+        (found as 5-10 deg roll and yaw errors after a minute that kept the vehicle from landing, issue #4)."""
+        if dt <= 0.0 or not self._history:
+            return
+        blend = dt / (ACC_FILTER_S + dt)
+        self._acc_ned += blend * ((self.velocity - self._history[-1][2]) / dt - self._acc_ned)
 
     def _gps(self, time_s: float, gps) -> None:
         lat, lon, alt = gps.lat * 1e-7, gps.lon * 1e-7, gps.alt * 1e-3

@@ -93,7 +93,7 @@ class BuiltinFirmware:
                 s = frame.state
                 self._truth_home = Home(s.lat * 1e-7, s.lon * 1e-7, s.alt * 1e-3)
             est = ground_truth(frame.state, self._truth_home, t)
-        setpoint = self.commander.update(est)
+        setpoint = self.commander.update(est, self.controller.thrust_share)
         actuation = self.controller.update(est, setpoint, dt)
         self.hil.send_actuators(frame.time_usec, actuation.controls(), self.commander.armed)
         self.gcs.poll(t)

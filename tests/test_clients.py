@@ -516,6 +516,20 @@ def test_fly_urban_square(model, tmp_path):
         assert (arms == 0.0).all()
 
 
+@pytest.mark.parametrize("seed", [1, 2, 6])
+def test_fly_urban_square_lands_upright_whatever_the_seed(seed, tmp_path):
+    """The seeds that once failed (issue #4: 1 and 6 flipped at touch-down, 2 never disarmed, all from an attitude
+    estimate that drifted 5-10 deg) complete, land at A and end upright; rigid model, ~12 s wall each."""
+    csv = tmp_path / f"urban_{seed}.csv"
+    proc = fly(URBAN_PLAN, csv, "--model", "rigid", "--seed", str(seed))
+    assert proc.returncode == 0, proc.stdout + proc.stderr[-3000:]
+    assert "completed (landed and disarmed)" in proc.stdout and f"seed {seed}" in proc.stdout, proc.stdout
+    d = read_csv(csv)
+    landed = np.array([d["north_m"][-1] - d["north_m"][0], d["east_m"][-1] - d["east_m"][0]])
+    assert np.linalg.norm(landed - last_point_ned(URBAN_PLAN)) < LANDING_TOL_M, (landed, proc.stdout)
+    assert abs(d["roll_deg"][-1]) < 3.0 and abs(d["pitch_deg"][-1]) < 3.0, (d["roll_deg"][-1], d["pitch_deg"][-1])
+
+
 # ------------------------------------------------------------------------------------------------ determinism
 @pytest.fixture(scope="module")
 def hover_runs(tmp_path_factory) -> dict[str, Path]:
