@@ -190,12 +190,22 @@ def _endpoint(text: str) -> tuple[str, str, int]:
         raise argparse.ArgumentTypeError(f"expected udp:HOST:PORT or tcp:HOST:PORT, got {text!r}") from None
 
 
-def _address(text: str) -> tuple[str, int]:
+def _address(text: str) -> tuple[str, int] | None:
+    """HOST:PORT, or None for "none" (no stream outputs: the firmware only answers who writes to it)."""
+    if text == "none":
+        return None
     host, _, port = text.rpartition(":")
     try:
         return host or "127.0.0.1", int(port)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected HOST:PORT, got {text!r}") from None
+
+
+def gcs_outputs(given: Sequence[tuple[str, int] | None] | None) -> tuple[tuple[str, int], ...]:
+    """The stream outputs from the --gcs-output flags: the defaults when none given, nothing for 'none'."""
+    if not given:
+        return DEFAULT_GCS_OUTPUTS
+    return tuple(a for a in given if a is not None)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -206,7 +216,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--gcs-port", type=int, default=0, help="the firmware's own MAVLink UDP port (default: any)")
     p.add_argument("--gcs-bind", default="127.0.0.1")
     p.add_argument("--gcs-output", type=_address, action="append",
-                   help="HOST:PORT to stream to (repeatable; default 127.0.0.1:14550 and 127.0.0.1:14540)")
+                   help="HOST:PORT to stream to (repeatable; default 127.0.0.1:14550 and 127.0.0.1:14540); "
+                        "'none': stream to nobody, only answer whoever writes to --gcs-port")
     p.add_argument("--signing-key", metavar="FILE",
                    help=f"MAVLink 2 signing key file (32 bytes or 64 hex digits); default: ${SIGNING_KEY_ENV} (hex), "
                         "else no signing")
@@ -220,7 +231,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         overrides = _overrides(args.param)
         key = load_signing_key(args.signing_key)
         transport, host, port = args.hil
-        firmware = BuiltinFirmware(vehicle, HilLink(transport, host, port), tuple(args.gcs_output or DEFAULT_GCS_OUTPUTS),
+        firmware = BuiltinFirmware(vehicle, HilLink(transport, host, port), gcs_outputs(args.gcs_output),
                                    args.gcs_port, args.gcs_bind, key, overrides,
                                    log=lambda line: print(line, flush=True))
     except (VehicleError, ValueError, OSError) as exc:

@@ -530,6 +530,38 @@ def test_fly_urban_square_lands_upright_whatever_the_seed(seed, tmp_path):
     assert abs(d["roll_deg"][-1]) < 3.0 and abs(d["pitch_deg"][-1]) < 3.0, (d["roll_deg"][-1], d["pitch_deg"][-1])
 
 
+def test_fly_streams_only_where_gcs_output_says(tmp_path):
+    """``fly --gcs-output 127.0.0.1:P``: the firmware's telemetry goes to P, not to the default 14550 (where a
+    user's own ground station may be listening to another vehicle)."""
+    chosen = mavutil.mavlink_connection("udpin:127.0.0.1:0")
+    default = mavutil.mavlink_connection("udpin:127.0.0.1:14550")
+    port = chosen.port.getsockname()[1]
+    got: dict[str, list] = {"chosen": [], "default": []}
+
+    def drain(name: str, conn: mavutil.mavfile, stop: threading.Event) -> None:
+        while not stop.is_set():
+            msg = conn.recv_match(blocking=True, timeout=0.2)
+            if msg is not None and msg.get_type() != "BAD_DATA":
+                got[name].append(msg.get_type())
+
+    stop = threading.Event()
+    threads = [threading.Thread(target=drain, args=(n, c, stop), daemon=True)
+               for n, c in (("chosen", chosen), ("default", default))]
+    for t in threads:
+        t.start()
+    try:
+        proc = fly(HOVER_PLAN, tmp_path / "hover.csv", "--model", "rigid", "--gcs-output", f"127.0.0.1:{port}")
+    finally:
+        stop.set()
+        for t in threads:
+            t.join(2.0)
+        chosen.close()
+        default.close()
+    assert proc.returncode == 0, proc.stdout + proc.stderr[-3000:]
+    assert got["chosen"].count("HEARTBEAT") >= 5 and "GLOBAL_POSITION_INT" in got["chosen"], got["chosen"][:20]
+    assert got["default"] == [], got["default"][:20]
+
+
 # ------------------------------------------------------------------------------------------------ determinism
 @pytest.fixture(scope="module")
 def hover_runs(tmp_path_factory) -> dict[str, Path]:

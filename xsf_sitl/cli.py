@@ -40,6 +40,20 @@ def _recording_options(args: argparse.Namespace) -> dict | None:
     return {"path": args.record, "spawn": args.viewer, "connect": args.connect, "serve_web": args.serve_web}
 
 
+def _gcs_output(text: str) -> str:
+    """A --gcs-output value: HOST:PORT or none (checked here, passed on to the firmware as written)."""
+    host, _, port = text.rpartition(":")
+    if text != "none" and not (host and port.isdigit() and 0 < int(port) < 65536):
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT or none, got {text!r}")
+    return text
+
+
+def _add_gcs_output(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--gcs-output", metavar="HOST:PORT|none", type=_gcs_output, action="append", default=[],
+                   help="where the built-in firmware streams telemetry (repeatable; default UDP 127.0.0.1:14550 and "
+                        ":14540); none: stream to nobody, only answer whoever writes to its port")
+
+
 def _add_vehicle(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicle", default=str(default_vehicle_path()), help="vehicle TOML file (default: %(default)s)")
 
@@ -118,7 +132,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         if config.port is None:
             config.port = free_port(socket.SOCK_STREAM if args.transport == "tcp" else socket.SOCK_DGRAM)
         hil = f"{args.transport}:127.0.0.1:{config.port}"
-        firmware = start_firmware(vehicle.source, hil, args.gcs_port, output=None)
+        firmware = start_firmware(vehicle.source, hil, args.gcs_port, output=None, gcs_outputs=args.gcs_output)
     recorder = None
     options = _recording_options(args)
     if options is not None:
@@ -132,8 +146,10 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     print(f"xsf-sitl: {vehicle.name} ({args.model}), step {sim.step_s * 1e6:.2f} us, exchange {args.rate:g} Hz, "
           f"seed {args.seed}, home {home.latitude_deg:.6f}, {home.longitude_deg:.6f}, {home.altitude_m:.1f} m", flush=True)
     if firmware is not None:
-        print(f"xsf-sitl: built-in firmware on the HIL link; ground stations: it streams to UDP 127.0.0.1:14550 "
-              f"and :14540 and listens on UDP 127.0.0.1:{args.gcs_port}", flush=True)
+        streams = ", ".join(a for a in args.gcs_output if a != "none") if args.gcs_output else \
+            "127.0.0.1:14550, 127.0.0.1:14540"
+        print(f"xsf-sitl: built-in firmware on the HIL link; ground stations: it streams to UDP {streams or 'nobody'} "
+              f"and listens on UDP 127.0.0.1:{args.gcs_port}", flush=True)
     try:
         summary = endpoint.run()
     finally:
@@ -156,7 +172,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         raise ValueError(f"--speed must be 0 (as fast as possible) or positive, got {args.speed}")
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM ends the flight like Ctrl-C
     summary = fly_mission(vehicle, args.mission, args.model, args.seed, args.speed, args.csv,
-                          _recording_options(args), args.quiet, args.ground_truth)
+                          _recording_options(args), args.quiet, args.ground_truth, gcs_outputs=args.gcs_output)
     print(summary.text(), flush=True)
     return 0 if summary.completed else 1
 
@@ -237,6 +253,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="px4: wait for a PX4 SITL (default); builtin: start the built-in firmware")
     p.add_argument("--gcs-port", type=int, default=18570,
                    help="builtin: the firmware's ground-station UDP port (default %(default)s, as PX4's)")
+    _add_gcs_output(p)
     _add_recording(p)
     p.set_defaults(func=_cmd_serve)
 
@@ -250,6 +267,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--csv", help="write the true trajectory to this CSV file")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--ground-truth", action="store_true", help="the firmware flies on ground truth, not its estimator")
+    _add_gcs_output(p)
     _add_recording(p)
     p.set_defaults(func=_cmd_fly)
 

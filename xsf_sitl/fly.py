@@ -147,14 +147,17 @@ class Progress:
 
 
 def start_firmware(vehicle_path: str, hil: str, gcs_port: int, ground_truth: bool = False,
-                   output=subprocess.DEVNULL) -> subprocess.Popen:
+                   output=subprocess.DEVNULL, gcs_outputs: Sequence[str] = ()) -> subprocess.Popen:
     """The built-in firmware as its own process (it uses the second core; the GIL is not shared).
 
     ``hil``: "udp:HOST:PORT" (the firmware binds it) or "tcp:HOST:PORT" (it connects); ``output``: where its log
-    lines go (None: this process's terminal).
+    lines go (None: this process's terminal); ``gcs_outputs``: its --gcs-output values (HOST:PORT or "none"; empty:
+    its defaults, UDP 14550 and 14540).
     """
     cmd = [sys.executable, "-m", "firmware_bridge.firmware", "--vehicle", vehicle_path, "--hil", hil,
            "--gcs-port", str(gcs_port)]
+    for address in gcs_outputs:
+        cmd += ["--gcs-output", address]
     if ground_truth:
         cmd += ["--param", "EST_GROUND_TRUTH=1"]
     return subprocess.Popen(cmd, stdout=output, stderr=subprocess.STDOUT if output is not None else None,
@@ -198,11 +201,13 @@ class FlySummary:
 def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "flexible", seed: int = 0,
                 speed: float = 0.0, csv_path: str | None = None, record: dict | None = None, quiet: bool = False,
                 ground_truth: bool = False, log: Callable[[str], None] | None = None,
-                trajectory_observers: Sequence[Callable[[State], None]] = ()) -> FlySummary:
+                trajectory_observers: Sequence[Callable[[State], None]] = (),
+                gcs_outputs: Sequence[str] = ()) -> FlySummary:
     """Fly one mission file end to end; see the module docstring.
 
     ``trajectory_observers`` are called with the same true states as the CSV rows (every exchange, up to 0.5 s
-    after touch-down: the same states in every run of a seed); ``compare`` collects its data with one."""
+    after touch-down: the same states in every run of a seed); ``compare`` collects its data with one.
+    ``gcs_outputs``: where the firmware streams telemetry (``start_firmware``)."""
     from firmware_bridge.mission_file import load_mission
     from firmware_bridge.uploader import upload_mission
 
@@ -213,7 +218,8 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
     sim = Simulation(vehicle, model, step)
     sensors = SensorSuite(vehicle, DEFAULT_HOME, seed=seed)
     hil_port, gcs_port = free_port(), free_port()
-    firmware = start_firmware(vehicle.source, f"udp:127.0.0.1:{hil_port}", gcs_port, ground_truth=ground_truth)
+    firmware = start_firmware(vehicle.source, f"udp:127.0.0.1:{hil_port}", gcs_port, ground_truth=ground_truth,
+                              gcs_outputs=gcs_outputs)
     flight = FlightLog(start_ned=sim.state.position_ned_m.copy())
     flight.path_ned = mission_path(mission, DEFAULT_HOME)
     wall0 = time.monotonic()
