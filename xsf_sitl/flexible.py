@@ -27,6 +27,11 @@ Kinematic chain of a point carried by rotor j (arm axes, then rotated to body ax
     w = R_x(beta_j) (m0 + R_z(psi_j) rho),  rho = (r, phi q_lag, phi q_flap)   (paper eq. 5-7, 10)
 
 with t, theta the arm tip's deflection and rotation, beta_j the swivel, psi_j the blade azimuth, m0 the mast.
+
+This module holds the kinematics shared by both assemblies (on scalars and 3-vectors as tuples) and the fast
+assembly ``assemble_flexible`` the integrator runs, which sums mass moments per rotor instead of P^T P per point
+(its docstring; docs/model.md, "How the assembly is organised").  ``flexible_reference.py`` is the plain
+point-by-point assembly of the same equations, kept to check this one against (tests/test_kernels.py).
 """
 
 from __future__ import annotations
@@ -37,7 +42,7 @@ import numpy as np
 from .jit import kernel
 
 from .ground import ground_contact
-from .rotation import cross, quat_to_matrix
+from .rotation import quat_to_matrix
 from .structure import (
     S_ARM_LENGTH,
     S_BODY_MASS,
@@ -52,165 +57,157 @@ from .structure import (
 R_SPEED, R_SPEED_DOT, R_AZIMUTH, R_SWIVEL, R_SWIVEL_RATE, R_SWIVEL_ACC = 0, 1, 2, 3, 4, 5
 
 
-@kernel
-def _add_point(m, s, sd, sb, force, jac, cols, ncols, base, omega, mass, rhs):
-    """Add one point mass's Kane terms: M += m P^T P, f += P^T (F - m a_b).
+ZERO3 = (0.0, 0.0, 0.0)
+ZERO16 = (0.0,) * 16
 
-    ``cols[:ncols]`` lists the point's nonzero J columns (local to the rotor block starting at ``base``).
+# rows of the fast kernel's workspace (``workspace``): the attitude matrix, three scratch 3-vectors for the ground
+# contact, then one 3-vector of per-mode moments per coordinate of a rotor block
+W_ATT, W_SCRATCH, WORK_ROWS = 0, 3, 6
+
+
+def workspace(per_rotor: int) -> np.ndarray:
+    """Scratch of ``assemble_flexible`` for ``per_rotor`` coordinates per rotor block (``DofLayout.per_rotor``)."""
+    return np.zeros((WORK_ROWS + max(1, per_rotor), 3))
+
+
+# ---------------------------------------------------------------- 3-vectors as tuples (stay in registers)
+@kernel
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@kernel
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@kernel
+def _axpy(c, a, b):
+    """c a + b."""
+    return (c * a[0] + b[0], c * a[1] + b[1], c * a[2] + b[2])
+
+
+@kernel
+def _matvec(m, v):
+    """m v for a 3 x 3 given as a tuple of rows."""
+    return (_dot(m[0], v), _dot(m[1], v), _dot(m[2], v))
+
+
+@kernel
+def _frame_rows(a):
+    """A 3 x 3 array as a tuple of row tuples."""
+    return ((a[0, 0], a[0, 1], a[0, 2]), (a[1, 0], a[1, 1], a[1, 2]), (a[2, 0], a[2, 1], a[2, 2]))
+
+
+@kernel
+def _to_arm(frame, v):
+    """C^T v: body components -> arm components (``frame`` = C as an array, columns the arm axes)."""
+    return (
+        frame[0, 0] * v[0] + frame[1, 0] * v[1] + frame[2, 0] * v[2],
+        frame[0, 1] * v[0] + frame[1, 1] * v[1] + frame[2, 1] * v[2],
+        frame[0, 2] * v[0] + frame[1, 2] * v[1] + frame[2, 2] * v[2],
+    )
+
+
+@kernel
+def _to_body(frame, v):
+    """C v: arm components -> body components."""
+    return (
+        frame[0, 0] * v[0] + frame[0, 1] * v[1] + frame[0, 2] * v[2],
+        frame[1, 0] * v[0] + frame[1, 1] * v[1] + frame[1, 2] * v[2],
+        frame[2, 0] * v[0] + frame[2, 1] * v[1] + frame[2, 2] * v[2],
+    )
+
+
+# ---------------------------------------------------------------- kinematics shared by both assemblies
+@kernel
+def _bias_load(m, s, sd, sb, force, omega):
+    """F - m a_b with a_b = omega x (omega x s) + 2 omega x sdot + s''_bias (all in one frame's components)."""
+    c1 = _cross(omega, s)
+    c2 = _cross(omega, c1)
+    c3 = _cross(omega, sd)
+    return (
+        force[0] - m * (c2[0] + 2.0 * c3[0] + sb[0]),
+        force[1] - m * (c2[1] + 2.0 * c3[1] + sb[1]),
+        force[2] - m * (c2[2] + 2.0 * c3[2] + sb[2]),
+    )
+
+
+@kernel
+def _arm_point(phi, q, qd, o, nam, i):
+    """(lateral, vertical) deflection of arm quadrature point i and their rates; arm coordinates from q[o]."""
+    lat = ver = latd = verd = 0.0
+    for k in range(nam):
+        ph = phi[k, i]
+        lat += ph * q[o + k]
+        ver += ph * q[o + nam + k]
+        latd += ph * qd[o + k]
+        verd += ph * qd[o + nam + k]
+    return lat, ver, latd, verd
+
+
+@kernel
+def _arm_tip(phi_tip, dphi_tip, q, qd, o, nam, arm_length):
+    """Arm tip deflection t, its rate, section rotation R_u (rows), the axis ey1, omega_u and its bias (arm axes).
+
+    R_u = R_z(theta_z) R_y(theta_y), an exact rotation (lateral slope v'(L) = theta_z, vertical slope
+    w'(L) = -theta_y).  The paper's R_u = I - [eps]x (eq. 8) is not orthogonal: on a spinning rotor its
+    O(theta^2) error is a negative stiffness I_R w^2 larger than the arm's own, so the linearised rotation is not
+    used (docs/model.md).  omega_u = thzd e_z + thyd ey1 with ey1 = R_z e_y, the axis of the second rotation; the
+    bias of its rate (qddot = 0) is thyd thzd e_z x ey1.
     """
-    # a_b = omega x (omega x s) + 2 omega x sdot + s''_bias
-    wx, wy, wz = omega[0], omega[1], omega[2]
-    sx, sy, sz = s[0], s[1], s[2]
-    c1x = wy * sz - wz * sy
-    c1y = wz * sx - wx * sz
-    c1z = wx * sy - wy * sx
-    abx = wy * c1z - wz * c1y + 2.0 * (wy * sd[2] - wz * sd[1]) + sb[0]
-    aby = wz * c1x - wx * c1z + 2.0 * (wz * sd[0] - wx * sd[2]) + sb[1]
-    abz = wx * c1y - wy * c1x + 2.0 * (wx * sd[1] - wy * sd[0]) + sb[2]
-    ex = force[0] - m * abx
-    ey = force[1] - m * aby
-    ez = force[2] - m * abz
-    # rigid-rigid block
-    mass[0, 0] += m
-    mass[1, 1] += m
-    mass[2, 2] += m
-    mass[0, 4] += m * sz
-    mass[0, 5] -= m * sy
-    mass[1, 3] -= m * sz
-    mass[1, 5] += m * sx
-    mass[2, 3] += m * sy
-    mass[2, 4] -= m * sx
-    mass[4, 0] += m * sz
-    mass[5, 0] -= m * sy
-    mass[3, 1] -= m * sz
-    mass[5, 1] += m * sx
-    mass[3, 2] += m * sy
-    mass[4, 2] -= m * sx
-    ss = sx * sx + sy * sy + sz * sz
-    mass[3, 3] += m * (ss - sx * sx)
-    mass[4, 4] += m * (ss - sy * sy)
-    mass[5, 5] += m * (ss - sz * sz)
-    mass[3, 4] -= m * sx * sy
-    mass[4, 3] -= m * sx * sy
-    mass[3, 5] -= m * sx * sz
-    mass[5, 3] -= m * sx * sz
-    mass[4, 5] -= m * sy * sz
-    mass[5, 4] -= m * sy * sz
-    rhs[0] += ex
-    rhs[1] += ey
-    rhs[2] += ez
-    rhs[3] += sy * ez - sz * ey
-    rhs[4] += sz * ex - sx * ez
-    rhs[5] += sx * ey - sy * ex
-    for a in range(ncols):
-        ca = cols[a]
-        g = base + ca
-        jx, jy, jz = jac[0, ca], jac[1, ca], jac[2, ca]
-        mass[0, g] += m * jx
-        mass[1, g] += m * jy
-        mass[2, g] += m * jz
-        mass[g, 0] += m * jx
-        mass[g, 1] += m * jy
-        mass[g, 2] += m * jz
-        cx = m * (sy * jz - sz * jy)
-        cy = m * (sz * jx - sx * jz)
-        cz = m * (sx * jy - sy * jx)
-        mass[3, g] += cx
-        mass[4, g] += cy
-        mass[5, g] += cz
-        mass[g, 3] += cx
-        mass[g, 4] += cy
-        mass[g, 5] += cz
-        rhs[g] += jx * ex + jy * ey + jz * ez
-        for b in range(a, ncols):
-            cb = cols[b]
-            val = m * (jx * jac[0, cb] + jy * jac[1, cb] + jz * jac[2, cb])
-            mass[g, base + cb] += val
-            if b != a:
-                mass[base + cb, g] += val
-
-
-@kernel
-def _to_body(frame, root, p, out):
-    """out = root + C p (root may be a zero vector for directions)."""
-    for i in range(3):
-        out[i] = root[i] + frame[i, 0] * p[0] + frame[i, 1] * p[1] + frame[i, 2] * p[2]
-
-
-@kernel
-def _rot(frame, p, out):
-    for i in range(3):
-        out[i] = frame[i, 0] * p[0] + frame[i, 1] * p[1] + frame[i, 2] * p[2]
-
-
-@kernel
-def _tip_point(tip, tipd, ru, omu, omub, w, wd, wb, p, pd, pb, big_w, tmp, tmp2):
-    """Point carried by the arm tip section: p = t + R_u w, its rate and bias acceleration (qddot = 0).
-
-    R_u is the tip section's rotation, omu its angular velocity and omub the bias part of its angular
-    acceleration (arm axes).  With W = R_u w:  pdot = tdot + omu x W + R_u wdot,
-    pddot_b = omub x W + omu x (omu x W) + 2 omu x R_u wdot + R_u wddot_b.  ``big_w`` receives W.
-    """
-    _rot(ru, w, big_w)
-    _rot(ru, wd, tmp2)  # R_u wdot
-    cross(omu, big_w, tmp)
-    for i in range(3):
-        p[i] = tip[i] + big_w[i]
-        pd[i] = tipd[i] + tmp[i] + tmp2[i]
-    # pb = omub x W + omu x (omu x W) + 2 omu x R_u wdot + R_u wb
-    cross(omu, tmp, pb)  # omu x (omu x W)
-    cross(omub, big_w, tmp)
-    for i in range(3):
-        pb[i] += tmp[i]
-    cross(omu, tmp2, tmp)
-    for i in range(3):
-        pb[i] += 2.0 * tmp[i]
-    _rot(ru, wb, tmp)
-    for i in range(3):
-        pb[i] += tmp[i]
-
-
-@kernel
-def _arm_tip_columns(frame, big_w, ey1, phi_tip, dphi_tip, nam, jac, v):
-    """J columns of the arm modes for a point at W = R_u w from the tip: dt/dq + domega_u/dqdot x W, body axes.
-
-    Lateral mode k moves the tip by phi_k(L) along y and turns the section about z by phi_k'(L); vertical mode k
-    moves it along z and turns it about the once-turned y axis ey1 = R_z e_y by -phi_k'(L).
-    """
+    ty = tz = tyd = tzd = 0.0
+    thz = thy = thzd = thyd = 0.0
     for k in range(nam):
         a, b = phi_tip[k], dphi_tip[k]
-        v[0] = -b * big_w[1]
-        v[1] = a + b * big_w[0]
-        v[2] = 0.0
-        for i in range(3):
-            jac[i, k] = frame[i, 0] * v[0] + frame[i, 1] * v[1] + frame[i, 2] * v[2]
-        # -b ey1 x W
-        v[0] = -b * (ey1[1] * big_w[2])
-        v[1] = -b * (-ey1[0] * big_w[2])
-        v[2] = a - b * (ey1[0] * big_w[1] - ey1[1] * big_w[0])
-        for i in range(3):
-            jac[i, nam + k] = frame[i, 0] * v[0] + frame[i, 1] * v[1] + frame[i, 2] * v[2]
+        ql, qv = q[o + k], q[o + nam + k]
+        qdl, qdv = qd[o + k], qd[o + nam + k]
+        ty += a * ql
+        tz += a * qv
+        tyd += a * qdl
+        tzd += a * qdv
+        thz += b * ql
+        thy -= b * qv
+        thzd += b * qdl
+        thyd -= b * qdv
+    cz, sz = math.cos(thz), math.sin(thz)
+    cy, sy = math.cos(thy), math.sin(thy)
+    ru = ((cz * cy, -sz, cz * sy), (sz * cy, cz, sz * sy), (-sy, 0.0, cy))
+    ey1 = (-sz, cz, 0.0)
+    omu = (thyd * ey1[0], thyd * ey1[1], thzd)
+    omub = (-thyd * thzd * cz, -thyd * thzd * sz, 0.0)
+    return (arm_length, ty, tz), (0.0, tyd, tzd), ru, ey1, omu, omub
 
 
 @kernel
-def _carried_point(frame, root, tip, tipd, ru, omu, omub, ey1, w, wd, wb, T, nam, jac, scratch, s, sd, sb):
-    """Body-axes position s, rate sd, bias acceleration sb and arm J columns of a point carried by the arm tip.
+def _tip_point(tipd, ru, omu, omub, w, wd, wb):
+    """W = R_u w, the rate and the bias acceleration (qddot = 0) of the point p = t + W carried by the arm tip.
 
-    ``w, wd, wb``: the point's offset from the tip (before the tip rotation), its rate and bias acceleration.
+    R_u is the tip section's rotation, omu its angular velocity and omub the bias part of its angular
+    acceleration (arm axes).  pdot = tdot + omu x W + R_u wdot,
+    pddot_b = omub x W + omu x (omu x W) + 2 omu x R_u wdot + R_u wddot_b.  Returns (W, pdot, pddot_b).
     """
-    p, pd, pb, big_w, tmp, tmp2, v = scratch[0], scratch[1], scratch[2], scratch[3], scratch[4], scratch[5], scratch[6]
-    _tip_point(tip, tipd, ru, omu, omub, w, wd, wb, p, pd, pb, big_w, tmp, tmp2)
-    _to_body(frame, root, p, s)
-    _rot(frame, pd, sd)
-    _rot(frame, pb, sb)
-    _arm_tip_columns(frame, big_w, ey1, T.arm_phi_tip, T.arm_dphi_tip, nam, jac, v)
+    big_w = _matvec(ru, w)
+    rwd = _matvec(ru, wd)
+    c1 = _cross(omu, big_w)
+    pd = (tipd[0] + c1[0] + rwd[0], tipd[1] + c1[1] + rwd[1], tipd[2] + c1[2] + rwd[2])
+    c2 = _cross(omu, c1)
+    c3 = _cross(omub, big_w)
+    c4 = _cross(omu, rwd)
+    rwb = _matvec(ru, wb)
+    pb = (
+        c3[0] + c2[0] + 2.0 * c4[0] + rwb[0],
+        c3[1] + c2[1] + 2.0 * c4[1] + rwb[1],
+        c3[2] + c2[2] + 2.0 * c4[2] + rwb[2],
+    )
+    return big_w, pd, pb
 
 
 @kernel
-def _rotor_offset(rho, rhod, cpsi, spsi, psid, psidd, cb, sb, betad, betadd, mast, w, wd, wb, t1):
+def _rotor_offset(rho, rhod, cpsi, spsi, psid, psidd, cb, sb, betad, betadd, mast):
     """w = R_x(beta) (m0 + R_z(psi) rho) in arm axes, its rate wd and bias acceleration wb (rhoddot = 0).
 
-    t1 is a scratch 3-vector.  m0 = (0, 0, -mast): the rotor plane sits above the arm's axis (z down).
+    m0 = (0, 0, -mast): the rotor plane sits above the arm's axis (z down).  Returns (w, wd, wb).
     """
     # g = R_z rho, gr = R_z rhodot
     gx = cpsi * rho[0] - spsi * rho[1]
@@ -225,265 +222,408 @@ def _rotor_offset(rho, rhod, cpsi, spsi, psid, psidd, cb, sb, betad, betadd, mas
     mdz = grz
     mbx = -psidd * gy - psid * mdy - psid * gry
     mby = psidd * gx + psid * mdx + psid * grx
-    mbz = 0.0
     # w = R_x(beta) m
     mx, my, mz = gx, gy, gz - mast
-    w[0] = mx
-    w[1] = cb * my - sb * mz
-    w[2] = sb * my + cb * mz
+    w = (mx, cb * my - sb * mz, sb * my + cb * mz)
     # R mdot
-    t1[0] = mdx
-    t1[1] = cb * mdy - sb * mdz
-    t1[2] = sb * mdy + cb * mdz
+    t1 = (mdx, cb * mdy - sb * mdz, sb * mdy + cb * mdz)
     # wd = betad e_x x w + R mdot ; e_x x a = (0, -a_z, a_y)
-    wd[0] = t1[0]
-    wd[1] = -betad * w[2] + t1[1]
-    wd[2] = betad * w[1] + t1[2]
-    # wb = betadd e_x x w + betad e_x x wd + betad e_x x R mdot + R mddot_b
-    wb[0] = mbx
-    wb[1] = -betadd * w[2] - betad * wd[2] - betad * t1[2] + (cb * mby - sb * mbz)
-    wb[2] = betadd * w[1] + betad * wd[1] + betad * t1[1] + (sb * mby + cb * mbz)
+    wd = (t1[0], -betad * w[2] + t1[1], betad * w[1] + t1[2])
+    # wb = betadd e_x x w + betad e_x x wd + betad e_x x R mdot + R mddot_b   (mddot_b has no z component)
+    wb = (
+        mbx,
+        -betadd * w[2] - betad * wd[2] - betad * t1[2] + cb * mby,
+        betadd * w[1] + betad * wd[1] + betad * t1[1] + sb * mby,
+    )
+    return w, wd, wb
 
 
 @kernel
-def assemble_flexible(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct, jac):
-    """Fill M (mass), f (rhs), the tangent stiffness kt and damping ct of the flexible XSF at one state.
+def _blade_point(r, phi, q, qd, o, nbm, i):
+    """rho = (r_i, lag deflection, flap deflection) of blade quadrature point i and its rate; blade coords q[o]."""
+    lag = flap = lagd = flapd = 0.0
+    for k in range(nbm):
+        ph = phi[k, i]
+        lag += ph * q[o + k]
+        flap += ph * q[o + nbm + k]
+        lagd += ph * qd[o + k]
+        flapd += ph * qd[o + nbm + k]
+    return (r[i], lag, flap), (0.0, lagd, flapd)
 
-    ``jac`` is scratch of shape (3, dofs per rotor).  ``rotor`` holds, per rotor, speed, its rate, azimuth,
-    swivel, swivel rate and swivel acceleration (prescribed by the motor and servo models).
-    """
+
+@kernel
+def _rotor_axes(ru, cb, sb, cpb, spb):
+    """Arm axes of a blade's lag direction R_u R_x R_z e_y (increasing azimuth), of its span axis R_u R_x R_z e_x
+    and of the rotor axis R_u R_x e_z (flap direction, down when not swivelled)."""
+    lag = _matvec(ru, (-spb, cb * cpb, sb * cpb))
+    span = _matvec(ru, (cpb, cb * spb, sb * spb))
+    flap = _matvec(ru, (0.0, -sb, cb))
+    return lag, span, flap
+
+
+@kernel
+def _rotor_frame_rate(omega_arm, omu, ru, betad, psid, sb, cb):
+    """Angular velocity of the rotor frame, arm axes: C^T omega + omega_u + R_u (betad e_x + psid R_x e_z)."""
+    t = _matvec(ru, (betad, -psid * sb, psid * cb))
+    return (omega_arm[0] + omu[0] + t[0], omega_arm[1] + omu[1] + t[1], omega_arm[2] + omu[2] + t[2])
+
+
+@kernel
+def _elastic_block(off, n_modes, k_mat, kg_mat, c_mat, wperp2, q, qd, kt, ct, rhs):
+    """One body direction's elasticity with centrifugal stiffening: K_t = K + w_perp^2 K_g1, C_t = C, and
+    f -= K_t q + C qdot, for the n_modes coordinates starting at generalised index ``off``."""
+    for k in range(n_modes):
+        for l in range(n_modes):
+            kk = k_mat[k, l] + wperp2 * kg_mat[k, l]
+            cc = c_mat[k, l]
+            kt[off + k, off + l] = kk
+            ct[off + k, off + l] = cc
+            rhs[off + k] -= kk * q[off - 6 + l] + cc * qd[off - 6 + l]
+
+
+@kernel
+def _arm_perp_rate2(frame, omega):
+    """Squared body rate perpendicular to the arm axis (the arm's centrifugal stiffening)."""
+    ax = omega[0] * frame[0, 0] + omega[1] * frame[1, 0] + omega[2] * frame[2, 0]
+    return omega[0] ** 2 + omega[1] ** 2 + omega[2] ** 2 - ax * ax
+
+
+@kernel
+def _central_body(omega, g_body, T, mass, rhs):
+    """The rigid central body (O_c at its centre of mass): assigns M[0:6, 0:6] and f[0:6]."""
+    mc = T.scalars[S_BODY_MASS]
+    ic = T.body_inertia
+    for i in range(6):
+        for k in range(6):
+            mass[i, k] = 0.0
+    for i in range(3):
+        mass[i, i] = mc
+        rhs[i] = mc * g_body[i]
+        for k in range(3):
+            mass[3 + i, 3 + k] = ic[i, k]
+    h = (_dot(ic[0], omega), _dot(ic[1], omega), _dot(ic[2], omega))
+    gyro = _cross(omega, h)
+    for i in range(3):
+        rhs[3 + i] = -gyro[i]
+
+
+@kernel
+def _clamp_base(mass, rhs):
+    """Fixed base (test stand): the body's six equations become a_body = 0."""
     n = mass.shape[0]
-    for i in range(n):
+    for i in range(6):
         rhs[i] = 0.0
         for k in range(n):
             mass[i, k] = 0.0
-            kt[i, k] = 0.0
-            ct[i, k] = 0.0
-    sc = T.scalars
-    att = np.empty((3, 3))
-    quat_to_matrix(quat, att)
-    grav = sc[S_GRAVITY]
-    g_body = np.empty(3)
-    for i in range(3):
-        g_body[i] = grav * att[2, i]  # A^T (0, 0, g)
-    # central body (O_c at its centre of mass)
-    mc = sc[S_BODY_MASS]
-    ic = T.body_inertia
-    for i in range(3):
-        mass[i, i] += mc
-        rhs[i] += mc * g_body[i]
-        for k in range(3):
-            mass[3 + i, 3 + k] += ic[i, k]
-    h = np.empty(3)
-    _rot(ic, omega, h)
-    tmp = np.empty(3)
-    cross(omega, h, tmp)
-    for i in range(3):
-        rhs[3 + i] -= tmp[i]
+            mass[k, i] = 0.0
+        mass[i, i] = 1.0
 
+
+# ---------------------------------------------------------------- fast assembly: mass moments per rotor
+@kernel
+def _moments_add(acc, m, x, e):
+    """Add one point to the moments (sum m, sum m x, sum m x x^T [xx yy zz xy xz yz], sum e, sum x cross e)."""
+    return (
+        acc[0] + m,
+        acc[1] + m * x[0],
+        acc[2] + m * x[1],
+        acc[3] + m * x[2],
+        acc[4] + m * x[0] * x[0],
+        acc[5] + m * x[1] * x[1],
+        acc[6] + m * x[2] * x[2],
+        acc[7] + m * x[0] * x[1],
+        acc[8] + m * x[0] * x[2],
+        acc[9] + m * x[1] * x[2],
+        acc[10] + e[0],
+        acc[11] + e[1],
+        acc[12] + e[2],
+        acc[13] + x[1] * e[2] - x[2] * e[1],
+        acc[14] + x[2] * e[0] - x[0] * e[2],
+        acc[15] + x[0] * e[1] - x[1] * e[0],
+    )
+
+
+@kernel
+def _sym_matvec(q6, v):
+    """S v for the symmetric S stored as (xx, yy, zz, xy, xz, yz)."""
+    return (
+        q6[0] * v[0] + q6[3] * v[1] + q6[4] * v[2],
+        q6[3] * v[0] + q6[1] * v[1] + q6[5] * v[2],
+        q6[4] * v[0] + q6[5] * v[1] + q6[2] * v[2],
+    )
+
+
+@kernel
+def _arm_column(c, nam, phi_tip, dphi_tip, ey1):
+    """Arm-mode column c of a rotor block: (mode k, direction d, tip shape a_k, B_c).
+
+    A point on the arm has J_c = phi_k(x) d (d = e_y lateral, e_z vertical); a point carried by the tip at W = R_u w
+    has J_c = a_k d + B_c x W with B_c = phi_k'(L) e_z (lateral) or -phi_k'(L) ey1 (vertical), arm axes.
+    """
+    if c < nam:
+        b = dphi_tip[c]
+        return c, (0.0, 1.0, 0.0), phi_tip[c], (0.0, 0.0, b)
+    k = c - nam
+    b = dphi_tip[k]
+    return k, (0.0, 0.0, 1.0), phi_tip[k], (-b * ey1[0], -b * ey1[1], -b * ey1[2])
+
+
+@kernel
+def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
+    """Rotor j's contribution to M, f, K_t and C_t by mass moments (see ``assemble_flexible``)."""
+    sc = T.scalars
     nam = T.arm_phi.shape[0]
     nbm = T.blade_phi.shape[0]
     na = 2 * nam
     nb = 2 * nbm
     nj = na + 2 * nb
-    arm_length = sc[S_ARM_LENGTH]
+    base = 6 + j * nj
+    o = base - 6
+    frame = T.arm_frame[j]
+    ra = _to_arm(frame, T.arm_root[j])
+    om = _to_arm(frame, omega)
+    ga = _to_arm(frame, g_body)
+    sgn = T.spin_sign[j]
+    speed = rotor[j, R_SPEED]
+    psid = sgn * speed
+    psidd = sgn * rotor[j, R_SPEED_DOT]
+    psi = rotor[j, R_AZIMUTH]
+    beta = rotor[j, R_SWIVEL]
+    betad = rotor[j, R_SWIVEL_RATE]
+    betadd = rotor[j, R_SWIVEL_ACC]
+    cb, sbeta = math.cos(beta), math.sin(beta)
     mast = sc[S_MAST]
-    zero3 = np.zeros(3)
-    s = np.empty(3)
-    sd = np.empty(3)
-    sb = np.empty(3)
-    p = np.empty(3)
-    pd = np.empty(3)
-    force = np.empty(3)
-    tip = np.empty(3)
-    tipd = np.empty(3)
-    ru = np.empty((3, 3))
-    ey1 = np.empty(3)
-    omu = np.empty(3)
-    omub = np.empty(3)
-    scratch = np.empty((7, 3))
-    w = np.empty(3)
-    wd = np.empty(3)
-    wb = np.empty(3)
-    t1 = np.empty(3)
-    t2 = np.empty(3)
-    t3 = np.empty(3)
-    t4 = np.empty(3)
-    rho = np.empty(3)
-    rhod = np.empty(3)
-    e_lag = np.empty(3)
-    e_flap = np.empty(3)
-    n_up = np.empty(3)
-    om_arm = np.empty(3)
-    cols = np.arange(nj)
-    for j in range(4):
-        base = 6 + j * nj
-        frame = T.arm_frame[j]
-        root = T.arm_root[j]
-        sgn = T.spin_sign[j]
-        speed = rotor[j, R_SPEED]
-        psid = sgn * speed
-        psidd = sgn * rotor[j, R_SPEED_DOT]
-        psi = rotor[j, R_AZIMUTH]
-        beta = rotor[j, R_SWIVEL]
-        betad = rotor[j, R_SWIVEL_RATE]
-        betadd = rotor[j, R_SWIVEL_ACC]
-        cb, sbeta = math.cos(beta), math.sin(beta)
-        for i in range(3):
-            for k in range(nj):
-                jac[i, k] = 0.0
-        # ---- arm quadrature points: p = (x, phi q_lat, phi q_vert)
-        for i in range(T.arm_x.shape[0]):
-            lat = ver = latd = verd = 0.0
-            for k in range(nam):
-                ph = T.arm_phi[k, i]
-                lat += ph * q[base - 6 + k]
-                ver += ph * q[base - 6 + nam + k]
-                latd += ph * qd[base - 6 + k]
-                verd += ph * qd[base - 6 + nam + k]
-                for r in range(3):
-                    jac[r, k] = ph * frame[r, 1]
-                    jac[r, nam + k] = ph * frame[r, 2]
-            p[0], p[1], p[2] = T.arm_x[i], lat, ver
-            _to_body(frame, root, p, s)
-            pd[0], pd[1], pd[2] = 0.0, latd, verd
-            _rot(frame, pd, sd)
-            mi = T.arm_m[i]
-            for r in range(3):
-                force[r] = mi * g_body[r]
-            _add_point(mi, s, sd, zero3, force, jac, cols, na, base, omega, mass, rhs)
-        # ---- arm tip: deflection t and section rotation R_u = R_z(theta_z) R_y(theta_y), an exact rotation
-        # (lateral slope v'(L) = theta_z, vertical slope w'(L) = -theta_y).  The paper's R_u = I - [eps]x (eq. 8)
-        # is not orthogonal: on a spinning rotor its O(theta^2) error is a negative stiffness I_R w^2 larger
-        # than the arm's own, so the linearised rotation is not used (docs/model.md).
-        tip[0], tip[1], tip[2] = arm_length, 0.0, 0.0
-        tipd[0] = tipd[1] = tipd[2] = 0.0
-        thz = thy = thzd = thyd = 0.0
+    tip, tipd, ru, ey1, omu, omub = _arm_tip(T.arm_phi_tip, T.arm_dphi_tip, q, qd, o, nam, sc[S_ARM_LENGTH])
+    c0 = (ra[0] + tip[0], ra[1] + tip[1], ra[2] + tip[2])
+    for r in range(nj):
+        mom[r, 0] = mom[r, 1] = mom[r, 2] = 0.0
+    # ---- arm quadrature points, moments about O_c: s = r_a + (x, lat, ver)
+    arm = ZERO16
+    for i in range(T.arm_x.shape[0]):
+        lat, ver, latd, verd = _arm_point(T.arm_phi, q, qd, o, nam, i)
+        s = (ra[0] + T.arm_x[i], ra[1] + lat, ra[2] + ver)
+        mi = T.arm_m[i]
+        e = _bias_load(mi, s, (0.0, latd, verd), ZERO3, (mi * ga[0], mi * ga[1], mi * ga[2]), om)
+        arm = _moments_add(arm, mi, s, e)
         for k in range(nam):
-            a, b = T.arm_phi_tip[k], T.arm_dphi_tip[k]
-            ql, qv = q[base - 6 + k], q[base - 6 + nam + k]
-            qdl, qdv = qd[base - 6 + k], qd[base - 6 + nam + k]
-            tip[1] += a * ql
-            tip[2] += a * qv
-            tipd[1] += a * qdl
-            tipd[2] += a * qdv
-            thz += b * ql
-            thy -= b * qv
-            thzd += b * qdl
-            thyd -= b * qdv
-        cz, sz_ = math.cos(thz), math.sin(thz)
-        cy, sy_ = math.cos(thy), math.sin(thy)
-        ru[0, 0], ru[0, 1], ru[0, 2] = cz * cy, -sz_, cz * sy_
-        ru[1, 0], ru[1, 1], ru[1, 2] = sz_ * cy, cz, sz_ * sy_
-        ru[2, 0], ru[2, 1], ru[2, 2] = -sy_, 0.0, cy
-        ey1[0], ey1[1], ey1[2] = -sz_, cz, 0.0  # R_z e_y: axis of the second rotation
-        # omega_u = thzd e_z + thyd ey1;  bias of its rate (qddot = 0): thyd thzd e_z x ey1
-        omu[0], omu[1], omu[2] = thyd * ey1[0], thyd * ey1[1], thzd
-        omub[0], omub[1], omub[2] = -thyd * thzd * cz, -thyd * thzd * sz_, 0.0
-        # ---- non-spinning tip masses (stator, mount)
-        for i in range(T.stator_m.shape[0]):
+            ph = T.arm_phi[k, i]
             for r in range(3):
-                w[r] = T.stator_offset[i, r]
-            _carried_point(frame, root, tip, tipd, ru, omu, omub, ey1, w, zero3, zero3, T, nam, jac, scratch, s, sd, sb)
-            mi = T.stator_m[i]
-            for r in range(3):
-                force[r] = mi * g_body[r]
-            _add_point(mi, s, sd, sb, force, jac, cols, na, base, omega, mass, rhs)
-        # ---- spinning hub ring
-        cpsi, spsi = math.cos(psi), math.sin(psi)
-        rhod[0] = rhod[1] = rhod[2] = 0.0
-        for i in range(T.hub_m.shape[0]):
-            for r in range(3):
-                rho[r] = T.hub_offset[i, r]
-            _rotor_offset(rho, rhod, cpsi, spsi, psid, psidd, cb, sbeta, betad, betadd, mast, w, wd, wb, t1)
-            _carried_point(frame, root, tip, tipd, ru, omu, omub, ey1, w, wd, wb, T, nam, jac, scratch, s, sd, sb)
-            mi = T.hub_m[i]
-            for r in range(3):
-                force[r] = mi * g_body[r]
-            _add_point(mi, s, sd, sb, force, jac, cols, na, base, omega, mass, rhs)
-        # rotor axis (thrust along -n) in body axes: n = C R_u R_x(beta) e_z
-        e_flap[0], e_flap[1], e_flap[2] = 0.0, -sbeta, cb
-        _rot(ru, e_flap, t1)
-        _rot(frame, t1, t4)  # flap direction (rotor axis), body axes
-        for r in range(3):
-            n_up[r] = -t4[r]
-        thrust_blade = 0.5 * sc[S_KL] * speed * speed
-        drag_blade = 0.5 * sc[S_KD] * speed * speed
-        # angular velocity of the rotor frame, arm axes: C^T omega + omega_u + R_u (betad e_x + psid e_flap)
-        t2[0], t2[1], t2[2] = betad, psid * e_flap[1], psid * e_flap[2]
-        _rot(ru, t2, tmp)
-        for r in range(3):
-            om_arm[r] = frame[0, r] * omega[0] + frame[1, r] * omega[1] + frame[2, r] * omega[2] + omu[r] + tmp[r]
-        om2 = om_arm[0] ** 2 + om_arm[1] ** 2 + om_arm[2] ** 2
-        # ---- blades
-        for bl in range(2):
-            bbase = na + bl * nb  # local column of this blade's first coordinate
-            psib = psi + math.pi * bl
-            cpb, spb = math.cos(psib), math.sin(psib)
-            # lag direction C R_u R_x R_z e_y (that of increasing azimuth), body axes; flap direction is t4
-            e_lag[0] = -spb
-            e_lag[1] = cb * cpb
-            e_lag[2] = sbeta * cpb
-            _rot(ru, e_lag, t1)
-            _rot(frame, t1, t3)
-            for k in range(nb):  # J columns of a blade point: the arm's, then this blade's
-                cols[na + k] = bbase + k
-            for i in range(T.blade_r.shape[0]):
-                rho[0] = T.blade_r[i]
-                rho[1] = rho[2] = 0.0
-                rhod[0] = rhod[1] = rhod[2] = 0.0
-                for k in range(nbm):
-                    ph = T.blade_phi[k, i]
-                    rho[1] += ph * q[base - 6 + bbase + k]
-                    rho[2] += ph * q[base - 6 + bbase + nbm + k]
-                    rhod[1] += ph * qd[base - 6 + bbase + k]
-                    rhod[2] += ph * qd[base - 6 + bbase + nbm + k]
-                    for r in range(3):
-                        jac[r, bbase + k] = ph * t3[r]
-                        jac[r, bbase + nbm + k] = ph * t4[r]
-                _rotor_offset(rho, rhod, cpb, spb, psid, psidd, cb, sbeta, betad, betadd, mast, w, wd, wb, t1)
-                _carried_point(frame, root, tip, tipd, ru, omu, omub, ey1, w, wd, wb, T, nam, jac, scratch, s, sd, sb)
-                mi = T.blade_m[i]
-                ft = thrust_blade * T.blade_thrust_w[i]
-                fd = -sgn * drag_blade * T.blade_drag_w[i]
+                mom[k, r] += mi * ph * s[r]
+                mom[nam + k, r] += ph * e[r]
+    # ---- points carried by the arm tip, moments in W = R_u w (s = c0 + W)
+    car = ZERO16
+    for i in range(T.stator_m.shape[0]):
+        w = (T.stator_offset[i, 0], T.stator_offset[i, 1], T.stator_offset[i, 2])
+        big_w, pd, pb = _tip_point(tipd, ru, omu, omub, w, ZERO3, ZERO3)
+        mi = T.stator_m[i]
+        e = _bias_load(mi, _axpy(1.0, big_w, c0), pd, pb, (mi * ga[0], mi * ga[1], mi * ga[2]), om)
+        car = _moments_add(car, mi, big_w, e)
+    cpsi, spsi = math.cos(psi), math.sin(psi)
+    for i in range(T.hub_m.shape[0]):
+        rho = (T.hub_offset[i, 0], T.hub_offset[i, 1], T.hub_offset[i, 2])
+        w, wd, wb = _rotor_offset(rho, ZERO3, cpsi, spsi, psid, psidd, cb, sbeta, betad, betadd, mast)
+        big_w, pd, pb = _tip_point(tipd, ru, omu, omub, w, wd, wb)
+        mi = T.hub_m[i]
+        e = _bias_load(mi, _axpy(1.0, big_w, c0), pd, pb, (mi * ga[0], mi * ga[1], mi * ga[2]), om)
+        car = _moments_add(car, mi, big_w, e)
+    thrust_blade = 0.5 * sc[S_KL] * speed * speed
+    drag_blade = 0.5 * sc[S_KD] * speed * speed
+    for bl in range(2):
+        bo = na + bl * nb  # local index of this blade's first coordinate
+        psib = psi + math.pi * bl
+        cpb, spb = math.cos(psib), math.sin(psib)
+        lag, span, flap = _rotor_axes(ru, cb, sbeta, cpb, spb)
+        for i in range(T.blade_r.shape[0]):
+            rho, rhod = _blade_point(T.blade_r, T.blade_phi, q, qd, o + bo, nbm, i)
+            w, wd, wb = _rotor_offset(rho, rhod, cpb, spb, psid, psidd, cb, sbeta, betad, betadd, mast)
+            big_w, pd, pb = _tip_point(tipd, ru, omu, omub, w, wd, wb)
+            mi = T.blade_m[i]
+            ft = thrust_blade * T.blade_thrust_w[i]
+            fd = -sgn * drag_blade * T.blade_drag_w[i]
+            force = (mi * ga[0] - ft * flap[0] + fd * lag[0],
+                     mi * ga[1] - ft * flap[1] + fd * lag[1],
+                     mi * ga[2] - ft * flap[2] + fd * lag[2])
+            e = _bias_load(mi, _axpy(1.0, big_w, c0), pd, pb, force, om)
+            car = _moments_add(car, mi, big_w, e)
+            for k in range(nbm):
+                ph = T.blade_phi[k, i]
                 for r in range(3):
-                    force[r] = mi * g_body[r] + ft * n_up[r] + fd * t3[r]
-                _add_point(mi, s, sd, sb, force, jac, cols, na + nb, base, omega, mass, rhs)
-            # blade elasticity with centrifugal stiffening: K + w_perp^2 K_g1, w_perp from the rotor frame's rate
-            e_lag[0] = cpb  # reuse as the blade's span axis in arm axes: R_u R_x R_z e_x
-            e_lag[1] = cb * spb
-            e_lag[2] = sbeta * spb
-            _rot(ru, e_lag, t1)
-            ax = om_arm[0] * t1[0] + om_arm[1] * t1[1] + om_arm[2] * t1[2]
-            wperp2 = om2 - ax * ax
-            for d in range(2):
-                off = base + bbase + d * nbm
-                for k in range(nbm):
-                    for l in range(nbm):
-                        kk = T.blade_k[d, k, l] + wperp2 * T.blade_kg[k, l]
-                        cc = T.blade_c[d, k, l]
-                        kt[off + k, off + l] = kk
-                        ct[off + k, off + l] = cc
-                        rhs[off + k] -= kk * q[off - 6 + l] + cc * qd[off - 6 + l]
-        # arm elasticity, stiffened by the body's rate perpendicular to the arm
-        ax = omega[0] * frame[0, 0] + omega[1] * frame[1, 0] + omega[2] * frame[2, 0]
-        wperp2 = omega[0] ** 2 + omega[1] ** 2 + omega[2] ** 2 - ax * ax
-        for d in range(2):
-            off = base + d * nam
-            for k in range(nam):
-                for l in range(nam):
-                    kk = T.arm_k[k, l] + wperp2 * T.arm_kg[k, l]
-                    cc = T.arm_c[d, k, l]
-                    kt[off + k, off + l] = kk
-                    ct[off + k, off + l] = cc
-                    rhs[off + k] -= kk * q[off - 6 + l] + cc * qd[off - 6 + l]
-    if sc[S_FIXED_BASE] > 0.0:
-        for i in range(6):
-            rhs[i] = 0.0
-            for k in range(n):
-                mass[i, k] = 0.0
-                mass[k, i] = 0.0
-            mass[i, i] = 1.0
-        return
-    ground_contact(pos, vel, omega, att, T.feet, sc, rhs, kt, ct, tmp, t1, t2)
+                    mom[bo + k, r] += mi * ph * big_w[r]
+                    mom[bo + nbm + k, r] += ph * e[r]
 
+    # ---- rigid-rigid block and the body's generalised forces: all points, moments about O_c, then body axes
+    mc = car[0]
+    s1 = (car[1], car[2], car[3])
+    s2 = (car[4], car[5], car[6], car[7], car[8], car[9])
+    ec = (car[10], car[11], car[12])
+    tc = (car[13], car[14], car[15])
+    m_tot = arm[0] + mc
+    sc_ = (mc * c0[0] + s1[0], mc * c0[1] + s1[1], mc * c0[2] + s1[2])  # sum m s of the carried points
+    st = (arm[1] + sc_[0], arm[2] + sc_[1], arm[3] + sc_[2])
+    # sum m s s^T = arm's + mc c0 c0^T + c0 s1^T + s1 c0^T + s2
+    qt = (
+        arm[4] + mc * c0[0] * c0[0] + 2.0 * c0[0] * s1[0] + s2[0],
+        arm[5] + mc * c0[1] * c0[1] + 2.0 * c0[1] * s1[1] + s2[1],
+        arm[6] + mc * c0[2] * c0[2] + 2.0 * c0[2] * s1[2] + s2[2],
+        arm[7] + mc * c0[0] * c0[1] + c0[0] * s1[1] + s1[0] * c0[1] + s2[3],
+        arm[8] + mc * c0[0] * c0[2] + c0[0] * s1[2] + s1[0] * c0[2] + s2[4],
+        arm[9] + mc * c0[1] * c0[2] + c0[1] * s1[2] + s1[1] * c0[2] + s2[5],
+    )
+    e_tot = (arm[10] + ec[0], arm[11] + ec[1], arm[12] + ec[2])
+    c0e = _cross(c0, ec)
+    t_tot = (arm[13] + c0e[0] + tc[0], arm[14] + c0e[1] + tc[1], arm[15] + c0e[2] + tc[2])
+    stb = _to_body(frame, st)
+    eb = _to_body(frame, e_tot)
+    tb = _to_body(frame, t_tot)
+    trq = qt[0] + qt[1] + qt[2]
+    # M_theta,theta += tr(Q) I - C Q C^T (columns k of C Q C^T: C Q (row k of C)), written symmetric
+    q0 = _to_body(frame, _sym_matvec(qt, (frame[0, 0], frame[0, 1], frame[0, 2])))
+    q1 = _to_body(frame, _sym_matvec(qt, (frame[1, 0], frame[1, 1], frame[1, 2])))
+    q2 = _to_body(frame, _sym_matvec(qt, (frame[2, 0], frame[2, 1], frame[2, 2])))
+    mass[3, 3] += trq - q0[0]
+    mass[4, 4] += trq - q1[1]
+    mass[5, 5] += trq - q2[2]
+    mass[3, 4] -= q0[1]
+    mass[4, 3] -= q0[1]
+    mass[3, 5] -= q0[2]
+    mass[5, 3] -= q0[2]
+    mass[4, 5] -= q1[2]
+    mass[5, 4] -= q1[2]
+    for k in range(3):
+        mass[k, k] += m_tot
+        rhs[k] += eb[k]
+        rhs[3 + k] += tb[k]
+    # M_t,theta = -[sum m s]x, M_theta,t = [sum m s]x
+    mass[0, 4] += stb[2]
+    mass[0, 5] -= stb[1]
+    mass[1, 3] -= stb[2]
+    mass[1, 5] += stb[0]
+    mass[2, 3] += stb[1]
+    mass[2, 4] -= stb[0]
+    mass[4, 0] += stb[2]
+    mass[5, 0] -= stb[1]
+    mass[3, 1] -= stb[2]
+    mass[5, 1] += stb[0]
+    mass[3, 2] += stb[1]
+    mass[4, 2] -= stb[0]
+
+    # ---- arm-mode columns
+    trs2 = s2[0] + s2[1] + s2[2]
+    for c in range(na):
+        k, d, a, bc = _arm_column(c, nam, T.arm_phi_tip, T.arm_dphi_tip, ey1)
+        g = base + c
+        bxs1 = _cross(bc, s1)
+        tv = _axpy(T.arm_mphi[k] + mc * a, d, bxs1)
+        p_k = (mom[k, 0], mom[k, 1], mom[k, 2])
+        s2b = _sym_matvec(s2, bc)
+        r1 = _cross(p_k, d)
+        r2 = _cross(sc_, d)
+        r3 = _cross(c0, bxs1)
+        rv = (
+            r1[0] + a * r2[0] + r3[0] + trs2 * bc[0] - s2b[0],
+            r1[1] + a * r2[1] + r3[1] + trs2 * bc[1] - s2b[1],
+            r1[2] + a * r2[2] + r3[2] + trs2 * bc[2] - s2b[2],
+        )
+        tvb = _to_body(frame, tv)
+        rvb = _to_body(frame, rv)
+        for i in range(3):
+            mass[i, g] = mass[g, i] = tvb[i]
+            mass[3 + i, g] = mass[g, 3 + i] = rvb[i]
+        h_k = (mom[nam + k, 0], mom[nam + k, 1], mom[nam + k, 2])
+        rhs[g] = _dot(d, h_k) + a * _dot(d, ec) + _dot(bc, tc)
+        for c2 in range(c, na):
+            k2, d2, a2, bc2 = _arm_column(c2, nam, T.arm_phi_tip, T.arm_dphi_tip, ey1)
+            val = _dot(bc, _axpy(trs2, bc2, _axpy(-1.0, _sym_matvec(s2, bc2), ZERO3)))
+            val += a * _dot(d, _cross(bc2, s1)) + a2 * _dot(d2, bxs1)
+            if (c < nam) == (c2 < nam):
+                val += T.arm_mphiphi[k, k2] + mc * a * a2
+            mass[g, base + c2] = mass[base + c2, g] = val
+
+    # ---- blade-mode columns: J = phi_k(r) u with u the blade's lag or the rotor's flap direction
+    for bl in range(2):
+        bo = na + bl * nb
+        psib = psi + math.pi * bl
+        lag, span, flap = _rotor_axes(ru, cb, sbeta, math.cos(psib), math.sin(psib))
+        for dd in range(2):
+            u = lag if dd == 0 else flap
+            for k in range(nbm):
+                c = bo + dd * nbm + k
+                g = base + c
+                f_k = (mom[bo + k, 0], mom[bo + k, 1], mom[bo + k, 2])  # sum m phi_k W
+                l_k = (mom[bo + nbm + k, 0], mom[bo + nbm + k, 1], mom[bo + nbm + k, 2])  # sum phi_k e
+                mb = T.blade_mphi[k]
+                tvb = _to_body(frame, (mb * u[0], mb * u[1], mb * u[2]))
+                rvb = _to_body(frame, _cross(_axpy(mb, c0, f_k), u))
+                for i in range(3):
+                    mass[i, g] = mass[g, i] = tvb[i]
+                    mass[3 + i, g] = mass[g, 3 + i] = rvb[i]
+                rhs[g] = _dot(u, l_k)
+                for ca in range(na):
+                    ka, d, a, bc = _arm_column(ca, nam, T.arm_phi_tip, T.arm_dphi_tip, ey1)
+                    val = mb * a * _dot(u, d) + _dot(u, _cross(bc, f_k))
+                    mass[g, base + ca] = mass[base + ca, g] = val
+                for c2 in range(na, nj):  # blade-blade: the constant modal mass, lag and flap orthogonal
+                    mass[g, base + c2] = 0.0
+                for k2 in range(nbm):
+                    mass[g, base + bo + dd * nbm + k2] = T.blade_mphiphi[k, k2]
+        # blade elasticity with centrifugal stiffening: K + w_perp^2 K_g1, w_perp from the rotor frame's rate
+        om_rot = _rotor_frame_rate(om, omu, ru, betad, psid, sbeta, cb)
+        ax = _dot(om_rot, span)
+        wperp2 = _dot(om_rot, om_rot) - ax * ax
+        for d in range(2):
+            _elastic_block(base + bo + d * nbm, nbm, T.blade_k[d], T.blade_kg, T.blade_c[d], wperp2, q, qd, kt, ct, rhs)
+    # arm elasticity, stiffened by the body's rate perpendicular to the arm
+    wperp2 = _arm_perp_rate2(frame, omega)
+    for d in range(2):
+        _elastic_block(base + d * nam, nam, T.arm_k, T.arm_kg, T.arm_c[d], wperp2, q, qd, kt, ct, rhs)
+
+
+@kernel
+def assemble_flexible(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct, work):
+    """Fill M (mass), f (rhs), the tangent stiffness kt and damping ct of the flexible XSF at one state.
+
+    Same equations as the point-by-point reference (``flexible_reference.assemble_flexible_reference``), organised so
+    that only the kinematics is done per point.  For rotor j, in arm axes (C^T of body axes, origin O_c), every point
+    has s, its load e = F - m a_b, and partial velocities P = [I, -[s]x, J].  The columns J are:
+
+        arm point i, arm mode k:          J = phi_k(x_i) d            d = e_y (lateral), e_z (vertical)
+        point carried by the tip, arm k:  J = a_k d + B_k x W          W = s - c0 = R_u w, c0 the tip point
+        blade point i, blade mode k:      J = phi_k(r_i) u            u = the blade's lag or the rotor's flap axis
+
+    (a_k = phi_k(L), B_k = phi_k'(L) e_z or -phi_k'(L) ey1: ``_arm_column``).  Sum m P^T P and P^T e are then sums of
+    products of these, which need only the moments of each point set:
+
+        arm points:     sum m, sum m s, sum m s s^T, sum e, sum s x e;  per arm mode: sum m phi_k s, sum phi_k e
+        carried points: M_c = sum m, S1 = sum m W, S2 = sum m W W^T, E_c = sum e, T_c = sum W x e;
+                        per blade mode: F_k = sum m phi_k W, L_k = sum phi_k e
+        constant:       sum m phi_k, sum m phi_k phi_l of the arm and of the blade points (``structure.py``)
+
+    For instance sum m (a d + B x W).(a' d' + B' x W) = M_c a a' d.d' + a d.(B' x S1) + a' d'.(B x S1)
+    + B.(tr(S2) B' - S2 B'), sum m s x J = (M_c c0 + S1) x a d + c0 x (B x S1) + tr(S2) B - S2 B, the
+    blade-blade block is the constant sum m phi_k phi_l (u.u' = 1 or 0), and sum J.e = a d.E_c + B.T_c.  The
+    rigid-body vectors are rotated to body axes once per rotor.  Per point: about 150 flops of kinematics and
+    moments, against 500-1000 for forming P^T P; the assembly no longer grows with the square of the modes per point.
+
+    ``work`` is ``workspace(per_rotor)``.  Only the block-arrow pattern is written: the 6 x 6 rigid block, each rotor
+    block and its coupling to the rigid block (M and f in full there; K_t and C_t: each body direction's modal block
+    and the rigid 6 x 6 of the ground contact).  Every other entry of mass, kt and ct must be zero on entry
+    (freshly zeroed arrays that only this kernel fills stay so).
+    """
+    att = work[W_ATT:W_ATT + 3]
+    quat_to_matrix(quat, att)
+    grav = T.scalars[S_GRAVITY]
+    g_body = (grav * att[2, 0], grav * att[2, 1], grav * att[2, 2])  # A^T (0, 0, g)
+    om = (omega[0], omega[1], omega[2])
+    for i in range(6):
+        for k in range(6):
+            kt[i, k] = 0.0
+            ct[i, k] = 0.0
+    _central_body(om, g_body, T, mass, rhs)
+    mom = work[WORK_ROWS:]
+    for j in range(4):
+        _rotor_block(j, q, qd, rotor, T, om, g_body, mass, rhs, kt, ct, mom)
+    if T.scalars[S_FIXED_BASE] > 0.0:
+        _clamp_base(mass, rhs)
+        return
+    ground_contact(pos, vel, omega, att, T.feet, T.scalars, rhs, kt, ct,
+                   work[W_SCRATCH], work[W_SCRATCH + 1], work[W_SCRATCH + 2])

@@ -10,7 +10,9 @@ increment vector d = h u_n + h^2 [(1/2 - beta) a_n + beta a_{n+1}],
 
 and a_{n+1} found from the residual r(a) = M a - f = 0 by Newton corrections with the iteration matrix
 S = M + gamma h C_t + beta h^2 K_t (structural damping, elastic plus centrifugal stiffness), which is symmetric
-positive definite, so Cholesky solves it.  Unconditionally stable and energy-conserving for the linear part,
+positive definite, so Cholesky solves it.  M, C_t, K_t and S are block arrows (each rotor's block couples only to
+the 6 rigid coordinates): the residual and S are formed on the arrow only and S is solved by block Cholesky with
+the rotor blocks eliminated onto the rigid block (``linalg.block_arrow_solve``).  Unconditionally stable and energy-conserving for the linear part,
 second order.  The prescribed rotor spin and swivel (motor and servo models, ``actuators.py``) are advanced
 exactly over the step before the solve.
 """
@@ -23,8 +25,8 @@ import numpy as np
 from .jit import kernel
 
 from .actuators import advance_rotors
-from .linalg import cholesky_solve
-from .models import assemble_model
+from .linalg import block_arrow_solve, cholesky_solve
+from .models import MODEL_FLEXIBLE_REFERENCE, assemble_model
 from .rotation import quat_mul_exp, quat_to_matrix
 
 NEWMARK_BETA = 0.25
@@ -51,14 +53,51 @@ def _configure(x, u, a, anew, h, nq, pos, quat, vel, omega, q, qd, d):
 
 
 @kernel
-def run_steps(model, flex, rigid, x, u, a, a_prev, rotor, command, actuator, h, n_steps, n_corrections, work, jac):
+def _iteration_system(mass, rhs, kt, ct, d, c1, c2, nb, dense, r, s):
+    """r = f - M d and the lower triangle of S = M + c1 C_t + c2 K_t, on the block-arrow pattern only.
+
+    Rows 0:6 couple to everything; rotor block rows o:o+nb to the rigid columns and to their own block.  ``dense``:
+    the whole lower triangle instead (for the dense solve, whose factor fills in outside the arrow).
+    """
+    n = rhs.shape[0]
+    n0 = 6 if n > 6 else n
+    if dense:
+        n0 = n
+    for i in range(n0):
+        acc = rhs[i]
+        for k in range(n):
+            acc -= mass[i, k] * d[k]
+        r[i] = acc
+        for k in range(i + 1):
+            s[i, k] = mass[i, k] + c1 * ct[i, k] + c2 * kt[i, k]
+    blocks = (n - n0) // nb if nb > 0 else 0
+    for b in range(blocks):
+        o = n0 + b * nb
+        for i in range(o, o + nb):
+            acc = rhs[i]
+            for k in range(n0):
+                acc -= mass[i, k] * d[k]
+                s[i, k] = mass[i, k] + c1 * ct[i, k] + c2 * kt[i, k]
+            for k in range(o, o + nb):
+                acc -= mass[i, k] * d[k]
+            for k in range(o, i + 1):
+                s[i, k] = mass[i, k] + c1 * ct[i, k] + c2 * kt[i, k]
+            r[i] = acc
+
+
+@kernel
+def run_steps(model, flex, rigid, x, u, a, a_prev, rotor, command, actuator, h, n_steps, n_corrections, work, scratch):
     """Advance the state (x = [pos, quat, q], u = [v_NED, omega_body, qdot], a = du/dt) by n_steps of h.
 
-    ``model`` selects the kernel (``models.MODEL_*``, with both models' tables), ``command`` the 4 motor + 2 swivel
-    commands held over the steps.  Returns (code, steps done): code OK, NON_FINITE (state blew up) or NOT_POSITIVE_DEFINITE.
+    ``model`` selects the kernel (``models.MODEL_*``, with both models' tables; the reference one is solved densely,
+    the others by ``block_arrow_solve``), ``command`` the 4 motor + 2 swivel
+    commands held over the steps; ``work`` holds four n x n arrays (M, K_t, C_t, S) that are zero outside the block
+    arrow, ``scratch`` the assembly's workspace (``flexible.workspace``).  Returns (code, steps done): code OK,
+    NON_FINITE (state blew up) or NOT_POSITIVE_DEFINITE.
     """
     nq = x.shape[0] - 7
     n = 6 + nq
+    nb = nq // 4  # coordinates per rotor block
     mass, kt, ct, s = work[0], work[1], work[2], work[3]
     rhs = np.empty(n)
     anew = np.empty(n)
@@ -79,21 +118,20 @@ def run_steps(model, flex, rigid, x, u, a, a_prev, rotor, command, actuator, h, 
             anew[i] = 2.0 * a[i] - a_prev[i]
         for _ in range(n_corrections):
             _configure(x, u, a, anew, h, nq, pos, quat, vel, omega, q, qd, d)
-            assemble_model(model, flex, rigid, pos, quat, vel, omega, q, qd, rotor, mass, rhs, kt, ct, jac)
+            assemble_model(model, flex, rigid, pos, quat, vel, omega, q, qd, rotor, mass, rhs, kt, ct, scratch)
             quat_to_matrix(quat, att)
-            # the kernel's translational unknown is A^T dv/dt (body components): r = M [A^T a_v, a_w, a_q] - f
+            # the kernel's translational unknown is A^T dv/dt (body components): r = f - M [A^T a_v, a_w, a_q]
             for i in range(3):
                 d[i] = att[0, i] * anew[0] + att[1, i] * anew[1] + att[2, i] * anew[2]
             for i in range(3, n):
                 d[i] = anew[i]
-            for i in range(n):
-                acc = -rhs[i]
-                for k in range(n):
-                    acc += mass[i, k] * d[k]
-                r[i] = -acc
-                for k in range(n):
-                    s[i, k] = mass[i, k] + c1 * ct[i, k] + c2 * kt[i, k]
-            if not cholesky_solve(s, r, n):
+            reference = model == MODEL_FLEXIBLE_REFERENCE  # the plain path the tests compare with
+            _iteration_system(mass, rhs, kt, ct, d, c1, c2, nb, reference, r, s)
+            if reference:
+                ok = cholesky_solve(s, r, n)
+            else:
+                ok = block_arrow_solve(s, r, nb)
+            if not ok:
                 return NOT_POSITIVE_DEFINITE, step
             for i in range(3):
                 anew[i] += att[i, 0] * r[0] + att[i, 1] * r[1] + att[i, 2] * r[2]

@@ -16,7 +16,7 @@ from typing import Sequence
 import numpy as np
 
 from .actuators import N_COMMANDS, actuator_parameters
-from .flexible import R_AZIMUTH, R_SPEED, R_SWIVEL
+from .flexible import R_AZIMUTH, R_SPEED, R_SWIVEL, workspace
 from .integrator import NON_FINITE, NOT_POSITIVE_DEFINITE, run_steps
 from .models import MODEL_FLEXIBLE, MODEL_RIGID, assemble_model
 from .rigid import build_rigid_tables
@@ -144,7 +144,7 @@ class Simulation:
         self._rotor = np.zeros((4, 6))
         self._command = np.zeros(N_COMMANDS)
         self._work = (np.zeros((n, n)), np.zeros((n, n)), np.zeros((n, n)), np.zeros((n, n)))
-        self._jac = np.zeros((3, max(1, self.layout.per_rotor)))
+        self._jac = workspace(self.layout.per_rotor)
         self._steps = 0
         self.time_s = 0.0
         self._names = body_names(self.layout)

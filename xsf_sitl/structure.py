@@ -51,6 +51,8 @@ class FlexibleTables(NamedTuple):
     arm_k: np.ndarray  # (nam, nam) modal stiffness, same both directions (round tube)
     arm_kg: np.ndarray  # (nam, nam) centrifugal stiffening per (rad/s)^2
     arm_c: np.ndarray  # (2, nam, nam) modal damping [lateral, vertical]
+    arm_mphi: np.ndarray  # (nam,) sum_i m_i phi_k(x_i) over the arm quadrature points (not the tip)
+    arm_mphiphi: np.ndarray  # (nam, nam) sum_i m_i phi_k phi_l over the arm quadrature points
     stator_offset: np.ndarray  # (Ns, 3) non-spinning tip masses, arm axes, relative to the arm tip
     stator_m: np.ndarray  # (Ns,)
     hub_offset: np.ndarray  # (Nh, 3) spinning hub masses in the rotor plane, relative to the rotor centre
@@ -61,6 +63,8 @@ class FlexibleTables(NamedTuple):
     blade_k: np.ndarray  # (2, nbm, nbm) modal stiffness [lag, flap]
     blade_kg: np.ndarray  # (nbm, nbm)
     blade_c: np.ndarray  # (2, nbm, nbm) modal damping [lag, flap]
+    blade_mphi: np.ndarray  # (nbm,) sum_i m_i phi_k(r_i) over the blade points
+    blade_mphiphi: np.ndarray  # (nbm, nbm) sum_i m_i phi_k phi_l over the blade points: the blade's modal mass
     blade_thrust_w: np.ndarray  # (Nb,) share of one blade's thrust at each point, ~ w_i r_i^2, sums to 1
     blade_drag_w: np.ndarray  # (Nb,) drag force per unit drag torque at each point, ~ w_i r_i^2 / sum w r^3
     feet: np.ndarray  # (Nf, 3) landing-gear feet, body axes
@@ -218,6 +222,11 @@ def _modal_damping(mass: np.ndarray, stiffness: np.ndarray, ratios: tuple[float,
     return mass @ vecs @ np.diag(2.0 * zeta * np.sqrt(np.maximum(w2, 0.0))) @ vecs.T @ mass
 
 
+def _symmetric(a: np.ndarray) -> np.ndarray:
+    """A matrix that is symmetric in exact arithmetic, made exactly symmetric (so is the mass matrix built from it)."""
+    return np.ascontiguousarray(0.5 * (a + a.T), dtype=float)
+
+
 def _stator_cloud(mass: float, inertia: float) -> tuple[np.ndarray, np.ndarray]:
     """Six equal masses at +-a on the three axes: total ``mass``, rotary inertia 2/3 m a^2 = ``inertia``."""
     if mass <= 0.0:
@@ -303,6 +312,8 @@ def build_tables(vehicle: Vehicle, fixed_base: bool = False) -> tuple[FlexibleTa
         arm_k=np.ascontiguousarray(disc.arm_stiffness if nam else np.zeros((0, 0))),
         arm_kg=np.ascontiguousarray(disc.arm_kg1 if nam else np.zeros((0, 0))),
         arm_c=arm_c,
+        arm_mphi=np.ascontiguousarray(arm_phi @ arm_m, dtype=float),
+        arm_mphiphi=_symmetric((arm_phi * arm_m) @ arm_phi.T),
         stator_offset=stator_offset,
         stator_m=stator_m,
         hub_offset=hub_offset,
@@ -313,6 +324,8 @@ def build_tables(vehicle: Vehicle, fixed_base: bool = False) -> tuple[FlexibleTa
         blade_k=blade_k,
         blade_kg=np.ascontiguousarray(disc.blade_kg1 if nbm else np.zeros((0, 0))),
         blade_c=blade_c,
+        blade_mphi=np.ascontiguousarray(blade_phi @ blade_m, dtype=float),
+        blade_mphiphi=_symmetric((blade_phi * blade_m) @ blade_phi.T),
         blade_thrust_w=thrust_w,
         blade_drag_w=drag_w,
         feet=np.array(gear.feet_m, dtype=float),

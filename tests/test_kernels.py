@@ -1,0 +1,163 @@
+"""The fast dynamics kernels against their plain references (project issue #6).
+
+``flexible.assemble_flexible`` (mass moments per rotor) against ``flexible_reference.assemble_flexible_reference``
+(m P^T P point by point), ``linalg.block_arrow_solve`` against the dense ``cholesky_solve``, and a hover run
+through the integrator with each pair.  Both assemblies add the same terms in a different order (and with
+fast-math reassociation), so they agree to round-off: measured 2e-15 (M), 8e-16 (f), 1e-16 (K_t), 0 (C_t) of each
+matrix's scale.  The tolerances
+below, 1e-12, leave three orders of margin and are still far below any modelling term (a dropped term or a sign
+error shows at 1e-4 or more).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from xsf_sitl.flexible import assemble_flexible, workspace
+from xsf_sitl.flexible_reference import assemble_flexible_reference
+from xsf_sitl.linalg import block_arrow_solve, cholesky_solve
+from xsf_sitl.models import MODEL_FLEXIBLE_REFERENCE
+from xsf_sitl.simulation import Simulation
+from xsf_sitl.vehicle import default_vehicle_path, load_vehicle
+
+ASSEMBLY_TOL = 1e-12  # relative to each matrix's scale (see the module docstring)
+SOLVE_TOL = 1e-10  # relative, x = S^-1 r: round-off times the condition number of S (2.4e4 here); measured 1e-15
+H = 4e-3 / 74
+
+
+@pytest.fixture(scope="module")
+def xsf():
+    return load_vehicle(default_vehicle_path())
+
+
+def with_modes(vehicle, modes):
+    return vehicle.with_changes(arm={"modes": modes, "damping_ratio": (0.02,) * modes},
+                                blade={"modes": modes, "damping_ratio": (0.01,) * modes})
+
+
+def random_state(rng, nq, on_ground=False):
+    """Deflections, rates, body rates and attitude, swivels, azimuths, rotor speeds and their rates."""
+    pos = rng.normal(size=3)
+    pos[2] = 0.02 if on_ground else -abs(pos[2]) - 1.0  # on the ground: the feet 2 cm deep
+    quat = rng.normal(size=4) if not on_ground else np.array([1.0, 0.02, -0.03, 0.5])
+    quat /= np.linalg.norm(quat)
+    rotor = np.column_stack([
+        rng.uniform(0.0, 1100.0, 4),  # speed
+        rng.normal(size=4) * 1000.0,  # its rate
+        rng.uniform(0.0, 2 * math.pi, 4),  # azimuth
+        rng.uniform(-0.35, 0.35, 4),  # swivel
+        rng.normal(size=4) * 2.0,  # swivel rate
+        rng.normal(size=4) * 50.0,  # swivel acceleration
+    ])
+    return (pos, quat, rng.normal(size=3), rng.normal(size=3) * 2.0, rng.normal(size=nq) * 5e-3,
+            rng.normal(size=nq) * 0.5, np.ascontiguousarray(rotor))
+
+
+def assemble(kernel, sim, state):
+    n = sim.layout.total
+    out = (np.zeros((n, n)), np.zeros(n), np.zeros((n, n)), np.zeros((n, n)))
+    kernel(*state, sim._flex_tables, *out, workspace(sim.layout.per_rotor))
+    return out
+
+
+def assert_same_system(ref, fast, tol=ASSEMBLY_TOL):
+    m_ref, f_ref, k_ref, c_ref = ref
+    m, f, k, c = fast
+    # M: each entry against sqrt(M_ii M_jj), which bounds it (M is symmetric positive definite)
+    scale = np.sqrt(np.outer(np.diag(m_ref), np.diag(m_ref)))
+    assert np.max(np.abs(m - m_ref) / scale) < tol
+    assert np.array_equal(m, m.T)
+    # f: in the metric of M (an error in f as an error in acceleration)
+    w = np.sqrt(np.diag(m_ref))
+    assert np.max(np.abs(f - f_ref) / w) < tol * np.max(np.abs(f_ref) / w)
+    for a, b in ((k, k_ref), (c, c_ref)):
+        assert np.max(np.abs(a - b)) <= tol * max(np.max(np.abs(b)), 1e-300)
+    assert np.allclose(np.linalg.solve(m, f), np.linalg.solve(m_ref, f_ref), rtol=1e-10, atol=1e-10)
+
+
+@pytest.mark.parametrize("modes", [1, 2, 3, 4])
+def test_fast_assembly_matches_reference(xsf, modes):
+    sim = Simulation(with_modes(xsf, modes), "flexible", on_ground=False)
+    rng = np.random.default_rng(modes)
+    for on_ground in (False, False, False, False, True):
+        state = random_state(rng, sim.layout.flexible_dofs, on_ground)
+        assert_same_system(assemble(assemble_flexible_reference, sim, state), assemble(assemble_flexible, sim, state))
+
+
+def test_fast_assembly_matches_reference_fixed_base(xsf):
+    sim = Simulation(xsf, "flexible", fixed_base=True)
+    state = random_state(np.random.default_rng(7), sim.layout.flexible_dofs)
+    assert_same_system(assemble(assemble_flexible_reference, sim, state), assemble(assemble_flexible, sim, state))
+
+
+def test_fast_assembly_writes_only_the_block_arrow(xsf):
+    """Entries outside the arrow stay untouched (the kernel relies on them being zero and does not clear them)."""
+    sim = Simulation(xsf, "flexible", on_ground=False)
+    layout = sim.layout
+    n, nb = layout.total, layout.per_rotor
+    arrow = np.zeros((n, n), bool)
+    arrow[:6, :] = arrow[:, :6] = True
+    for j in range(4):
+        o = layout.arm(j)
+        arrow[o:o + nb, o:o + nb] = True
+    mats = [np.where(arrow, 0.0, np.nan) for _ in range(3)]
+    state = random_state(np.random.default_rng(3), layout.flexible_dofs, on_ground=True)
+    assemble_flexible(*state, sim._flex_tables, mats[0], np.zeros(n), mats[1], mats[2], workspace(nb))
+    for mat in mats:
+        assert np.all(np.isnan(mat[~arrow])) and np.all(np.isfinite(mat[arrow]))
+
+
+@pytest.mark.parametrize("modes", [1, 2, 4])
+def test_block_arrow_solve_matches_dense(xsf, modes):
+    sim = Simulation(with_modes(xsf, modes), "flexible", on_ground=False)
+    rng = np.random.default_rng(10 + modes)
+    for on_ground in (False, True):
+        mass, f, kt, ct = assemble(assemble_flexible, sim, random_state(rng, sim.layout.flexible_dofs, on_ground))
+        s = mass + 0.5 * H * ct + 0.25 * H * H * kt
+        x_dense, s_dense = f.copy(), s.copy()
+        assert cholesky_solve(s_dense, x_dense, s.shape[0])
+        x_block, s_block = f.copy(), s.copy()
+        assert block_arrow_solve(s_block, x_block, sim.layout.per_rotor)
+        assert np.max(np.abs(x_block - x_dense)) < SOLVE_TOL * np.max(np.abs(x_dense))
+        assert np.allclose(s @ x_block, f, rtol=0.0, atol=1e-9 * np.max(np.abs(f)))
+
+
+def test_block_arrow_solve_detects_indefinite():
+    a = np.eye(10)
+    a[8, 8] = -1.0
+    assert not block_arrow_solve(a, np.ones(10), 2)
+    a = np.eye(10)
+    a[0, 0] = -1.0
+    assert not block_arrow_solve(a, np.ones(10), 2)
+
+
+def test_hover_run_fast_matches_reference(xsf):
+    """0.5 s of hover with differential thrust and swivels (the body turns at up to 2 rad/s): fast assembly + block
+    solve against reference assembly + dense solve.  They differ by round-off each step, which the dynamics carries
+    over the 9,250 steps without amplifying much: measured 3e-16 m, 4e-15 in the quaternion, 3e-14 rad/s and
+    6e-17 m in the modal coordinates.  Tolerances 1e-9 (relative for the modal coordinates)."""
+    runs = []
+    for reference in (False, True):
+        sim = Simulation(xsf, "flexible", on_ground=False)
+        if reference:
+            sim._model = MODEL_FLEXIBLE_REFERENCE
+        hover = xsf.rotor.hover_speed_rad_s
+        sim.set_state(position_ned_m=[0.0, 0.0, -20.0], rotor_speed_rad_s=[hover] * 4)
+        u = hover / xsf.rotor.max_speed_rad_s
+        sim.step([u] * 4, [0.0, 0.0], 0.1)
+        sim.step([u + 0.02, u, u - 0.02, u], [0.3, -0.3], 0.2)
+        runs.append(sim.step([u] * 4, [0.0, 0.0], 0.2))
+    fast, ref = runs
+    assert fast.time_s == pytest.approx(0.5)
+    assert np.max(np.abs(ref.angular_velocity_frd_rad_s)) > 0.5  # a trajectory that goes somewhere
+    assert np.max(np.abs(fast.position_ned_m - ref.position_ned_m)) < 1e-9
+    assert np.max(np.abs(fast.velocity_ned_m_s - ref.velocity_ned_m_s)) < 1e-9
+    assert np.max(np.abs(fast.attitude_wxyz - ref.attitude_wxyz)) < 1e-9
+    assert np.max(np.abs(fast.angular_velocity_frd_rad_s - ref.angular_velocity_frd_rad_s)) < 1e-9
+    q_scale = np.max(np.abs(ref.modal_coords))
+    assert q_scale > 1e-3  # the arms are bent: not a comparison of two zero vectors
+    assert np.max(np.abs(fast.modal_coords - ref.modal_coords)) < 1e-9 * q_scale
+    assert np.max(np.abs(fast.modal_rates - ref.modal_rates)) < 1e-9 * np.max(np.abs(ref.modal_rates))
