@@ -35,7 +35,7 @@ from .control import FlightController
 from .estimator import StateEstimator, ground_truth, read_sensor
 from .gcs import GroundStationLink
 from .hil_link import HilLink, HilLinkClosed
-from .params import Params
+from .params import ParamError, Params
 
 DEFAULT_GCS_OUTPUTS = (("127.0.0.1", 14550), ("127.0.0.1", 14540))
 SIGNING_KEY_ENV = "XSF_SIGNING_KEY"
@@ -101,6 +101,7 @@ class BuiltinFirmware:
     def run(self, connect_timeout_s: float = 60.0) -> str:
         """Serve until the simulator goes away or ``stop()``; returns why it ended."""
         rotation_matrix(np.array([1.0, 0.0, 0.0, 0.0]))  # load the compiled helper now, not at the first frame
+        self.log(f"firmware: waiting for the simulator ({self.hil.transport} {self.hil.host}:{self.hil.port})")
         try:
             self.hil.connect(connect_timeout_s, stop=lambda: self._stop)
         except HilLinkClosed:
@@ -177,6 +178,10 @@ def _overrides(items: Sequence[str]) -> dict[str, float]:
             raise ValueError(f"--param {item!r}: expected NAME=VALUE with a number") from None
         if not sep or not name:
             raise ValueError(f"--param {item!r}: expected NAME=VALUE with a number")
+        try:
+            Params({name: overrides[name]})
+        except ParamError as exc:
+            raise ValueError(f"--param {item!r}: {exc}") from None
     return overrides
 
 

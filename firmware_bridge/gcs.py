@@ -25,7 +25,7 @@ GLOBAL with NAV_WAYPOINT is a QGroundControl home line (MAVProxy's ``wp load`` s
 not): it is dropped, the vehicle keeps its own home.  Download MISSION_REQUEST_LIST -> MISSION_COUNT ->
 MISSION_REQUEST_INT / MISSION_REQUEST answered in kind.  MISSION_CLEAR_ALL, MISSION_SET_CURRENT.
 
-Parameters: PARAM_REQUEST_LIST, PARAM_REQUEST_READ (name or index), PARAM_SET (answered with the stored value; a
+Parameters: PARAM_REQUEST_LIST (answered PARAMS_PER_POLL per poll), PARAM_REQUEST_READ (name or index), PARAM_SET (answered with the stored value; a
 rejected value with the unchanged one and a STATUSTEXT).  Floats are REAL32; the parameters ``params.INTEGER``
 declares are INT32 with PX4's byte-wise encoding (the int32's four bytes in the float field, as MAVSDK, QGroundControl
 and MAVProxy expect from PX4); PARAM_SET takes an integer type byte-wise or C-cast (2 as 2.0).
@@ -42,7 +42,9 @@ sum).  The counts go out in SYS_STATUS: ``errors_comm`` all dropped frames, ``er
 (truncated included), ``errors_count2`` unknown message ids, ``errors_count3`` signing rejections, ``errors_count4``
 frames for another system or component, ``drop_rate_comm`` dropped per received frame in 1/100 %.  A frame whose
 payload is longer than the message's (a newer dialect's extension fields) is accepted, the unknown tail ignored.
-Nothing raises out of :meth:`poll`.
+Each poll handles at most MAX_MESSAGES_PER_POLL messages; the rest wait in order in a backlog of MAX_BACKLOG, beyond
+which they are dropped ("overload"): a flood delays the link, it does not stall the flight loop.  Nothing raises
+out of :meth:`poll`.
 """
 
 from __future__ import annotations
@@ -53,7 +55,7 @@ import os
 import socket
 import struct
 import time
-from collections import Counter, OrderedDict
+from collections import Counter, OrderedDict, deque
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
@@ -96,6 +98,10 @@ ITEM_TIMEOUT_S = 0.25  # mission protocol: wait for a requested item before aski
 ITEM_RETRIES = 5  # re-requests of one item before the upload is cancelled
 MAX_PEERS = 8  # senders remembered (and streamed to); the least recently heard goes first
 MAX_DATAGRAMS_PER_POLL = 256
+# work per poll is bounded, so that a flood (one 64 KB datagram holds 3000 frames) cannot stall the flight loop:
+MAX_MESSAGES_PER_POLL = 256  # handled per poll; the rest wait in the backlog, in order
+MAX_BACKLOG = 4096  # messages parsed and waiting; beyond it they are dropped ("overload")
+PARAMS_PER_POLL = 8  # a PARAM_REQUEST_LIST is answered over a few polls, and one more while it runs restarts it
 UNSIGNED_ALLOWED = frozenset({M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_RADIO_STATUS})
 FORCE_ARM_DISARM = 21196
 RELATIVE_FRAMES = frozenset({M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
@@ -120,6 +126,7 @@ DROPPED = {
     "unsigned": "unsigned (signing on)",
     "bad_signature": "wrong signature or replayed",
     "other_target": "for another system or component",
+    "overload": "over the backlog limit",
 }
 SIGNING_REJECTIONS = ("unsigned", "bad_signature")
 
@@ -284,6 +291,8 @@ class GroundStationLink:
             M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_request_capabilities,
         }
         self._upload: _Upload | None = None
+        self._backlog: deque[tuple[mavlink2.MAVLink_message, Address]] = deque()
+        self._param_queue: deque[str] = deque()  # PARAM_VALUEs of a PARAM_REQUEST_LIST still to send
         self._requested: list[int] = []  # messages asked for by the command being answered, sent after its ACK
         self._status_cache: VehicleStatus | None = None
         self._now = 0.0
@@ -319,6 +328,7 @@ class GroundStationLink:
             if self.mav.signing.sign_outgoing:  # keep the signing clock near real time for new listeners
                 self.mav.signing.timestamp = max(self.mav.signing.timestamp, _signing_timestamp())
             self._receive()
+            self._send_param_queue()
             self._check_upload(time.monotonic())
             self._send_events()
             self._send_streams(now_s)
@@ -335,8 +345,17 @@ class GroundStationLink:
 
     # ---------------------------------------------------------------------------------------------- receive
     def _receive(self) -> None:
+        """Handle the backlog, then new datagrams, up to MAX_MESSAGES_PER_POLL messages."""
         assert self._sock is not None
-        for _ in range(MAX_DATAGRAMS_PER_POLL):
+        budget = MAX_MESSAGES_PER_POLL
+        datagrams = 0
+        while True:
+            while self._backlog and budget:
+                self._dispatch(*self._backlog.popleft())
+                budget -= 1
+            if not budget or datagrams == MAX_DATAGRAMS_PER_POLL:
+                return
+            datagrams += 1
             try:
                 data, address = self._sock.recvfrom(65535)
             except BlockingIOError:
@@ -345,9 +364,10 @@ class GroundStationLink:
                 self.stats["socket_errors"] += 1
                 continue
             self.stats["datagrams"] += 1
-            self._handle_datagram(data, address)
+            self._parse_datagram(data, address)
 
-    def _handle_datagram(self, data: bytes, address: Address) -> None:
+    def _parse_datagram(self, data: bytes, address: Address) -> None:
+        """Parse one datagram into the backlog (counting what cannot be parsed)."""
         # a parser per datagram: a truncated frame cannot swallow the start of the next datagram
         parser = _Parser(None, self.system_id, self.component_id)
         parser.robust_parsing = True
@@ -359,8 +379,9 @@ class GroundStationLink:
             return
         if parser.buf_len():
             self.stats["truncated"] += 1
-        for msg in messages:
-            self._dispatch(msg, address)
+        room = MAX_BACKLOG - len(self._backlog)
+        self._backlog.extend((msg, address) for msg in messages[:room])
+        self.stats["overload"] += max(len(messages) - room, 0)
 
     def _dispatch(self, msg: mavlink2.MAVLink_message, address: Address) -> None:
         kind = msg.get_type()
@@ -773,8 +794,11 @@ class GroundStationLink:
         self._send(self.mav.param_value_encode(name.encode("ascii"), value, kind, len(names), names.index(name)))
 
     def _on_param_request_list(self, msg: mavlink2.MAVLink_message) -> None:
-        for name in self.params.names():
-            self._param_value(name)
+        self._param_queue = deque(self.params.names())
+
+    def _send_param_queue(self) -> None:
+        for _ in range(min(PARAMS_PER_POLL, len(self._param_queue))):
+            self._param_value(self._param_queue.popleft())
 
     def _on_param_request_read(self, msg: mavlink2.MAVLink_message) -> None:
         names = self.params.names()

@@ -76,6 +76,15 @@ def command(conn: mavutil.mavfile, cmd: int, *params: float, timeout: float = 0.
     return None if ack is None else ack.result
 
 
+def sys_status(conn: mavutil.mavfile) -> Any:
+    """A SYS_STATUS sent after this request (REQUEST_MESSAGE 1): the firmware's input-error counts at that moment
+    (errors_comm, errors_count1..4: firmware_bridge/gcs.py)."""
+    assert command(conn, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_SYS_STATUS) == 0
+    msg = wait(conn, "SYS_STATUS", 1.0)
+    assert msg is not None
+    return msg
+
+
 class FirmwareRig:
     """Simulator thread + firmware process; a context manager.  ``gcs_port``: the firmware's own UDP port;
     ``listener``: a pymavlink connection the firmware streams to.  ``stop()`` ends both and returns the

@@ -24,7 +24,7 @@ import pytest
 from firmware_bridge.mission_file import MissionItem
 from xsf_sitl.geodesy import DEFAULT_HOME
 
-from .firmware_rig import ROOT, FirmwareRig, command, drain, mavlink, station, wait
+from .firmware_rig import ROOT, FirmwareRig, command, drain, mavlink, station, sys_status, wait
 
 KEY = bytes(range(1, 33))
 OTHER_KEY = bytes(32)
@@ -44,14 +44,6 @@ def signer(conn, key: bytes, system: int, component: int = 190) -> mavlink.MAVLi
     encoder.signing.allow_unsigned_callback = lambda _mav, _msg_id: True
     encoder.signing.timestamp = int((time.time() - 1420070400) * 100_000)
     return encoder
-
-
-def sys_status(conn) -> object:
-    """A SYS_STATUS sent after this request (REQUEST_MESSAGE 1), with the firmware's counts at that moment."""
-    assert command(conn, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_SYS_STATUS) == 0
-    msg = wait(conn, "SYS_STATUS", 1.0)
-    assert msg is not None
-    return msg
 
 
 def upload(conn, items: list[MissionItem], timeout: float = NO_ANSWER_S) -> int | None:

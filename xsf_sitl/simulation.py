@@ -239,6 +239,7 @@ class Simulation:
         if steps < 1 or abs(steps * self.step_s - dt) > 1e-9 * max(1.0, dt):
             raise ValueError(f"dt = {dt} s is not a whole number of {self.step_s:.6g} s steps")
         self._command[:] = command
+        before = (self._x.copy(), self._u.copy(), self._a.copy(), self._a_prev.copy(), self._rotor.copy(), self._steps)
         code, done = run_steps(
             self._model,
             self._flex_tables,
@@ -259,32 +260,40 @@ class Simulation:
         self._steps += done
         self.time_s = self._steps * self.step_s
         if code == NON_FINITE:
-            raise SimulationError(f"non-finite state at t = {self.time_s + self.step_s:.6f} s; last good state kept")
+            raise SimulationError(f"non-finite state at t = {self.time_s + self.step_s:.6f} s"
+                                  f"{self._most_deflected()}; last good state kept")
         if code == NOT_POSITIVE_DEFINITE:
-            raise SimulationError(f"mass matrix lost positive definiteness at t = {self.time_s:.6f} s")
+            raise SimulationError(f"mass matrix lost positive definiteness at t = {self.time_s + self.step_s:.6f} s"
+                                  f"{self._most_deflected()}; last good state kept")
         state = self.state
-        self._check_linear_range(state)
+        for body, deflection, limit in self._tip_deflections(state):
+            if deflection > limit:  # the state is meaningless: back to the one before this call
+                self._x[:], self._u[:], self._a[:], self._a_prev[:], self._rotor[:], self._steps = before
+                self.time_s = self._steps * self.step_s
+                raise SimulationError(
+                    f"{body} tip deflection {deflection:.3f} m exceeds the linear-beam range ({limit:.3f} m) "
+                    f"at t = {state.time_s:.6f} s; last good state kept (t = {self.time_s:.6f} s)"
+                )
         return state
 
-    def _check_linear_range(self, state: State) -> None:
+    def _tip_deflections(self, state: State) -> list[tuple[str, float, float]]:
+        """(body, largest tip deflection, linear-beam limit) of each arm and blade, arm1, blade1a, blade1b, arm2..."""
         arm = np.abs(state.arm_tip_deflection_m).max(axis=1)
         blade = np.abs(state.blade_tip_deflection_m).max(axis=2)
         arm_limit = LINEAR_BEAM_LIMIT * self.vehicle.arm.length_m
         blade_limit = LINEAR_BEAM_LIMIT * self.vehicle.blade.length_m
-        if arm.max() <= arm_limit and blade.max() <= blade_limit:
-            return
+        bodies = []
         for j in range(4):
-            if arm[j] > arm_limit:
-                raise SimulationError(
-                    f"arm{j + 1} tip deflection {arm[j]:.3f} m exceeds the linear-beam range ({arm_limit:.3f} m) "
-                    f"at t = {state.time_s:.6f} s"
-                )
-            for b, tag in enumerate("ab"):
-                if blade[j, b] > blade_limit:
-                    raise SimulationError(
-                        f"blade{j + 1}{tag} tip deflection {blade[j, b]:.3f} m exceeds the linear-beam range "
-                        f"({blade_limit:.3f} m) at t = {state.time_s:.6f} s"
-                    )
+            bodies.append((f"arm{j + 1}", float(arm[j]), arm_limit))
+            bodies += [(f"blade{j + 1}{tag}", float(blade[j, b]), blade_limit) for b, tag in enumerate("ab")]
+        return bodies
+
+    def _most_deflected(self) -> str:
+        """", most deflected before: BODY (P % of its linear range)" for the flexible model; "" for the rigid one."""
+        if not self.layout.flexible_dofs:
+            return ""
+        body, deflection, limit = max(self._tip_deflections(self.state), key=lambda b: b[1] / b[2])
+        return f", most deflected before: {body} ({100.0 * deflection / limit:.0f} % of its linear-beam range)"
 
     # ------------------------------------------------------------------ reading
     @property

@@ -267,11 +267,17 @@ class SitlVehicle:
     def _handle(self, data: bytes) -> bool:
         """Parse received bytes; apply actuator messages. Returns True if a HIL_ACTUATOR_CONTROLS arrived."""
         got_actuators = False
+        parser = self.mav
+        if self.config.transport == "udp":  # a datagram holds whole frames: a truncated one must not eat the next
+            parser = mavlink2.MAVLink(None, SIM_SYSTEM_ID, SIM_COMPONENT_ID)
+            parser.robust_parsing = True
         try:
-            messages = self.mav.parse_buffer(data) or []
+            messages = parser.parse_buffer(data) or []
         except Exception as exc:  # pymavlink raises on some malformed frames even with robust parsing
             self._note(self.stats.dropped, "malformed bytes", str(exc))
             return False
+        if parser is not self.mav and parser.buf_len():
+            self._note(self.stats.dropped, "truncated frame", "a datagram ended inside a frame")
         for msg in messages:
             kind = msg.get_type()
             if kind == "BAD_DATA":
@@ -301,7 +307,11 @@ class SitlVehicle:
         self.motors, self.swivels = motors, swivels
 
     def _handle_command(self, msg) -> None:
-        if msg.command == MAV_CMD_SET_MESSAGE_INTERVAL and int(msg.param1) == MSG_ID_HIL_STATE_QUATERNION:
+        if msg.target_system not in (0, SIM_SYSTEM_ID):
+            self._note(self.stats.dropped, "command for another system", f"target system {msg.target_system}")
+            return
+        if msg.command == MAV_CMD_SET_MESSAGE_INTERVAL and msg.param1 == MSG_ID_HIL_STATE_QUATERNION:
+            self._next["state"] = 0.0  # the new interval counts from now, whatever the old one was
             interval = msg.param2
             if math.isfinite(interval) and interval > 0:
                 self.state_interval_s = interval * 1e-6
@@ -373,7 +383,9 @@ class SitlVehicle:
                     self.log(f"sitl: {reason} at t = {self.sim.time_s:.3f} s")
                 except SimulationError as exc:
                     reason = f"simulation stopped: {exc}"
-                    self.log(f"sitl: {reason}")
+                    last = self.sim.state
+                    self.log(f"sitl: {reason}\nsitl: last good state kept: t = {last.time_s:.6f} s, position NED "
+                             f"{', '.join(f'{v:.3f}' for v in last.position_ned_m)} m")
                     break
                 self.transport.drop()
                 self.motors = [0.0] * 4
