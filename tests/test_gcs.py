@@ -8,6 +8,7 @@ link as its output; tests that need it also write to the link's own port (``udpo
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import math
 import os
 import random
@@ -617,3 +618,40 @@ def test_signing() -> None:
         vehicle.close()
         for conn in (signed, unsigned, wrong):
             conn.close()
+
+
+@pytest.mark.skipif(importlib.util.find_spec("mavsdk") is None, reason="MAVSDK-Python not installed")
+def test_mavsdk_reads_and_sets_integer_parameters(station) -> None:
+    # MAVSDK talks to a PX4 autopilot with byte-wise INT32 parameters: get_param_int / set_param_int work on the
+    # integer ones (get_param_float on them is WRONG_TYPE, as with PX4) and the floats stay floats
+    import asyncio
+
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.param import ParamAsync
+
+    _, vehicle = station
+
+    async def scenario() -> dict[str, object]:
+        config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        async with Mavsdk(config) as sdk:
+            await sdk.add_any_connection(f"udpout://127.0.0.1:{vehicle.link.address[1]}")
+            drone = await sdk.first_autopilot(timeout_s=20.0)
+            assert drone is not None
+            params = ParamAsync(drone)
+            got = {"NAV_DLL_ACT": await params.get_param_int("NAV_DLL_ACT")}
+            await params.set_param_int("NAV_DLL_ACT", 3)
+            got["after set"] = await params.get_param_int("NAV_DLL_ACT")
+            got["MIS_TAKEOFF_ALT"] = await params.get_param_float("MIS_TAKEOFF_ALT")
+            try:
+                await params.get_param_float("EST_GROUND_TRUTH")
+                got["float of an int"] = "accepted"
+            except Exception as exc:  # MAVSDK's ParamError (its class lives in the sync plugin module)
+                got["float of an int"] = str(exc).split(";")[0]
+            every = await params.get_all_params()
+            got["ints"] = sorted((p.name, p.value) for p in every.int_params)
+            return got
+
+    got = asyncio.run(asyncio.wait_for(scenario(), 60.0))
+    assert got == {"NAV_DLL_ACT": 2, "after set": 3, "MIS_TAKEOFF_ALT": 2.5, "float of an int": "WRONG_TYPE",
+                   "ints": [("EST_GROUND_TRUTH", 0), ("NAV_DLL_ACT", 3)]}
+    assert vehicle.params["NAV_DLL_ACT"] == 3
