@@ -15,7 +15,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +26,8 @@ from xsf_sitl.sensors import SensorSuite  # noqa: E402
 from xsf_sitl.simulation import Simulation  # noqa: E402
 from xsf_sitl.sitl import SitlConfig, SitlSummary, SitlVehicle  # noqa: E402
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle  # noqa: E402
+
+from .test_gcs import command, wait  # noqa: E402  (the ground-station helpers, shared)
 
 if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # mavutil was imported before MAVLINK20 was set
     mavutil.set_dialect(mavutil.current_dialect)
@@ -51,29 +53,10 @@ def station(url: str, key: bytes | None = None, system: int = GCS[0], component:
     return conn
 
 
-def wait(conn: mavutil.mavfile, kind: str | list[str], timeout: float = 2.0,
-         where: Callable[[Any], bool] = lambda m: True) -> Any:
-    """The next ``kind`` message satisfying ``where`` within ``timeout`` seconds (others are discarded), or None."""
-    deadline = time.monotonic() + timeout
-    while (remaining := deadline - time.monotonic()) > 0:
-        msg = conn.recv_match(type=kind, blocking=True, timeout=remaining)
-        if msg is not None and where(msg):
-            return msg
-    return None
-
-
 def drain(conn: mavutil.mavfile) -> None:
     """Discard what has arrived so far."""
     while conn.recv_match(blocking=False) is not None:
         pass
-
-
-def command(conn: mavutil.mavfile, cmd: int, *params: float, timeout: float = 0.5) -> int | None:
-    """COMMAND_LONG to the firmware -> its COMMAND_ACK's result (None if none within ``timeout``)."""
-    values = list(params) + [0.0] * (7 - len(params))
-    conn.mav.command_long_send(1, 1, cmd, 0, *values)
-    ack = wait(conn, "COMMAND_ACK", timeout, lambda m: m.command == cmd)
-    return None if ack is None else ack.result
 
 
 def sys_status(conn: mavutil.mavfile) -> Any:

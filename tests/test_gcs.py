@@ -122,11 +122,12 @@ def collect(conn: mavutil.mavfile, seconds: float) -> list[tuple[float, Any]]:
     return out
 
 
-def command(conn: mavutil.mavfile, cmd: int, *params: float, target: tuple[int, int] = (1, 1)) -> int | None:
-    """COMMAND_LONG -> the result of its COMMAND_ACK (None if none came within 0.5 s)."""
+def command(conn: mavutil.mavfile, cmd: int, *params: float, target: tuple[int, int] = (1, 1),
+            timeout: float = 0.5) -> int | None:
+    """COMMAND_LONG -> the result of its COMMAND_ACK (None if none came within ``timeout`` seconds)."""
     values = list(params) + [0.0] * (7 - len(params))
     conn.mav.command_long_send(target[0], target[1], cmd, 0, *values)
-    ack = wait(conn, "COMMAND_ACK", 0.5, lambda m: m.command == cmd)
+    ack = wait(conn, "COMMAND_ACK", timeout, lambda m: m.command == cmd)
     return None if ack is None else ack.result
 
 
