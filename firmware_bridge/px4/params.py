@@ -15,6 +15,17 @@ PX4's start-up script sets every environment variable ``PX4_PARAM_<NAME>=<value>
   vehicle file's default ``[actuators]`` mapping.
 - Thrust curve: rotor speed is linear in the motor command and thrust ~ speed^2, so THR_MDL_FAC = 1 and the hover
   thrust is (w_hover / w_max)^2 of the maximum.
+- Estimator: the IMU's position in the body (EKF2_IMU_POS_*, the vehicle file's ``[imu]``; the GPS reports the body
+  origin, PX4's default antenna position 0) and the GPS latency EKF2_GPS_DELAY.  The simulator's fix is the state
+  of the last exchange at or before t - ``gps_delay_s``, on the 4 ms grid of PX4's 250 Hz sensor exchange, so its
+  age is ``gps_delay_s`` rounded up to 4 ms: 112 ms for 0.11 s.  Stating it matters twice over: PX4's start-up
+  script applies ``PX4_PARAM_*`` before its simulator script runs ``param set-default EKF2_GPS_DELAY 10``, and
+  ``param set`` skips a value equal to the current one, so passing PX4's own default (110) changes nothing and the
+  simulator default of 10 ms wins (seen on PX4 main 2026-03: ``param show EKF2_GPS_DELAY`` gave 10 after
+  ``PX4_PARAM_EKF2_GPS_DELAY=110``).
+
+PX4 verified against: PX4-Autopilot main of 2026-03-02 (02e73e3b6f), ``px4_sitl_default``, airframe ``none_iris``
+(README, "Fly it with PX4 SITL").
 """
 
 from __future__ import annotations
@@ -22,6 +33,8 @@ from __future__ import annotations
 import math
 
 from xsf_sitl.vehicle import Vehicle
+
+PX4_SENSOR_RATE_HZ = 250.0  # PX4's simulator exchange (IMU_INTEG_RATE 250 in its simulator start-up script)
 
 
 def px4_parameters(vehicle: Vehicle) -> list[tuple[str, float | int]]:
@@ -52,13 +65,28 @@ def px4_parameters(vehicle: Vehicle) -> list[tuple[str, float | int]]:
             (f"CA_SV_TL{k}_MAXA", rotor.swivel_max_deg),
             (f"CA_SV_TL{k}_TD", 0),  # tilts towards the front
         ]
-    for ch in range(4):
-        params.append((f"PWM_MAIN_FUNC{ch + 1}", 101 + ch))  # Motor1..4
-    for k in range(tilt):
-        params.append((f"PWM_MAIN_FUNC{5 + k}", 201 + k))  # Servo1..2
+    # Outputs: HIL_ACTUATOR_CONTROLS.controls[c] is PX4 output channel c + 1 (PWM_MAIN_FUNC{c + 1})
+    for j, channel in enumerate(vehicle.actuators.motor_channels):
+        params.append((f"PWM_MAIN_FUNC{channel + 1}", 101 + j))  # Motor j+1 = rotor j+1
+    for k, channel in enumerate(vehicle.actuators.swivel_channels[:tilt]):
+        if channel >= 0:
+            params.append((f"PWM_MAIN_FUNC{channel + 1}", 201 + k))  # Servo k+1 = tilt servo k+1
+    assigned = {name for name, _ in params if name.startswith("PWM_MAIN_FUNC")}
+    for ch in range(1, 5):  # none_iris sets Motor1..4 on channels 1..4: clear those the mapping does not use
+        if f"PWM_MAIN_FUNC{ch}" not in assigned:
+            params.append((f"PWM_MAIN_FUNC{ch}", 0))
     hover = (rotor.hover_speed_rad_s / rotor.max_speed_rad_s) ** 2
     params += [("THR_MDL_FAC", 1.0), ("MPC_THR_HOVER", round(hover, 3))]
+    imu = vehicle.imu.position_m
+    params += [(f"EKF2_IMU_POS_{axis}", round(float(v), 4) + 0.0) for axis, v in zip("XYZ", imu)]
+    params.append(("EKF2_GPS_DELAY", gps_age_ms(vehicle.sensors.gps_delay_s)))
     return params
+
+
+def gps_age_ms(delay_s: float, rate_hz: float = PX4_SENSOR_RATE_HZ) -> float:
+    """Age in ms of the simulator's GPS fix when PX4 receives it: the delay rounded up to whole exchange periods."""
+    periods = math.ceil(delay_s * rate_hz - 1e-6)
+    return round(1000.0 * periods / rate_hz, 3)
 
 
 def px4_parameter_lines(vehicle: Vehicle) -> str:
