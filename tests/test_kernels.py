@@ -119,19 +119,19 @@ def test_block_arrow_solve_matches_dense(xsf, modes):
         s = mass + 0.5 * H * ct + 0.25 * H * H * kt
         x_dense, s_dense = f.copy(), s.copy()
         assert cholesky_solve(s_dense, x_dense, s.shape[0])
-        x_block, s_block = f.copy(), s.copy()
-        assert block_arrow_solve(s_block, x_block, sim.layout.per_rotor)
-        assert np.max(np.abs(x_block - x_dense)) < SOLVE_TOL * np.max(np.abs(x_dense))
-        assert np.allclose(s @ x_block, f, rtol=0.0, atol=1e-9 * np.max(np.abs(f)))
+        layout = sim.layout
+        for hub, leaf in ((layout.arm_dofs, layout.blade_modes), (0, 0)):  # nested, and rotor blocks kept whole
+            x_block, s_block = f.copy(), s.copy()
+            assert block_arrow_solve(s_block, x_block, layout.per_rotor, hub, leaf)
+            assert np.max(np.abs(x_block - x_dense)) < SOLVE_TOL * np.max(np.abs(x_dense))
+            assert np.allclose(s @ x_block, f, rtol=0.0, atol=1e-9 * np.max(np.abs(f)))
 
 
 def test_block_arrow_solve_detects_indefinite():
-    a = np.eye(10)
-    a[8, 8] = -1.0
-    assert not block_arrow_solve(a, np.ones(10), 2)
-    a = np.eye(10)
-    a[0, 0] = -1.0
-    assert not block_arrow_solve(a, np.ones(10), 2)
+    for bad in (0, 6, 7, 9):  # rigid, hub, leaf pivots of 4 rotor blocks [hub 2, leaf 1, leaf 1]
+        a = np.eye(22)
+        a[bad, bad] = -1.0
+        assert not block_arrow_solve(a, np.ones(22), 4, 2, 1)
 
 
 def test_hover_run_fast_matches_reference(xsf):

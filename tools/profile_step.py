@@ -35,7 +35,7 @@ if BLOCK:
     from xsf_sitl.linalg import block_arrow_solve
 
     @njit
-    def _time_solve(n, s0, s, r0, r, nb):
+    def _time_solve(n, s0, s, r0, r, nb, hub, leaf):
         ok = True
         for _ in range(n):
             m = s0.shape[0]
@@ -43,13 +43,13 @@ if BLOCK:
                 r[i] = r0[i]
                 for k in range(m):
                     s[i, k] = s0[i, k]
-            ok &= block_arrow_solve(s, r, nb)
+            ok &= block_arrow_solve(s, r, nb, hub, leaf)
         return ok
 else:
     from xsf_sitl.linalg import cholesky_solve
 
     @njit
-    def _time_solve(n, s0, s, r0, r, nb):
+    def _time_solve(n, s0, s, r0, r, nb, hub, leaf):
         ok = True
         for _ in range(n):
             m = s0.shape[0]
@@ -91,9 +91,9 @@ def profile(modes: int, repeat: int) -> dict:
     s0 = mass + 0.5 * h * ct + 0.25 * h * h * kt
     r0 = rhs.copy()
     s, r = np.empty_like(s0), np.empty_like(r0)
-    nb = sim.layout.per_rotor
+    nb = (sim.layout.per_rotor, sim.layout.arm_dofs, sim.layout.blade_modes)
     _time_assembly(1, *args)
-    _time_solve(1, s0, s, r0, r, nb)
+    _time_solve(1, s0, s, r0, r, *nb)
     _time_copy(1, s0, s, r0, r)
     s0 = mass + 0.5 * h * ct + 0.25 * h * h * kt
     r0 = rhs.copy()
@@ -104,7 +104,7 @@ def profile(modes: int, repeat: int) -> dict:
         _time_assembly(count, *args)
         best["assembly"] = min(best["assembly"], (time.perf_counter() - t) / count)
         t = time.perf_counter()
-        _time_solve(count, s0, s, r0, r, nb)
+        _time_solve(count, s0, s, r0, r, *nb)
         solve = time.perf_counter() - t
         t = time.perf_counter()
         _time_copy(count, s0, s, r0, r)
@@ -127,11 +127,11 @@ def main() -> None:
     p.add_argument("--repeat", type=int, default=3)
     args = p.parse_args()
     print(f"solve: {'block-arrow Schur' if BLOCK else 'dense Cholesky'}")
-    print(f"{'modes':>5}{'DOF':>5}{'h [us]':>8}{'assembly':>10}{'solve':>8}{'rest':>8}{'step':>8}  us/step  x real time")
+    print(f"{'modes':>5}{'DOF':>5}{'h [us]':>8}{'assembly':>10}{'solve':>8}{'rest':>8}{'step':>8}{'x real time':>13}")
     for modes in args.modes:
         o = profile(modes, args.repeat)
         print(f"{modes:>5}{o['dofs']:>5}{1e6 * o['step_s']:>8.2f}{o['assembly']:>10.2f}{o['solve']:>8.2f}"
-              f"{o['rest']:>8.2f}{o['step']:>8.2f}  {1e-6 * o['step_s'] * 1e6 / (1e-6 * o['step']):.2f}")
+              f"{o['rest']:>8.2f}{o['step']:>8.2f}{o['step_s'] / (1e-6 * o['step']):>13.2f}")
 
 
 if __name__ == "__main__":

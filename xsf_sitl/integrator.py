@@ -11,8 +11,9 @@ increment vector d = h u_n + h^2 [(1/2 - beta) a_n + beta a_{n+1}],
 and a_{n+1} found from the residual r(a) = M a - f = 0 by Newton corrections with the iteration matrix
 S = M + gamma h C_t + beta h^2 K_t (structural damping, elastic plus centrifugal stiffness), which is symmetric
 positive definite, so Cholesky solves it.  M, C_t, K_t and S are block arrows (each rotor's block couples only to
-the 6 rigid coordinates): the residual and S are formed on the arrow only and S is solved by block Cholesky with
-the rotor blocks eliminated onto the rigid block (``linalg.block_arrow_solve``).  Unconditionally stable and energy-conserving for the linear part,
+the 6 rigid coordinates, and inside it each blade direction only to its arm): the residual and S are formed on the
+arrow only and S is solved by block Cholesky, blade directions eliminated onto their arm and the rigid block, arms
+onto the rigid block (``linalg.block_arrow_solve``).  Unconditionally stable and energy-conserving for the linear part,
 second order.  The prescribed rotor spin and swivel (motor and servo models, ``actuators.py``) are advanced
 exactly over the step before the solve.
 """
@@ -97,7 +98,9 @@ def run_steps(model, flex, rigid, x, u, a, a_prev, rotor, command, actuator, h, 
     """
     nq = x.shape[0] - 7
     n = 6 + nq
-    nb = nq // 4  # coordinates per rotor block
+    nb = nq // 4  # coordinates per rotor block: the arm's, then one block per blade direction
+    n_arm = 2 * flex.arm_phi.shape[0]
+    n_leaf = flex.blade_phi.shape[0]
     mass, kt, ct, s = work[0], work[1], work[2], work[3]
     rhs = np.empty(n)
     anew = np.empty(n)
@@ -130,7 +133,7 @@ def run_steps(model, flex, rigid, x, u, a, a_prev, rotor, command, actuator, h, 
             if reference:
                 ok = cholesky_solve(s, r, n)
             else:
-                ok = block_arrow_solve(s, r, nb)
+                ok = block_arrow_solve(s, r, nb, n_arm, n_leaf)
             if not ok:
                 return NOT_POSITIVE_DEFINITE, step
             for i in range(3):

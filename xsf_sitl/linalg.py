@@ -1,10 +1,11 @@
 """Symmetric positive-definite solves without allocation, compiled with numba.
 
 ``block_arrow_solve`` is what the integrator uses: the iteration matrix of the flexible XSF is a block arrow (each
-rotor block, an arm with its two blades, couples only to itself and to the 6 rigid-body coordinates), so each rotor
-block is factored and eliminated onto the 6 x 6 rigid block (Schur complement) and no fill-in appears outside the
-arrow: 4 (n_r^3/6 + 6 n_r^2 + 36 n_r) flops instead of n^3/6 for the dense factorisation (n_r per rotor block),
-linear in the number of rotors and cubic only in the rotor block.  ``cholesky_solve`` is the dense solve, kept as its
+rotor block, an arm with its two blades, couples only to itself and to the 6 rigid-body coordinates), and inside a
+rotor block each blade direction (lag or flap of one blade) couples only to the arm, the rigid block and itself.  So
+each blade direction is eliminated onto its arm and the rigid block, each arm onto the rigid block (Schur
+complements) and the 6 x 6 rigid block is factored last; nothing fills in outside that pattern.  The cost is linear
+in the number of bodies and cubic only in one body direction's modes, instead of n^3/6 for the dense factorisation.  ``cholesky_solve`` is the dense solve, kept as its
 reference.  At this size a hand-written Cholesky is faster than ``np.linalg.solve`` inside numba, which copies and
 allocates (../shared/reference/step-cost-measurements.md).
 """
@@ -40,20 +41,57 @@ def _factor(a, o, n):
 
 
 @kernel
-def _forward_coupling(a, o, n, n0, b):
-    """A[o:o+n, 0:n0] = L^-1 A[o:o+n, 0:n0] and b[o:o+n] = L^-1 b[o:o+n], L the factor in A[o:o+n, o:o+n].
+def _parent(t, n0, pa):
+    """Column of parent t of a leaf block: the rigid columns 0..n0-1, then the hub block's from pa."""
+    return t if t < n0 else pa + t - n0
 
-    Row by row, so that the inner loops run along contiguous rows of the coupling block."""
-    for i in range(o, o + n):
+
+@kernel
+def _eliminate(a, b, o, p, n0, pa, npa):
+    """Eliminate the leaf block [o, o+p) onto its parents (rigid columns [0, n0) and hub columns [pa, pa+npa)).
+
+    With A_ll = L L^T: X = L^-1 A_l,parents and y = L^-1 b_l overwrite A_l,parents and b_l (row by row, so the
+    inner loops run along rows), then A_parents -= X^T X (lower triangle) and b_parents -= X^T y.  Returns False if
+    A_ll is not positive definite.
+    """
+    if not _factor(a, o, p):
+        return False
+    for i in range(o, o + p):
         for k in range(o, i):
             lik = a[i, k]
             for c in range(n0):
+                a[i, c] -= lik * a[k, c]
+            for c in range(pa, pa + npa):
                 a[i, c] -= lik * a[k, c]
             b[i] -= lik * b[k]
         inv = 1.0 / a[i, i]
         for c in range(n0):
             a[i, c] *= inv
+        for c in range(pa, pa + npa):
+            a[i, c] *= inv
         b[i] *= inv
+    for m in range(o, o + p):
+        for ti in range(n0 + npa):
+            ci = _parent(ti, n0, pa)
+            xi = a[m, ci]
+            for tk in range(ti + 1):
+                ck = _parent(tk, n0, pa)
+                a[ci, ck] -= xi * a[m, ck]
+            b[ci] -= xi * b[m]
+    return True
+
+
+@kernel
+def _back_substitute(a, b, o, p, n0, pa, npa):
+    """x_l = L^-T (y_l - X x_parents) for the leaf block [o, o+p), once its parents are solved."""
+    for m in range(o, o + p):
+        s = 0.0
+        for c in range(n0):
+            s += a[m, c] * b[c]
+        for c in range(pa, pa + npa):
+            s += a[m, c] * b[c]
+        b[m] -= s
+    _backward_vec(a, o, p, b)
 
 
 @kernel
@@ -91,39 +129,37 @@ def cholesky_solve(a: np.ndarray, b: np.ndarray, n: int) -> bool:
 
 
 @kernel
-def block_arrow_solve(a: np.ndarray, b: np.ndarray, nb: int) -> bool:
-    """Solve A x = b in place for SPD A = [[A_00, A_r0^T], [A_r0, diag(A_rr)]]: a 6 x 6 first block, then
-    (n - 6) / nb diagonal blocks of size nb, each coupled only to the first (the rigid block eliminated last).
+def block_arrow_solve(a: np.ndarray, b: np.ndarray, nb: int, n_hub: int, leaf: int) -> bool:
+    """Solve A x = b in place for SPD A with a nested block-arrow pattern, eliminating the small blocks first.
 
-    Only the lower triangle of the arrow is read: A[0:6, 0:6], each block's A[o:o+nb, 0:6] and lower triangle of
-    A[o:o+nb, o:o+nb]; entries outside the arrow are ignored (taken as zero).  Per block, with A_rr = L_r L_r^T:
-    X_r = L_r^-1 A_r0 and y_r = L_r^-1 b_r overwrite A_r0 and b_r; then A_00 - sum X_r^T X_r = L_0 L_0^T gives x_0 from
-    b_0 - sum X_r^T y_r, and x_r = L_r^-T (y_r - X_r x_0).  Returns False if A is not positive definite.
+    A: a 6 x 6 rigid block, then (n - 6) / nb rotor blocks of size nb, each coupled only to the rigid block and
+    itself.  Inside a rotor block the first ``n_hub`` coordinates (the arm) couple to all of it; the rest are leaf
+    blocks of size ``leaf`` (one blade direction each) coupled only to the hub and the rigid block, not to each
+    other.  Elimination order: each leaf onto its hub and the rigid block, each hub onto the rigid block, the rigid
+    block last (Schur complements, ``_eliminate``), so nothing fills in outside the pattern.  Only the lower
+    triangle of the pattern is read; other entries are ignored (taken as zero).  ``leaf = 0`` treats each rotor
+    block as one dense block.  Returns False if A is not positive definite.
     """
     n = b.shape[0]
     n0 = 6 if n > 6 else n
     blocks = (n - n0) // nb if nb > 0 else 0
+    if leaf <= 0:
+        n_hub = nb
+    n_leaves = (nb - n_hub) // leaf if leaf > 0 else 0
     for r in range(blocks):
         o = n0 + r * nb
-        if not _factor(a, o, nb):
+        for lf in range(n_leaves):
+            if not _eliminate(a, b, o + n_hub + lf * leaf, leaf, n0, o, n_hub):
+                return False
+        if not _eliminate(a, b, o, n_hub, n0, o, 0):
             return False
-        _forward_coupling(a, o, nb, n0, b)
-        for m in range(o, o + nb):  # Schur complement onto the rigid block (lower triangle) and its right-hand side
-            for i in range(n0):
-                xi = a[m, i]
-                for k in range(i + 1):
-                    a[i, k] -= xi * a[m, k]
-                b[i] -= xi * b[m]
     if not _factor(a, 0, n0):
         return False
     _forward_vec(a, 0, n0, b)
     _backward_vec(a, 0, n0, b)
     for r in range(blocks):
         o = n0 + r * nb
-        for m in range(o, o + nb):
-            s = 0.0
-            for c in range(n0):
-                s += a[m, c] * b[c]
-            b[m] -= s
-        _backward_vec(a, o, nb, b)
+        _back_substitute(a, b, o, n_hub, n0, o, 0)
+        for lf in range(n_leaves):
+            _back_substitute(a, b, o + n_hub + lf * leaf, leaf, n0, o, n_hub)
     return True
