@@ -16,11 +16,14 @@ learns our address from it):
    autocontinue, param1..4 (to 1e-5 relative: PX4 keeps yaw in radians; a yaw param4 modulo 360, PX4 wraps it to
    0..360), x/y within one unit (1e-7 deg) and z within 1 mm.  A home line sent as item 0 may be missing from the
    read-back (the built-in firmware drops it and keeps its own home).
-4. Arm and start (optional): COMMAND_LONG COMPONENT_ARM_DISARM (400, p1 = 1), then, with a PX4 heartbeat,
-   DO_SET_MODE (176) p1 = 129 (custom mode enabled | safety armed, what MAVSDK sends once armed), p2 = 4 (AUTO),
-   p3 = 4 (MISSION); if the vehicle answers UNSUPPORTED, or for other autopilots, MISSION_START (300) for all
-   items.  Each command waits for its COMMAND_ACK, 4 tries 0.5 s apart (MAVSDK's policy), IN_PROGRESS extends
-   the wait.
+4. Arm and start (optional): MISSION_SET_CURRENT 0 until MISSION_CURRENT says 0 (a vehicle that kept the
+   progress of an identical earlier mission would otherwise resume at its end), COMMAND_LONG
+   COMPONENT_ARM_DISARM (400, p1 = 1), then, with a PX4 heartbeat, DO_SET_MODE (176) p1 = 129 (custom mode
+   enabled | safety armed, what MAVSDK sends once armed), p2 = 4 (AUTO), p3 = 4 (MISSION), sent again every
+   second until the vehicle's HEARTBEAT shows AUTO.MISSION (PX4 acks the command but refuses the mode, "currently
+   not available", for about a second after an upload), 10 s at most; if the vehicle answers UNSUPPORTED, or for
+   other autopilots, MISSION_START (300) for all items.  Each command waits for its COMMAND_ACK, 4 tries 0.5 s
+   apart (MAVSDK's policy), IN_PROGRESS extends the wait.
 
 Timeouts raise :class:`UploadTimeout` (an UploadError) naming what was awaited.  ``main`` is the command line
 (``tools/upload_mission.py``): exit 0 on success, 2 for file errors and vehicle rejections, 3 for timeouts.
@@ -65,6 +68,9 @@ LOCAL_FRAMES = frozenset({1, 4, 7, 8, 9, 20, 21})  # LOCAL_NED, LOCAL_ENU, LOCAL
 _FRAME_TWINS = {6: 3, 5: 0, 11: 10}  # the _INT frames are the same frames
 PX4_CUSTOM_MAIN_MODE_AUTO = 4
 PX4_CUSTOM_SUB_MODE_AUTO_MISSION = 4
+PX4_AUTO_MISSION = PX4_CUSTOM_MAIN_MODE_AUTO << 16 | PX4_CUSTOM_SUB_MODE_AUTO_MISSION << 24  # HEARTBEAT custom_mode
+MODE_TIMEOUT_S = 10.0  # how long to keep asking for AUTO.MISSION
+MODE_CONFIRM_S = 1.0  # how long to wait for a HEARTBEAT showing it before asking again
 
 
 class UploadError(Exception):
@@ -337,15 +343,47 @@ def _command(link: _Link, command: int, params: Sequence[float], accept_unsuppor
     raise UploadTimeout(f"no COMMAND_ACK for {name} after {COMMAND_TRIES} tries {COMMAND_RETRY_S:g} s apart")
 
 
+def _restart_mission(link: _Link) -> None:
+    """MISSION_SET_CURRENT 0 until the vehicle's MISSION_CURRENT says 0 (COMMAND_TRIES tries)."""
+    for _ in range(COMMAND_TRIES):
+        link.mav.mission_set_current_send(link.system, link.component, 0)
+        deadline = time.monotonic() + COMMAND_RETRY_S
+        while (remaining := deadline - time.monotonic()) > 0:
+            msg = link.receive({"MISSION_CURRENT"}, remaining)
+            if msg is not None and msg.seq == 0:
+                return
+    raise UploadTimeout(f"no MISSION_CURRENT 0 after {COMMAND_TRIES} MISSION_SET_CURRENT {COMMAND_RETRY_S:g} s apart")
+
+
+def _enter_mission_mode(link: _Link) -> bool:
+    """DO_SET_MODE AUTO.MISSION until the HEARTBEAT shows it (module docstring, 4.); False if UNSUPPORTED."""
+    flags = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    deadline = time.monotonic() + MODE_TIMEOUT_S
+    shown = None
+    while time.monotonic() < deadline:
+        result = _command(link, mavlink.MAV_CMD_DO_SET_MODE,
+                          [flags, PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_SUB_MODE_AUTO_MISSION, 0, 0, 0, 0],
+                          accept_unsupported=True)
+        if result == mavlink.MAV_RESULT_UNSUPPORTED:
+            return False
+        confirm = time.monotonic() + MODE_CONFIRM_S
+        while (remaining := confirm - time.monotonic()) > 0:
+            hb = link.receive({"HEARTBEAT"}, remaining)
+            if hb is not None:
+                shown = hb.custom_mode
+                if shown & 0xFFFF0000 == PX4_AUTO_MISSION:
+                    return True
+    last = "no HEARTBEAT" if shown is None else f"HEARTBEAT custom_mode {shown:#010x}"
+    raise UploadTimeout(f"the vehicle acknowledged DO_SET_MODE AUTO.MISSION but did not enter it within "
+                        f"{MODE_TIMEOUT_S:g} s ({last})")
+
+
 def _arm_and_start(link: _Link, autopilot: int, count: int, log: Callable[[str], None]) -> None:
+    _restart_mission(link)
     _command(link, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0])
     log("armed")
     if autopilot == mavlink.MAV_AUTOPILOT_PX4:
-        mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-        result = _command(link, mavlink.MAV_CMD_DO_SET_MODE,
-                          [mode, PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_SUB_MODE_AUTO_MISSION, 0, 0, 0, 0],
-                          accept_unsupported=True)
-        if result == mavlink.MAV_RESULT_ACCEPTED:
+        if _enter_mission_mode(link):
             log("mission started (DO_SET_MODE AUTO.MISSION)")
             return
         log("DO_SET_MODE unsupported, trying MISSION_START")

@@ -50,7 +50,7 @@ class FakeVehicle(threading.Thread):
                  drop_items: int = 0, ignore_counts: int = 0,
                  mute_after_count: bool = False, legacy_requests: bool = False,
                  read_back: Callable[[dict], dict] | None = None, drop_home_line: bool = False,
-                 command_results: dict[int, int] | None = None) -> None:
+                 command_results: dict[int, int] | None = None, mission_mode_after_s: float = 0.0) -> None:
         super().__init__(daemon=True)
         self.conn = mavutil.mavlink_connection(url, source_system=1, source_component=1)
         self.autopilot = autopilot
@@ -63,6 +63,10 @@ class FakeVehicle(threading.Thread):
         self.read_back = read_back
         self.drop_home_line = drop_home_line
         self.command_results = command_results or {}
+        self.mission_mode_after_s = mission_mode_after_s  # as PX4: AUTO.MISSION refused (but acked) so long after
+        self.custom_mode = 0  # an upload
+        self.current = -1  # MISSION_CURRENT seq
+        self._accepted_at = 0.0
         self.received: list[Any] = []  # every message from the GCS
         self.stored: list[dict] = []  # the accepted mission, MISSION_ITEM_INT fields
         self.commands: list[tuple[int, list[float]]] = []
@@ -87,8 +91,8 @@ class FakeVehicle(threading.Thread):
                 now = time.monotonic()
                 if now >= heartbeat_due:
                     base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (128 if self.armed else 0)
-                    self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, self.autopilot, base, 0,
-                                                 mavlink.MAV_STATE_STANDBY)
+                    self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, self.autopilot, base,
+                                                 self.custom_mode, mavlink.MAV_STATE_STANDBY)
                     heartbeat_due = now + 0.05
                 if self._incoming is not None and not self.mute_after_count and now >= self._request_due:
                     self._request(len(self._incoming))
@@ -138,6 +142,7 @@ class FakeVehicle(threading.Thread):
                 if self.drop_home_line and (first["frame"], first["command"]) == (0, 16):
                     self._incoming = [{**d, "seq": d["seq"] - 1} for d in self._incoming[1:]]
                 self.stored = self._incoming
+                self._accepted_at = time.monotonic()
                 self._ack(mavlink.MAV_MISSION_ACCEPTED)
             else:
                 self._request(len(self._incoming))
@@ -157,7 +162,13 @@ class FakeVehicle(threading.Thread):
             result = self.command_results.get(msg.command, mavlink.MAV_RESULT_ACCEPTED)
             if msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and result == mavlink.MAV_RESULT_ACCEPTED:
                 self.armed = msg.param1 == 1
+            if msg.command == mavlink.MAV_CMD_DO_SET_MODE and result == mavlink.MAV_RESULT_ACCEPTED and \
+                    time.monotonic() - self._accepted_at >= self.mission_mode_after_s:
+                self.custom_mode = int(msg.param2) << 16 | int(msg.param3) << 24
             self.conn.mav.command_ack_send(msg.command, result, 0, 0, *GCS)
+        elif kind == "MISSION_SET_CURRENT":
+            self.current = msg.seq
+            self.conn.mav.mission_current_send(msg.seq)
 
     def count(self, kind: str, seq: int | None = None) -> int:
         """How many ``kind`` messages (with ``seq``) the GCS sent."""
@@ -332,6 +343,26 @@ def test_arm_and_start_px4() -> None:
     assert result.started and fake.armed
     assert fake.commands == [(400, [1.0, 0.0, 0.0, 0.0]), (176, [129.0, 4.0, 4.0, 0.0])]
     assert lines[-1] == "mission started (DO_SET_MODE AUTO.MISSION)"
+
+
+def test_start_waits_until_px4_offers_the_mission_mode() -> None:
+    """PX4 acks DO_SET_MODE AUTO.MISSION but stays in hold for about a second after an upload (seen with a real
+    PX4 SITL): the uploader asks again until the HEARTBEAT shows the mode, and restarts the mission at item 0."""
+    lines: list[str] = []
+    with vehicle(mission_mode_after_s=1.5) as (fake, url):
+        upload_mission(url, load_mission(MISSIONS / "hover.plan"), timeout_s=5.0, log=lines.append,
+                       arm_and_start=True, verify=False)
+        assert fake.custom_mode == 4 << 16 | 4 << 24 and fake.current == 0
+    assert [c for c, _ in fake.commands].count(176) >= 2, fake.commands
+    assert lines[-1] == "mission started (DO_SET_MODE AUTO.MISSION)"
+
+
+def test_start_fails_when_the_mode_never_comes(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr("firmware_bridge.uploader.MODE_TIMEOUT_S", 2.0)
+    with vehicle(mission_mode_after_s=1e9) as (fake, url):
+        with pytest.raises(UploadTimeout, match="did not enter it within 2 s .HEARTBEAT custom_mode 0x00000000"):
+            upload_mission(url, load_mission(MISSIONS / "hover.plan"), timeout_s=5.0, log=quiet,
+                           arm_and_start=True, verify=False)
 
 
 def test_mission_start_when_do_set_mode_is_unsupported() -> None:
