@@ -12,6 +12,7 @@ import math
 import os
 import socket
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -94,9 +95,12 @@ def test_lockstep_one_to_one(xsf, transport):
     assert summary.received["HIL_ACTUATOR_CONTROLS"] >= 2999
     assert summary.lockstep_exchanges >= 2990
     assert summary.received.get("HEARTBEAT") == 1 and summary.received.get("COMMAND_LONG") == 1
-    # nothing dropped, except (UDP) the steps taken after the autopilot fell silent, before the time-out
-    assert set(summary.dropped) <= {"lockstep step without an actuator message"}, summary.dropped
+    # nothing dropped, except (UDP) the steps taken after the autopilot fell silent, before the time-out, and the
+    # late answers to free-run frames that arrive once the lockstep has begun (applied, not taken as answers)
+    assert set(summary.dropped) <= {"lockstep step without an actuator message", "stale actuator message"}, \
+        summary.dropped
     assert summary.dropped.get("lockstep step without an actuator message", 0) <= 2
+    assert summary.dropped.get("stale actuator message", 0) <= 3
     # HIL_STATE_QUATERNION at the 5000 us PX4 asked for: 200 of 250 exchanges
     with_state = sum(1 for f in pilot.frames[100:] if f.state is not None)
     assert with_state == pytest.approx(0.8 * (len(pilot.frames) - 100), rel=0.02)
@@ -227,6 +231,38 @@ def test_bad_input_is_dropped_and_counted(xsf):
     assert dropped.get("out-of-range actuator value", 0) == 10
     once = [line for line in served.logs if "non-finite" in line]
     assert len(once) == 1  # reported once per kind
+
+
+def test_stale_actuator_message_does_not_shift_the_lockstep(xsf):
+    """At frame 100 the autopilot sends a late duplicate of its answer to frame 99 before the answer to frame 100.
+    The endpoint applies it but keeps waiting: every step still runs on the answer to its own HIL_SENSOR (the
+    motor command encodes the frame's index), and the stale message is counted once."""
+
+    def command(k: int) -> float:
+        return 0.05 + 0.001 * (k % 200)
+
+    def policy(frame):
+        k = len(pilot.frames) - 1
+        if k == 100:  # on its own, before the answer (in one TCP read they would be parsed together)
+            pilot.link.send_actuators(pilot.frames[99].time_usec, [command(99)] * 4, True)
+            time.sleep(0.05)
+        return [command(k)] * 4, True
+
+    served = Served(xsf, transport="tcp")
+    applied: list[tuple[int, float]] = []  # (time_usec of the step, motor command the endpoint holds for it)
+    endpoint = served.endpoint
+    endpoint.observers = (lambda s: applied.append((int(round(s.time_s * 1e6)), endpoint.motors[0])),)
+    pilot = Px4LikeAutopilot("tcp", served.port, policy=policy, max_frames=300)
+    pilot.start()
+    pilot.join(60)
+    summary = served.join()
+    assert pilot.error is None
+    index = {f.time_usec: k for k, f in enumerate(pilot.frames)}
+    checked = [(index[t], m) for t, m in applied if t in index and 20 <= index[t] < 299]
+    assert len(checked) > 250
+    wrong = [(k, m) for k, m in checked if m != pytest.approx(command(k), abs=1e-6)]
+    assert wrong == [], wrong[:5]
+    assert summary.dropped.get("stale actuator message") == 1, summary.dropped
 
 
 def test_silent_autopilot_is_reported_then_times_out(xsf):

@@ -242,6 +242,7 @@ class SitlVehicle:
         self._stop = False
         self._next = {"mag": 0.0, "baro": 0.0, "state": 0.0}
         self._last_answer = time.monotonic()  # wall time of the last actuator message
+        self._sensor_usec = 0  # time_usec of the last HIL_SENSOR sent
         self._next_report = WAIT_REPORT_S
         self.transport: _TcpServer | _UdpClient
         if config.transport == "tcp":
@@ -287,7 +288,14 @@ class SitlVehicle:
             elif kind == "HIL_ACTUATOR_CONTROLS":
                 self.stats.count(self.stats.received, kind)
                 self._apply_actuators(msg)
-                got_actuators = True
+                if 0 < msg.time_usec < self._sensor_usec:  # a late answer to an earlier HIL_SENSOR: its commands
+                    # are the newest we have, but taken as this step's answer it would put the lockstep one
+                    # frame behind for good (0: an autopilot that does not stamp its messages)
+                    self._note(self.stats.dropped, "stale actuator message",
+                               f"time_usec {msg.time_usec} < the last HIL_SENSOR's {self._sensor_usec}; applied, "
+                               "still waiting for the answer")
+                else:
+                    got_actuators = True
             elif kind == "COMMAND_LONG":
                 self.stats.count(self.stats.received, kind)
                 self._handle_command(msg)
@@ -336,6 +344,7 @@ class SitlVehicle:
     def _send_sensors(self, state: State) -> None:
         t = state.time_s
         time_usec = int(round(t * 1e6))
+        self._sensor_usec = time_usec
         imu = self.sensors.imu(state, self.period_s)
         mag = self.sensors.mag(state) if self._due("mag", t, 1.0 / MAG_RATE_HZ) else None
         baro = self.sensors.baro(state) if self._due("baro", t, 1.0 / BARO_RATE_HZ) else None
