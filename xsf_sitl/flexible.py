@@ -559,7 +559,7 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
                     mass[3 + i, g] = mass[g, 3 + i] = rvb[i]
                 rhs[g] = _dot(u, l_k)
                 for ca in range(na):
-                    ka, d, a, bc = _arm_column(ca, nam, T.arm_phi_tip, T.arm_dphi_tip, ey1)
+                    _, d, a, bc = _arm_column(ca, nam, T.arm_phi_tip, T.arm_dphi_tip, ey1)
                     val = mb * a * _dot(u, d) + _dot(u, _cross(bc, f_k))
                     mass[g, base + ca] = mass[base + ca, g] = val
                 for c2 in range(na, nj):  # blade-blade: the constant modal mass, lag and flap orthogonal

@@ -61,7 +61,7 @@ def _iteration_system(mass, rhs, kt, ct, d, c1, c2, nb, dense, r, s):
     the whole lower triangle instead (for the dense solve, whose factor fills in outside the arrow).
     """
     n = rhs.shape[0]
-    n0 = 6 if n > 6 else n
+    n0 = min(n, 6)
     if dense:
         n0 = n
     for i in range(n0):

@@ -141,7 +141,7 @@ def block_arrow_solve(a: np.ndarray, b: np.ndarray, nb: int, n_hub: int, leaf: i
     block as one dense block.  Returns False if A is not positive definite.
     """
     n = b.shape[0]
-    n0 = 6 if n > 6 else n
+    n0 = min(n, 6)
     blocks = (n - n0) // nb if nb > 0 else 0
     if leaf <= 0:
         n_hub = nb
