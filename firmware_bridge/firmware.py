@@ -20,8 +20,8 @@ import argparse
 import os
 import signal
 import sys
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -243,8 +243,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"firmware: error: {exc}", file=sys.stderr)
         return 2
     if key is not None:
-        print(f"firmware: MAVLink 2 signing on ({'--signing-key ' + args.signing_key if args.signing_key else SIGNING_KEY_ENV}"
-              "): unsigned commands, mission and parameter traffic are rejected", flush=True)
+        source = f"--signing-key {args.signing_key}" if args.signing_key else SIGNING_KEY_ENV
+        print(f"firmware: MAVLink 2 signing on ({source}): unsigned commands, mission and parameter traffic are "
+              "rejected", flush=True)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: firmware.stop())
     if stop_requested:

@@ -25,10 +25,11 @@ GLOBAL with NAV_WAYPOINT is a QGroundControl home line (MAVProxy's ``wp load`` s
 not): it is dropped, the vehicle keeps its own home.  Download MISSION_REQUEST_LIST -> MISSION_COUNT ->
 MISSION_REQUEST_INT / MISSION_REQUEST answered in kind.  MISSION_CLEAR_ALL, MISSION_SET_CURRENT.
 
-Parameters: PARAM_REQUEST_LIST (answered PARAMS_PER_POLL per poll), PARAM_REQUEST_READ (name or index), PARAM_SET (answered with the stored value; a
-rejected value with the unchanged one and a STATUSTEXT).  Floats are REAL32; the parameters ``params.INTEGER``
-declares are INT32 with PX4's byte-wise encoding (the int32's four bytes in the float field, as MAVSDK, QGroundControl
-and MAVProxy expect from PX4); PARAM_SET takes an integer type byte-wise or C-cast (2 as 2.0).
+Parameters: PARAM_REQUEST_LIST (answered PARAMS_PER_POLL per poll), PARAM_REQUEST_READ (name or index), PARAM_SET
+(answered with the stored value; a rejected value with the unchanged one and a STATUSTEXT).  Floats are REAL32; the
+parameters ``params.INTEGER`` declares are INT32 with PX4's byte-wise encoding (the int32's four bytes in the float
+field, as MAVSDK, QGroundControl and MAVProxy expect from PX4); PARAM_SET takes an integer type byte-wise or C-cast
+(2 as 2.0).
 
 Signing (``signing_key``, 32 bytes): outgoing messages are signed; incoming ones must be signed with the key,
 except HEARTBEAT and RADIO_STATUS (discovery: an unsigned heartbeat's sender is streamed to, but it cannot push a

@@ -2,8 +2,9 @@
 
 Readable and settable over MAVLink's parameter protocol (``gcs.py``); values are floats (MAV_PARAM_TYPE_REAL32)
 except the enumerations and switches ``INTEGER`` lists, which go over the wire as MAV_PARAM_TYPE_INT32 (PX4's
-byte-wise encoding) and are stored as whole numbers.  Gains are for the XSF in vehicles/xsf.toml (2.2 kg, flexible arms): the
-rate loop stays well below the arms' first bending mode (9.4 Hz) so the controller does not excite it.
+byte-wise encoding) and are stored as whole numbers.  Gains are for the XSF in vehicles/xsf.toml (2.2 kg,
+flexible arms): the rate loop stays well below the arms' first bending mode (9.4 Hz) so the controller does not
+excite it.
 """
 
 from __future__ import annotations

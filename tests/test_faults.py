@@ -316,7 +316,7 @@ def test_divergence_in_simulate_is_one_line_and_the_csv_ends_with_the_last_good_
     csv = tmp_path / "t.csv"
     proc = subprocess.run([sys.executable, "-m", "xsf_sitl.cli", "simulate", "--vehicle", str(soft_vehicle(tmp_path)),
                            "--throttle", "1", "--duration", "1", "--csv", str(csv)], cwd=ROOT, capture_output=True,
-                          text=True, timeout=300)
+                          text=True, timeout=300, check=False)
     assert proc.returncode == 2, proc.stderr
     (line,) = proc.stderr.strip().splitlines()
     found = re.fullmatch(r"xsf-sitl: error: (arm\d) tip deflection [\d.]+ m exceeds the linear-beam range "
@@ -378,7 +378,8 @@ def test_bad_input_file_is_one_line_naming_file_and_place(tmp_path: Path, cmd: s
     args = cmd.format(mission=path, vehicle=path).split()
     program = ["-m", "firmware_bridge.firmware", "--hil", "udp:127.0.0.1:1"] if args[0] == "firmware" else \
         ["-m", "xsf_sitl.cli", args[0]]
-    proc = subprocess.run([sys.executable, *program, *args[1:]], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    proc = subprocess.run([sys.executable, *program, *args[1:]], cwd=ROOT, capture_output=True, text=True, timeout=60,
+                          check=False)
     assert proc.returncode == 2 and proc.stdout == "", (proc.returncode, proc.stdout)
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1, proc.stderr

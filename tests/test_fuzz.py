@@ -48,9 +48,9 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from firmware_bridge.gcs import MAX_BACKLOG, MAX_MESSAGES_PER_POLL, PARAMS_PER_POLL  # noqa: E402
-from firmware_bridge.params import SPECS  # noqa: E402
 from firmware_bridge.hil_link import SensorFrame  # noqa: E402
 from firmware_bridge.mission_file import MissionItem  # noqa: E402
+from firmware_bridge.params import SPECS  # noqa: E402
 from xsf_sitl.geodesy import DEFAULT_HOME  # noqa: E402
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle  # noqa: E402
 
@@ -117,7 +117,7 @@ def _field(cls: type, name: str, kind: str) -> st.SearchStrategy:
 
 
 @st.composite
-def message(draw: st.DrawFn, types: Sequence[type] = ALL_TYPES,
+def message(draw: st.DrawFn, types: Sequence[type] = tuple(ALL_TYPES),
             fixed: dict[str, st.SearchStrategy] | None = None) -> M.MAVLink_message:
     """A message of one of ``types`` with every field drawn over its type's range (``fixed``: strategies for
     some fields)."""
@@ -179,7 +179,7 @@ def _one(bucket: str) -> Counter[str]:
 
 
 @st.composite
-def case(draw: st.DrawFn, messages: st.SearchStrategy = message()) -> Case:
+def case(draw: st.DrawFn, messages: st.SearchStrategy | None = None) -> Case:
     """One datagram's worth of fuzz (see the module docstring)."""
     kind = draw(st.sampled_from(["valid", "valid", "truncated", "crc", "oversized", "unknown", "noise", "huge"]))
     if kind == "noise":
@@ -190,7 +190,7 @@ def case(draw: st.DrawFn, messages: st.SearchStrategy = message()) -> Case:
         head = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, draw(st.integers(0, 255)),
                            draw(st.integers(0, 255)), draw(st.integers(0, 255)), msg_id & 0xFFFF, msg_id >> 16)
         return Case(head + payload + draw(st.binary(min_size=2, max_size=2)), _one("unknown_id"), f"msgid {msg_id}")
-    msg = draw(messages)
+    msg = draw(messages if messages is not None else message())
     frame = _frame(draw, msg)
     name = msg.get_type()
     signed = frame[0] == 0xFD and frame[2] & M.MAVLINK_IFLAG_SIGNED
@@ -213,7 +213,7 @@ def case(draw: st.DrawFn, messages: st.SearchStrategy = message()) -> Case:
 
 
 
-def batches(messages: st.SearchStrategy = message()) -> st.SearchStrategy:
+def batches(messages: st.SearchStrategy | None = None) -> st.SearchStrategy:
     """Up to 8 datagrams, at most one of them 64 KB (a few would overflow the receiver's socket buffer, 208 KB by
     default on Linux: a loss in the kernel, not the endpoint's)."""
     return st.lists(case(messages), min_size=1, max_size=8).filter(
@@ -240,7 +240,8 @@ def accounted(delta: Counter[str], cases: Sequence[Case], stream: bool = False) 
         return sum(delta[k] for k in BUCKETS) >= 1
     if not noise:
         return all(delta[k] == expected[k] for k in BUCKETS)
-    return all(delta[k] >= expected[k] for k in BUCKETS) and sum(delta[k] for k in BUCKETS) >= sum(expected.values()) + noise
+    return (all(delta[k] >= expected[k] for k in BUCKETS)
+            and sum(delta[k] for k in BUCKETS) >= sum(expected.values()) + noise)
 
 
 def record(target: str, cases: int) -> None:
@@ -494,15 +495,17 @@ class FuzzingAutopilot(Px4LikeAutopilot):
     """The PX4-like autopilot (disarmed, zeros) that sends each queued injection around its replies."""
 
     def __init__(self, transport: str, port: int) -> None:
-        super().__init__(transport, port, policy=self._policy, silence_s=30.0)
+        # silence_s: frames come at least every lockstep time-out (0.5 s), even when the stream has to resync
+        super().__init__(transport, port, policy=self._policy, silence_s=5.0)
         self.injections: queue.Queue[Injection] = queue.Queue()
         self._commanding: Injection | None = None
 
     def _policy(self, frame: SensorFrame) -> tuple[Sequence[float], bool]:
         if self._commanding is not None:
             injection, self._commanding = self._commanding, None
-            self.link.send_raw(self.link.mav.command_long_encode(0, 0, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 115,
-                                                                 injection.interval_us, 0, 0, 0, 0, 0).pack(self.link.mav))
+            request = self.link.mav.command_long_encode(0, 0, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 115,
+                                                        injection.interval_us, 0, 0, 0, 0, 0)
+            self.link.send_raw(request.pack(self.link.mav))
             injection.commanded_at = len(self.frames) - 1
             injection.done.set()
             return [0.0] * 16, False
@@ -602,7 +605,7 @@ def test_hil_endpoint_accounts_for_every_frame(hil, batch: list[Case], controls:
             again = Injection([], interval_us=(4000, -1)[attempt % 2])
             pilot.injections.put(again)
             assert again.done.wait(30.0)
-            assert until(lambda: len(pilot.frames) >= again.commanded_at + 11, 30.0)
+            assert until(lambda request=again: len(pilot.frames) >= request.commanded_at + 11, 30.0)
             if again.answered(pilot.frames):
                 break
         else:

@@ -24,7 +24,16 @@ import pytest
 from firmware_bridge.mission_file import MissionItem
 from xsf_sitl.geodesy import DEFAULT_HOME
 
-from .firmware_rig import ROOT, FirmwareRig, command, drain, mavlink, station, sys_status, wait
+from .firmware_rig import (
+    ROOT,
+    FirmwareRig,
+    command,
+    drain,
+    mavlink,
+    station,
+    sys_status,
+    wait,
+)
 
 KEY = bytes(range(1, 33))
 OTHER_KEY = bytes(32)
@@ -215,7 +224,7 @@ def test_raw_32_byte_key_file(tmp_path: Path) -> None:
 def run_firmware(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
     """The firmware with arguments that stop it before it needs a simulator."""
     return subprocess.run([sys.executable, "-m", "firmware_bridge.firmware", "--hil", "udp:127.0.0.1:1", *args],
-                          cwd=ROOT, capture_output=True, text=True, timeout=60,
+                          cwd=ROOT, capture_output=True, text=True, timeout=60, check=False,
                           env={**os.environ, "XSF_SIGNING_KEY": "", **(env or {})})
 
 
