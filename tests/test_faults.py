@@ -26,7 +26,7 @@ import pytest
 from xsf_sitl.simulation import Simulation, SimulationError
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle
 
-from .firmware_rig import ROOT, FirmwareRig, command, drain, mavlink, station, wait
+from .firmware_rig import ROOT, FirmwareRig, command, drain, free_port, mavlink, station, wait
 from .px4_autopilot import Px4LikeAutopilot
 from .test_recording import column, read_rrd, verify
 
@@ -385,3 +385,56 @@ def test_bad_input_file_is_one_line_naming_file_and_place(tmp_path: Path, cmd: s
     assert len(lines) == 1, proc.stderr
     expected = re.escape(f"{path}") + message.format(line=line_of(path, new))
     assert re.search(expected, lines[0]), (expected, lines[0])
+
+
+# ------------------------------------------------------------------------------------------------ binding
+def bound_sockets(pid: int) -> set[tuple[str, str, int]]:
+    """(protocol, local IPv4 address, port) of every TCP listener and UDP socket of the process and its children,
+    from /proc (Linux): the sockets' inodes in /proc/PID/fd, their addresses in /proc/PID/net/{tcp,udp}[6]."""
+    pids, found = [pid], set()
+    while pids:
+        p = pids.pop()
+        with contextlib.suppress(OSError):
+            pids += [int(c) for c in Path(f"/proc/{p}/task/{p}/children").read_text().split()]
+        with contextlib.suppress(OSError):
+            links = [os.readlink(fd) for fd in Path(f"/proc/{p}/fd").iterdir()]
+            inodes = {link[8:-1] for link in links if link.startswith("socket:[")}
+            for proto in ("tcp", "udp", "tcp6", "udp6"):
+                for line in Path(f"/proc/{p}/net/{proto}").read_text().splitlines()[1:]:
+                    fields = line.split()
+                    if fields[9] in inodes and (proto.startswith("udp") or fields[3] == "0A"):  # 0A: LISTEN
+                        address, port = fields[1].split(":")
+                        ip = ".".join(str(b) for b in reversed(bytes.fromhex(address))) if len(address) == 8 \
+                            else address  # IPv6: left in hex, never "127.0.0.1"
+                        found.add((proto, ip, int(port, 16)))
+    return found
+
+
+def serve_sockets(*args: str) -> tuple[set[tuple[str, str, int]], int]:
+    """The sockets of ``serve --autopilot builtin --transport udp ARGS`` once its firmware is up; its gcs port."""
+    gcs_port = free_port()
+    cmd = [sys.executable, "-u", "-m", "xsf_sitl.cli", "serve", "--autopilot", "builtin", "--transport", "udp",
+           "--model", "rigid", "--gcs-port", str(gcs_port), "--gcs-output", "none", *args]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            stdin=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + SERVE_START_S
+        while "ground station on UDP" not in (line := proc.stdout.readline()):
+            assert line and time.monotonic() < deadline, "the firmware's ground-station endpoint never came up"
+        return bound_sockets(proc.pid), gcs_port
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGTERM)
+        proc.communicate(timeout=30)
+
+
+@pytest.mark.skipif(not Path("/proc/self/net/udp").exists(), reason="reads sockets from Linux's /proc")
+def test_every_server_binds_to_loopback_by_default() -> None:
+    # serve --autopilot builtin: the simulator's HIL socket, the firmware's HIL and ground-station sockets (the TCP
+    # listener: test_sitl.test_binds_to_loopback_by_default; the web viewer: test_recording)
+    sockets, gcs_port = serve_sockets()
+    assert len(sockets) == 3 and ("udp", "127.0.0.1", gcs_port) in sockets, sockets
+    assert {(proto, ip) for proto, ip, _ in sockets} == {("udp", "127.0.0.1")}, sockets
+    # the check sees a wider binding when asked for one
+    sockets, _ = serve_sockets("--bind", "0.0.0.0")
+    assert ("udp", "0.0.0.0") in {(proto, ip) for proto, ip, _ in sockets}, sockets
