@@ -26,7 +26,16 @@ import pytest
 from xsf_sitl.simulation import Simulation, SimulationError
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle
 
-from .firmware_rig import ROOT, FirmwareRig, command, drain, free_port, mavlink, station, wait
+from .firmware_rig import (
+    ROOT,
+    FirmwareRig,
+    command,
+    drain,
+    free_port,
+    mavlink,
+    station,
+    wait,
+)
 from .px4_autopilot import Px4LikeAutopilot
 from .test_recording import column, read_rrd, verify
 
