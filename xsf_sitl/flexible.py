@@ -354,6 +354,63 @@ def _sym_matvec(q6, v):
 
 
 @kernel
+def _matmul(a, b):
+    """a b for 3 x 3 matrices given as tuples of rows."""
+    c0 = (b[0][0], b[1][0], b[2][0])
+    c1 = (b[0][1], b[1][1], b[2][1])
+    c2 = (b[0][2], b[1][2], b[2][2])
+    return ((_dot(a[0], c0), _dot(a[0], c1), _dot(a[0], c2)),
+            (_dot(a[1], c0), _dot(a[1], c1), _dot(a[1], c2)),
+            (_dot(a[2], c0), _dot(a[2], c1), _dot(a[2], c2)))
+
+
+@kernel
+def _congruence(r, h6):
+    """R H R^T, H symmetric as (xx, yy, zz, xy, xz, yz), R as rows; the result in the same form."""
+    h0 = _sym_matvec(h6, r[0])
+    h1 = _sym_matvec(h6, r[1])
+    h2 = _sym_matvec(h6, r[2])
+    return (_dot(r[0], h0), _dot(r[1], h1), _dot(r[2], h2), _dot(r[0], h1), _dot(r[0], h2), _dot(r[1], h2))
+
+
+@kernel
+def _cloud_add(acc, m, wc, e, sd, omega, alpha):
+    """Add a rigid point cloud to the moments of ``_moments_add`` in closed form.
+
+    m: its mass; wc, e: the offset W_c of its centroid and the load of one point of mass m there (which is sum e, the
+    load being affine in the position within the cloud); sd = R H R^T its second moment about the centroid in arm
+    axes; omega, alpha: its angular velocity and bias angular acceleration (arm axes).  With D = W - W_c the
+    points' offsets from the centroid (sum m D = 0) and a_b(W_c + D) = a_b(W_c) + alpha x D + omega x (omega x D):
+
+        sum m W W^T = m W_c W_c^T + S_d,   sum W x e = W_c x e - [tr(S_d) alpha - S_d alpha] + omega x (S_d omega)
+
+    (-(I alpha + omega x I omega) with I = tr(S_d) 1 - S_d: Euler's equations of the cloud about its centroid).
+    """
+    sw = _sym_matvec(sd, omega)
+    sa = _sym_matvec(sd, alpha)
+    tr = sd[0] + sd[1] + sd[2]
+    gy = _cross(omega, sw)
+    return (
+        acc[0] + m,
+        acc[1] + m * wc[0],
+        acc[2] + m * wc[1],
+        acc[3] + m * wc[2],
+        acc[4] + m * wc[0] * wc[0] + sd[0],
+        acc[5] + m * wc[1] * wc[1] + sd[1],
+        acc[6] + m * wc[2] * wc[2] + sd[2],
+        acc[7] + m * wc[0] * wc[1] + sd[3],
+        acc[8] + m * wc[0] * wc[2] + sd[4],
+        acc[9] + m * wc[1] * wc[2] + sd[5],
+        acc[10] + e[0],
+        acc[11] + e[1],
+        acc[12] + e[2],
+        acc[13] + wc[1] * e[2] - wc[2] * e[1] + sa[0] - tr * alpha[0] + gy[0],
+        acc[14] + wc[2] * e[0] - wc[0] * e[2] + sa[1] - tr * alpha[1] + gy[1],
+        acc[15] + wc[0] * e[1] - wc[1] * e[0] + sa[2] - tr * alpha[2] + gy[2],
+    )
+
+
+@kernel
 def _arm_column(c, nam, phi_tip, dphi_tip, ey1):
     """Arm-mode column c of a rotor block: (mode k, direction d, tip shape a_k, B_c).
 
@@ -410,22 +467,30 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
             for r in range(3):
                 mom[k, r] += mi * ph * s[r]
                 mom[nam + k, r] += ph * e[r]
-    # ---- points carried by the arm tip, moments in W = R_u w (s = c0 + W)
-    car = ZERO16
-    for i in range(T.stator_m.shape[0]):
-        w = (T.stator_offset[i, 0], T.stator_offset[i, 1], T.stator_offset[i, 2])
-        big_w, pd, pb = _tip_point(tipd, ru, omu, omub, w, ZERO3, ZERO3)
-        mi = T.stator_m[i]
-        e = _bias_load(mi, _axpy(1.0, big_w, c0), pd, pb, (mi * ga[0], mi * ga[1], mi * ga[2]), om)
-        car = _moments_add(car, mi, big_w, e)
+    # ---- points carried by the arm tip, moments in W = R_u w (s = c0 + W).  The stator cloud and the hub ring are
+    # rigid: each enters in closed form from its constant moments (``_cloud_add``), the blades point by point.
+    smo = T.stator_moments
+    ms = smo[0]
+    big_w, pd, pb = _tip_point(tipd, ru, omu, omub, (smo[1], smo[2], smo[3]), ZERO3, ZERO3)
+    e = _bias_load(ms, _axpy(1.0, big_w, c0), pd, pb, (ms * ga[0], ms * ga[1], ms * ga[2]), om)
+    om_s = (om[0] + omu[0], om[1] + omu[1], om[2] + omu[2])
+    al_s = _axpy(1.0, _cross(om, omu), omub)
+    sd = _congruence(ru, (smo[4], smo[5], smo[6], smo[7], smo[8], smo[9]))
+    car = _cloud_add(ZERO16, ms, big_w, e, sd, om_s, al_s)
     cpsi, spsi = math.cos(psi), math.sin(psi)
-    for i in range(T.hub_m.shape[0]):
-        rho = (T.hub_offset[i, 0], T.hub_offset[i, 1], T.hub_offset[i, 2])
-        w, wd, wb = _rotor_offset(rho, ZERO3, cpsi, spsi, psid, psidd, cb, sbeta, betad, betadd, mast)
-        big_w, pd, pb = _tip_point(tipd, ru, omu, omub, w, wd, wb)
-        mi = T.hub_m[i]
-        e = _bias_load(mi, _axpy(1.0, big_w, c0), pd, pb, (mi * ga[0], mi * ga[1], mi * ga[2]), om)
-        car = _moments_add(car, mi, big_w, e)
+    hmo = T.hub_moments
+    mh = hmo[0]
+    w, wd, wb = _rotor_offset((hmo[1], hmo[2], hmo[3]), ZERO3, cpsi, spsi, psid, psidd, cb, sbeta, betad, betadd, mast)
+    big_w, pd, pb = _tip_point(tipd, ru, omu, omub, w, wd, wb)
+    e = _bias_load(mh, _axpy(1.0, big_w, c0), pd, pb, (mh * ga[0], mh * ga[1], mh * ga[2]), om)
+    # rotor frame relative to the tip section: nu = betad e_x + psid n, n = R_x e_z; its rate (e_x x n = (0, -cb, -sb))
+    nua = _matvec(ru, (betad, -psid * sbeta, psid * cb))
+    nuda = _matvec(ru, (betadd, -psidd * sbeta - psid * betad * cb, psidd * cb - psid * betad * sbeta))
+    om_h = (om_s[0] + nua[0], om_s[1] + nua[1], om_s[2] + nua[2])
+    al_h = _axpy(1.0, _cross(om_s, nua), _axpy(1.0, nuda, al_s))
+    rxz = ((cpsi, -spsi, 0.0), (cb * spsi, cb * cpsi, -sbeta), (sbeta * spsi, sbeta * cpsi, cb))  # R_x(beta) R_z(psi)
+    sd = _congruence(_matmul(ru, rxz), (hmo[4], hmo[5], hmo[6], hmo[7], hmo[8], hmo[9]))
+    car = _cloud_add(car, mh, big_w, e, sd, om_h, al_h)
     thrust_blade = 0.5 * sc[S_KL] * speed * speed
     drag_blade = 0.5 * sc[S_KD] * speed * speed
     for bl in range(2):
@@ -603,6 +668,27 @@ def assemble_flexible(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct,
     blade-blade block is the constant sum m phi_k phi_l (u.u' = 1 or 0), and sum J.e = a d.E_c + B.T_c.  The
     rigid-body vectors are rotated to body axes once per rotor.  Per point: about 150 flops of kinematics and
     moments, against 500-1000 for forming P^T P; the assembly no longer grows with the square of the modes per point.
+
+    The stator cloud and the hub ring are rigid and enter the carried moments in closed form (``_cloud_add``), not
+    point by point.  Their points' offsets from the tip are w = w_i (stator, constant in the tip frame) and
+    w = R_x(beta) (m0 + R_z(psi) rho_i) (hub, rho_i constant in the rotor plane): W = R_u w, pdot, pddot_b and so
+    e = F - m a_b (F = m g) are affine in the constant offset.  From each cloud's mass M, centroid c and second
+    moment H about c (``structure.cloud_moments``, constant; c, H in arm axes for the stator, in the rotor plane for
+    the hub), one point of mass M at the centroid gives W_c, its load e_c, and M_c += M, S1 += M W_c, E_c += e_c
+    exactly; with S_d = R H R^T (R = R_u for the stator, R_u R_x(beta) R_z(psi) for the hub), D = W - W_c
+    (sum m D = 0) and a_b(W_c + D) = a_b(W_c) + alpha x D + Omega x (Omega x D):
+
+        S2 += M W_c W_c^T + S_d,   T_c += W_c x e_c - (tr(S_d) alpha - S_d alpha) + Omega x (S_d Omega)
+
+    with the cloud's angular velocity Omega and bias angular acceleration alpha (qddot = 0, omegadot_c = 0), arm axes:
+
+        stator:  Omega_s = om + omega_u,             alpha_s = om x omega_u + omega_u,b
+        hub:     Omega_h = Omega_s + R_u nu,          alpha_h = alpha_s + Omega_s x R_u nu + R_u nudot_b
+                 nu = betad e_x + psid n,  n = R_x(beta) e_z,  nudot_b = betadd e_x + psidd n + psid betad e_x x n
+
+    (om = C^T omega_c).  -(I alpha + Omega x I Omega), I = tr(S_d) 1 - S_d, is Euler's equation of the cloud about its
+    centroid: for the hub it carries the ring's gyroscopic moment.  The arm and blade points stay point-wise (their
+    offsets are not rigid).
 
     ``work`` is ``workspace(per_rotor)``.  Only the block-arrow pattern is written: the 6 x 6 rigid block, each rotor
     block and its coupling to the rigid block (M and f in full there; K_t and C_t: each body direction's modal block

@@ -57,6 +57,8 @@ class FlexibleTables(NamedTuple):
     stator_m: np.ndarray  # (Ns,)
     hub_offset: np.ndarray  # (Nh, 3) spinning hub masses in the rotor plane, relative to the rotor centre
     hub_m: np.ndarray  # (Nh,)
+    stator_moments: np.ndarray  # (10,) of the stator cloud, arm axes: ``cloud_moments`` (the fast kernel's closed form)
+    hub_moments: np.ndarray  # (10,) of the hub ring, rotor-plane axes: ``cloud_moments``
     blade_r: np.ndarray  # (Nb,) distance of each blade quadrature point from the rotor axis
     blade_m: np.ndarray  # (Nb,)
     blade_phi: np.ndarray  # (nbm, Nb)
@@ -236,6 +238,16 @@ def _stator_cloud(mass: float, inertia: float) -> tuple[np.ndarray, np.ndarray]:
     return offsets, np.full(6, mass / 6.0)
 
 
+def cloud_moments(offsets: np.ndarray, masses: np.ndarray) -> np.ndarray:
+    """Moments of a rigid point cloud: [M, c (3), H (6: xx yy zz xy xz yz)] with M = sum m, c = sum m x / M its
+    centroid and H = sum m (x - c)(x - c)^T its second moment about the centroid (c = 0 and H = 0 if M = 0)."""
+    total = float(np.sum(masses))
+    c = (masses @ offsets) / total if total > 0.0 else np.zeros(3)
+    d = offsets - c
+    h = (d * masses[:, None]).T @ d
+    return np.array([total, *c, h[0, 0], h[1, 1], h[2, 2], h[0, 1], h[0, 2], h[1, 2]], dtype=float)
+
+
 def build_tables(vehicle: Vehicle, fixed_base: bool = False) -> tuple[FlexibleTables, DofLayout, Discretisation]:
     """Tables of the flexible model.  ``fixed_base`` clamps the central body (a test stand, for validation)."""
     disc = discretise(vehicle)
@@ -318,6 +330,8 @@ def build_tables(vehicle: Vehicle, fixed_base: bool = False) -> tuple[FlexibleTa
         stator_m=stator_m,
         hub_offset=hub_offset,
         hub_m=hub_m,
+        stator_moments=cloud_moments(stator_offset, stator_m),
+        hub_moments=cloud_moments(hub_offset, hub_m),
         blade_r=np.ascontiguousarray(blade_r),
         blade_m=np.ascontiguousarray(blade_m),
         blade_phi=np.ascontiguousarray(blade_phi, dtype=float),
