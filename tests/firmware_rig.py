@@ -36,6 +36,7 @@ mavlink = mavutil.mavlink
 ROOT = Path(__file__).resolve().parents[1]
 START_TIMEOUT_S = 60.0  # firmware start-up: imports and the first GPS fix take a few seconds; 60 s on a loaded machine
 GCS = (255, 190)  # the test stations' system and component
+ANSWER_S = 3.0  # how long an answer that must come may take on this shared 2-core machine (returns when it comes)
 
 
 def free_port(kind: int = socket.SOCK_DGRAM) -> int:
@@ -62,8 +63,8 @@ def drain(conn: mavutil.mavfile) -> None:
 def sys_status(conn: mavutil.mavfile) -> Any:
     """A SYS_STATUS sent after this request (REQUEST_MESSAGE 1): the firmware's input-error counts at that moment
     (errors_comm, errors_count1..4: firmware_bridge/gcs.py)."""
-    assert command(conn, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_SYS_STATUS) == 0
-    msg = wait(conn, "SYS_STATUS", 1.0)
+    assert command(conn, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_SYS_STATUS, timeout=ANSWER_S) == 0
+    msg = wait(conn, "SYS_STATUS", ANSWER_S)
     assert msg is not None
     return msg
 

@@ -27,6 +27,7 @@ from xsf_sitl.simulation import Simulation, SimulationError
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle
 
 from .firmware_rig import (
+    ANSWER_S,
     ROOT,
     FirmwareRig,
     command,
@@ -229,7 +230,7 @@ def set_int_param(conn, name: str, value: int) -> None:
     """PARAM_SET of an INT32 parameter, byte-wise as PX4's ground stations send it."""
     conn.mav.param_set_send(1, 1, name.encode(), struct.unpack("<f", struct.pack("<i", value))[0],
                             mavlink.MAV_PARAM_TYPE_INT32)
-    assert wait(conn, "PARAM_VALUE", 1.0, lambda m: m.param_id == name) is not None
+    assert wait(conn, "PARAM_VALUE", ANSWER_S, lambda m: m.param_id == name) is not None
 
 
 def test_silent_ground_station_triggers_the_link_loss_failsafe() -> None:
@@ -266,8 +267,8 @@ def test_silent_ground_station_triggers_the_link_loss_failsafe() -> None:
 
         try:
             beat(0.5)
-            assert command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mavlink.MAV_RESULT_ACCEPTED
-            assert command(gcs, mavlink.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7) == mavlink.MAV_RESULT_ACCEPTED
+            assert command(gcs, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout=ANSWER_S) == 0
+            assert command(gcs, mavlink.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7, timeout=ANSWER_S) == 0
             assert mode_after(gcs, AUTO_LOITER, 30.0)  # take-off done: holding at 1.5 m
             beat(loss_s + 0.5)  # heard all along: nothing happens
             assert mode_after(gcs, AUTO_LOITER, 1.5)
@@ -277,7 +278,7 @@ def test_silent_ground_station_triggers_the_link_loss_failsafe() -> None:
                 beat(0.5)
                 set_int_param(gcs, "NAV_DLL_ACT", action)
                 results[action] = silence(mode, loss_s + 1.5)
-                assert command(gcs, mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 3) == mavlink.MAV_RESULT_ACCEPTED  # hold
+                assert command(gcs, mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 3, timeout=ANSWER_S) == 0  # hold
         finally:
             gcs.close()
     for action, text in ((2, "ground-station link lost: returning"), (3, "ground-station link lost: landing")):

@@ -54,7 +54,7 @@ from firmware_bridge.params import SPECS  # noqa: E402
 from xsf_sitl.geodesy import DEFAULT_HOME  # noqa: E402
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle  # noqa: E402
 
-from .firmware_rig import FirmwareRig, station, sys_status  # noqa: E402
+from .firmware_rig import ANSWER_S, FirmwareRig, station, sys_status  # noqa: E402
 from .px4_autopilot import Px4LikeAutopilot  # noqa: E402
 from .test_gcs import Vehicle, collect, command, listener, port_of, same_item, wait  # noqa: E402
 from .test_sitl import Served  # noqa: E402
@@ -298,10 +298,10 @@ def gcs() -> Iterator[tuple[Vehicle, Any, socket.socket]]:
 
 def answers(conn: Any) -> bool:
     """COMMAND_LONG -> COMMAND_ACK and PARAM_REQUEST_READ -> PARAM_VALUE (two frames from the station)."""
-    if command(conn, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION) != M.MAV_RESULT_ACCEPTED:
+    if command(conn, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION, timeout=ANSWER_S) != 0:
         return False
     conn.mav.param_request_read_send(1, 1, b"MPC_XY_CRUISE", -1)
-    return wait(conn, "PARAM_VALUE", 1.0, lambda m: m.param_id == "MPC_XY_CRUISE") is not None
+    return wait(conn, "PARAM_VALUE", ANSWER_S, lambda m: m.param_id == "MPC_XY_CRUISE") is not None
 
 
 @fuzz_settings(60)
@@ -423,8 +423,8 @@ def firmware() -> Iterator[tuple[FirmwareRig, Any, socket.socket]]:
 
 def sim_time_ms(conn: Any) -> int:
     """The firmware's simulated clock: ATTITUDE.time_boot_ms, on request."""
-    assert command(conn, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_ATTITUDE) == M.MAV_RESULT_ACCEPTED
-    msg = wait(conn, "ATTITUDE", 1.0)
+    assert command(conn, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_ATTITUDE, timeout=ANSWER_S) == 0
+    msg = wait(conn, "ATTITUDE", ANSWER_S)
     assert msg is not None
     return msg.time_boot_ms
 

@@ -25,6 +25,7 @@ from firmware_bridge.mission_file import MissionItem
 from xsf_sitl.geodesy import DEFAULT_HOME
 
 from .firmware_rig import (
+    ANSWER_S,
     ROOT,
     FirmwareRig,
     command,
@@ -55,7 +56,7 @@ def signer(conn, key: bytes, system: int, component: int = 190) -> mavlink.MAVLi
     return encoder
 
 
-def upload(conn, items: list[MissionItem], timeout: float = NO_ANSWER_S) -> int | None:
+def upload(conn, items: list[MissionItem], timeout: float) -> int | None:
     """MISSION_COUNT, then each requested MISSION_ITEM_INT; the MISSION_ACK result, None if the firmware is silent."""
     conn.mav.mission_count_send(1, 1, len(items), 0)
     while (msg := wait(conn, ["MISSION_REQUEST_INT", "MISSION_ACK"], timeout)) is not None:
@@ -67,29 +68,31 @@ def upload(conn, items: list[MissionItem], timeout: float = NO_ANSWER_S) -> int 
     return None
 
 
-def mission_count(conn) -> int | None:
+def mission_count(conn, timeout: float = ANSWER_S) -> int | None:
     conn.mav.mission_request_list_send(1, 1, 0)
-    msg = wait(conn, "MISSION_COUNT", NO_ANSWER_S)
+    msg = wait(conn, "MISSION_COUNT", timeout)
     return None if msg is None else msg.count
 
 
-def param(conn, name: str, value: float | None = None) -> float | None:
+def param(conn, name: str, value: float | None = None, timeout: float = ANSWER_S) -> float | None:
     """PARAM_SET (``value`` given) or PARAM_REQUEST_READ -> the PARAM_VALUE's value, None if none came."""
     if value is None:
         conn.mav.param_request_read_send(1, 1, name.encode(), -1)
     else:
         conn.mav.param_set_send(1, 1, name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32)
-    msg = wait(conn, "PARAM_VALUE", NO_ANSWER_S, lambda m: m.param_id == name)
+    msg = wait(conn, "PARAM_VALUE", timeout, lambda m: m.param_id == name)
     return None if msg is None else msg.param_value
 
 
-def traffic(conn) -> dict[str, object]:
-    """A command, a parameter read and write, a mission upload and download: what each got back.  The frames it
-    sends that need a signature: 1 + 1 + 1 + 1 (MISSION_COUNT; items only if requested) + 1."""
+def traffic(conn, timeout: float) -> dict[str, object]:
+    """A command, a parameter read and write, a mission upload and download: what each got back within
+    ``timeout``.  The frames it sends that need a signature: 1 + 1 + 1 + 1 (MISSION_COUNT; items only if
+    requested) + 1."""
     return {"command": command(conn, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
-                               timeout=NO_ANSWER_S),
-            "read": param(conn, "MPC_XY_CRUISE"), "set": param(conn, "MIS_TAKEOFF_ALT", 3.0),
-            "upload": upload(conn, MISSION), "count": mission_count(conn)}
+                               timeout=timeout),
+            "read": param(conn, "MPC_XY_CRUISE", timeout=timeout),
+            "set": param(conn, "MIS_TAKEOFF_ALT", 3.0, timeout=timeout),
+            "upload": upload(conn, MISSION, timeout), "count": mission_count(conn, timeout)}
 
 
 SILENT = {"command": None, "read": None, "set": None, "upload": None, "count": None}
@@ -117,21 +120,21 @@ def test_only_the_signed_station_is_answered(rig: FirmwareRig) -> None:
     wrong.mav = signer(wrong, OTHER_KEY, 251)  # sends with the other key, reads without checking
     try:
         before = sys_status(signed).errors_count3
-        assert traffic(unsigned) == SILENT
-        assert traffic(wrong) == SILENT
+        assert traffic(unsigned, NO_ANSWER_S) == SILENT
+        assert traffic(wrong, NO_ANSWER_S) == SILENT
         # the signed station gets every answer, each signed with the key (its connection checks them)
-        answers = traffic(signed)
+        answers = traffic(signed, ANSWER_S)
         assert answers == {"command": mavlink.MAV_RESULT_ACCEPTED, "read": pytest.approx(2.0), "set": 3.0,
                            "upload": mavlink.MAV_MISSION_ACCEPTED, "count": 2}
-        heartbeat = wait(signed, "HEARTBEAT", 1.5)
+        heartbeat = wait(signed, "HEARTBEAT", ANSWER_S)
         assert heartbeat is not None and heartbeat.get_signed()
         # the rejected traffic changed nothing: parameter as the signed station set it, its mission
         assert param(signed, "MIS_TAKEOFF_ALT") == 3.0 and mission_count(signed) == 2
         # arming, unsigned and wrongly signed: refused; the signed station sees the vehicle still disarmed
-        assert command(unsigned, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) is None
-        assert command(wrong, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) is None
+        assert command(unsigned, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout=NO_ANSWER_S) is None
+        assert command(wrong, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout=NO_ANSWER_S) is None
         drain(signed)
-        heartbeat = wait(signed, "HEARTBEAT", 1.5)
+        heartbeat = wait(signed, "HEARTBEAT", ANSWER_S)
         assert heartbeat is not None and not heartbeat.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         drain(unsigned)
         assert wait(unsigned, "HEARTBEAT", 1.2) is None  # rejected senders are not streamed to
@@ -141,8 +144,9 @@ def test_only_the_signed_station_is_answered(rig: FirmwareRig) -> None:
         assert status.errors_comm == status.errors_count3  # nothing else was dropped
         # heartbeats may come unsigned: the station is then streamed to (discovery), but still not answered
         unsigned.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        assert wait(unsigned, "HEARTBEAT", 1.5) is not None
-        assert command(unsigned, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION) is None
+        assert wait(unsigned, "HEARTBEAT", ANSWER_S) is not None
+        assert command(unsigned, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION,
+                       timeout=NO_ANSWER_S) is None
         assert sys_status(signed).errors_count3 - status.errors_count3 == 1  # the command; not the heartbeat
     finally:
         for conn in (signed, unsigned, wrong):
@@ -158,9 +162,9 @@ def test_replayed_and_forged_frames_are_rejected(rig: FirmwareRig) -> None:
         frame = signed.mav.command_long_encode(1, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
                                                mavlink.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0).pack(signed.mav)
         acks = []
-        for _ in range(2):
+        for timeout in (ANSWER_S, NO_ANSWER_S):
             signed.write(frame)
-            acks.append(wait(signed, "COMMAND_ACK", NO_ANSWER_S))
+            acks.append(wait(signed, "COMMAND_ACK", timeout))
         assert acks[0] is not None and acks[1] is None
         # forgery: the signed station's stream (link 0, system 245, component 190) with the wrong key and a
         # timestamp a year ahead.  Rejected, and it must not move the stream's clock: the real station's next
@@ -169,7 +173,8 @@ def test_replayed_and_forged_frames_are_rejected(rig: FirmwareRig) -> None:
         forged.signing.timestamp += 365 * 86400 * 100_000
         forged.command_long_send(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
         assert wait(forger, "COMMAND_ACK", NO_ANSWER_S) is None
-        assert command(signed, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION) == 0
+        assert command(signed, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION,
+                       timeout=ANSWER_S) == 0
         assert sys_status(signed).errors_count3 - before == 2  # the replay and the forgery
     finally:
         signed.close()
@@ -200,7 +205,8 @@ def test_key_from_the_environment() -> None:
         signed = station(f"udpout:127.0.0.1:{rig.gcs_port}", KEY)
         unsigned = station(f"udpout:127.0.0.1:{rig.gcs_port}", system=250)
         try:
-            assert command(unsigned, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION) is None
+            assert command(unsigned, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION,
+                       timeout=NO_ANSWER_S) is None
             assert param(signed, "NAV_ACC_RAD") == pytest.approx(0.5)
         finally:
             signed.close()
