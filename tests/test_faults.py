@@ -187,6 +187,42 @@ def test_signal_in_lockstep_prints_the_summary_and_leaves_a_readable_recording(t
     assert times[-1] == pytest.approx(float(summary.group(1)), abs=0.005)  # everything up to the end, one exchange
 
 
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_signal_during_fly_prints_the_summary_and_leaves_a_readable_recording(tmp_path: Path, sig: int) -> None:
+    """``fly --record`` stopped mid-flight: exit 130, the summary of what flew (with the seed), the firmware
+    process gone, and a recording that ``rerun rrd verify`` accepts with everything up to the signal."""
+    path = tmp_path / "fly.rrd"
+    proc = subprocess.Popen([sys.executable, "-m", "xsf_sitl.cli", "fly", "missions/urban_square.plan", "--model",
+                             "rigid", "--seed", "5", "--record", str(path), "--gcs-output", "none"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
+    try:
+        # airborne: the progress line (stderr) shows an item past the take-off and some altitude
+        deadline = time.monotonic() + SERVE_START_S
+        seen = ""
+        while time.monotonic() < deadline and not re.search(r"altitude\s+[12]\.\d\d m", seen):
+            chunk = proc.stderr.read1(4096).decode()
+            assert chunk, "fly ended before it flew"
+            seen += chunk
+        assert re.search(r"altitude\s+[12]\.\d\d m", seen), seen[-500:]
+        proc.send_signal(sig)
+        out_bytes, err_bytes = proc.communicate(timeout=30)
+        out, err = out_bytes.decode(), err_bytes.decode()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, out + err[-2000:]
+    assert "NOT completed (interrupted (SIGINT/SIGTERM))" in out and "seed 5" in out, out
+    flown = float(re.search(r"([\d.]+) s simulated", out).group(1))
+    assert flown > 5.0, out
+    result = verify(path)
+    assert result.returncode == 0, result.stdout + result.stderr
+    times, _ = recorded_altitudes(path)
+    assert times[-1] == pytest.approx(flown, abs=0.051)  # everything up to the end (the summary rounds to 0.1 s)
+    firmware = subprocess.run(["pgrep", "-f", "firmware_bridge.firmware.*--gcs-output none"], capture_output=True)
+    assert firmware.returncode == 1, firmware.stdout  # no firmware process left behind
+
+
 def test_signal_while_waiting_for_the_autopilot(tmp_path: Path) -> None:
     with serving(tmp_path / "empty.rrd", "--model", "rigid") as serve:
         serve.proc.send_signal(signal.SIGTERM)
@@ -307,7 +343,7 @@ def test_divergence_stops_serve_naming_the_body_and_the_time(tmp_path: Path) -> 
                                   silence_s=FIRST_FRAME_S)
         pilot.start()
         line = serve.wait_for("sitl: simulation stopped:", 120)
-        assert serve.finish() == 0, serve.output
+        assert serve.finish() == 1, serve.output  # 1: the simulation stopped
         pilot.join(10)
     found = re.search(r"(arm\d) tip deflection ([\d.]+) m exceeds the linear-beam range \(([\d.]+) m\) at "
                       r"t = ([\d.]+) s; last good state kept \(t = ([\d.]+) s\)", line)

@@ -236,7 +236,7 @@ def test_bad_input_is_dropped_and_counted(xsf):
 def test_stale_actuator_message_does_not_shift_the_lockstep(xsf):
     """At frame 100 the autopilot sends a late duplicate of its answer to frame 99 before the answer to frame 100.
     The endpoint applies it but keeps waiting: every step still runs on the answer to its own HIL_SENSOR (the
-    motor command encodes the frame's index), and the stale message is counted once."""
+    motor command encodes the frame's index), and the stale message is counted."""
 
     def command(k: int) -> float:
         return 0.05 + 0.001 * (k % 200)
@@ -262,7 +262,8 @@ def test_stale_actuator_message_does_not_shift_the_lockstep(xsf):
     assert len(checked) > 250
     wrong = [(k, m) for k, m in checked if m != pytest.approx(command(k), abs=1e-6)]
     assert wrong == [], wrong[:5]
-    assert summary.dropped.get("stale actuator message") == 1, summary.dropped
+    # the injected one, and (on a loaded machine) late answers to the free-run frames before the lockstep began
+    assert summary.dropped.get("stale actuator message", 0) >= 1, summary.dropped
 
 
 def test_silent_autopilot_is_reported_then_times_out(xsf):

@@ -159,13 +159,13 @@ def _cmd_serve(args: argparse.Namespace) -> int:
             firmware.terminate()
             firmware.wait(5.0)
     print(summary.text(), flush=True)
-    return 0
+    return 1 if summary.reason.startswith("simulation stopped") else 0  # diverged: the last good state was kept
 
 
 def _cmd_fly(args: argparse.Namespace) -> int:
     import signal
 
-    from .fly import fly_mission
+    from .fly import INTERRUPTED, fly_mission
 
     vehicle = load_vehicle(args.vehicle)
     if args.speed < 0:
@@ -174,6 +174,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     summary = fly_mission(vehicle, args.mission, args.model, args.seed, args.speed, args.csv,
                           _recording_options(args), args.quiet, args.ground_truth, gcs_outputs=args.gcs_output)
     print(summary.text(), flush=True)
+    if summary.reason == INTERRUPTED:
+        return 130
     return 0 if summary.completed else 1
 
 

@@ -164,6 +164,9 @@ def start_firmware(vehicle_path: str, hil: str, gcs_port: int, ground_truth: boo
                             env={**os.environ, "MAVLINK20": "1"})
 
 
+INTERRUPTED = "interrupted (SIGINT/SIGTERM)"
+
+
 @dataclass(frozen=True)
 class FlySummary:
     mission: str
@@ -264,8 +267,11 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
 
     watcher = threading.Thread(target=mission_thread, daemon=True)
     watcher.start()
+    interrupted = False
     try:
         endpoint.run()
+    except KeyboardInterrupt:  # Ctrl-C, or SIGTERM made one (cli): files closed below, a summary of what flew
+        interrupted = True
     finally:
         endpoint.stop()
         watcher.join(10.0)
@@ -279,6 +285,8 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
             writer.close()
         if recorder is not None:
             recorder.close()
+    if interrupted:
+        outcome["completed"], outcome["reason"] = False, INTERRUPTED
     last = flight.last or sim.state
     rms = float(np.sqrt(np.mean(np.square(flight.errors)))) if flight.errors else None
     flight_time = None
