@@ -3,9 +3,8 @@
     python tools/profile_step.py [--modes 1 2 3 4] [--repeat 3]
 
 Times, in compiled loops (no Python call per evaluation): ``assemble_model`` at a hover state, the linear solve of
-the iteration matrix as the integrator does it (``linalg.block_arrow_solve`` if present, else the dense
-``cholesky_solve``), and a whole ``run_steps`` step; "rest" is the step less the other two.  Best of ``--repeat``.
-Run it on a quiet machine; it works on any checkout of xsf_sitl (put it first on PYTHONPATH).
+the iteration matrix as the integrator does it (``linalg.block_arrow_solve``), and a whole ``run_steps`` step;
+"rest" is the step less the other two.  Best of ``--repeat``.  Run it on a quiet machine.
 """
 
 from __future__ import annotations
@@ -16,12 +15,11 @@ import time
 import numpy as np
 from numba import njit
 
-from xsf_sitl import linalg
+from xsf_sitl.linalg import block_arrow_solve
 from xsf_sitl.models import assemble_model
 from xsf_sitl.simulation import Simulation
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle
 
-BLOCK = hasattr(linalg, "block_arrow_solve")
 
 
 @njit
@@ -31,34 +29,17 @@ def _time_assembly(n, model, flex, rigid, x, u, rotor, mass, rhs, kt, ct, work):
     return rhs[0]
 
 
-if BLOCK:
-    from xsf_sitl.linalg import block_arrow_solve
-
-    @njit
-    def _time_solve(n, s0, s, r0, r, nb, hub, leaf):
-        ok = True
-        for _ in range(n):
-            m = s0.shape[0]
-            for i in range(m):
-                r[i] = r0[i]
-                for k in range(m):
-                    s[i, k] = s0[i, k]
-            ok &= block_arrow_solve(s, r, nb, hub, leaf)
-        return ok
-else:
-    from xsf_sitl.linalg import cholesky_solve
-
-    @njit
-    def _time_solve(n, s0, s, r0, r, nb, hub, leaf):
-        ok = True
-        for _ in range(n):
-            m = s0.shape[0]
-            for i in range(m):
-                r[i] = r0[i]
-                for k in range(m):
-                    s[i, k] = s0[i, k]
-            ok &= cholesky_solve(s, r, m)
-        return ok
+@njit
+def _time_solve(n, s0, s, r0, r, nb, hub, leaf):
+    ok = True
+    for _ in range(n):
+        m = s0.shape[0]
+        for i in range(m):
+            r[i] = r0[i]
+            for k in range(m):
+                s[i, k] = s0[i, k]
+        ok &= block_arrow_solve(s, r, nb, hub, leaf)
+    return ok
 
 
 @njit
@@ -126,7 +107,7 @@ def main() -> None:
     p.add_argument("--modes", type=int, nargs="+", default=[1, 2, 3, 4])
     p.add_argument("--repeat", type=int, default=3)
     args = p.parse_args()
-    print(f"solve: {'block-arrow Schur' if BLOCK else 'dense Cholesky'}")
+    print("solve: block-arrow Cholesky (linalg.block_arrow_solve)")
     print(f"{'modes':>5}{'DOF':>5}{'h [us]':>8}{'assembly':>10}{'solve':>8}{'rest':>8}{'step':>8}{'x real time':>13}")
     for modes in args.modes:
         o = profile(modes, args.repeat)

@@ -147,6 +147,15 @@ def _arm_point(phi, q, qd, o, nam, i):
 
 
 @kernel
+def _rotor_motion(rotor, j, spin_sign):
+    """Rotor j's prescribed motion (``rotor`` row, motor and servo models): speed, azimuth rate and acceleration
+    (signed by the spin direction), azimuth, swivel angle, rate and acceleration, cos and sin of the swivel."""
+    beta = rotor[j, R_SWIVEL]
+    return (rotor[j, R_SPEED], spin_sign * rotor[j, R_SPEED], spin_sign * rotor[j, R_SPEED_DOT], rotor[j, R_AZIMUTH],
+            beta, rotor[j, R_SWIVEL_RATE], rotor[j, R_SWIVEL_ACC], math.cos(beta), math.sin(beta))
+
+
+@kernel
 def _arm_tip(phi_tip, dphi_tip, q, qd, o, nam, arm_length):
     """Arm tip deflection t, its rate, section rotation R_u (rows), the axis ey1, omega_u and its bias (arm axes).
 
@@ -441,14 +450,7 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
     om = _to_arm(frame, omega)
     ga = _to_arm(frame, g_body)
     sgn = T.spin_sign[j]
-    speed = rotor[j, R_SPEED]
-    psid = sgn * speed
-    psidd = sgn * rotor[j, R_SPEED_DOT]
-    psi = rotor[j, R_AZIMUTH]
-    beta = rotor[j, R_SWIVEL]
-    betad = rotor[j, R_SWIVEL_RATE]
-    betadd = rotor[j, R_SWIVEL_ACC]
-    cb, sbeta = math.cos(beta), math.sin(beta)
+    speed, psid, psidd, psi, beta, betad, betadd, cb, sbeta = _rotor_motion(rotor, j, sgn)
     mast = sc[S_MAST]
     tip, tipd, ru, ey1, omu, omub = _arm_tip(T.arm_phi_tip, T.arm_dphi_tip, q, qd, o, nam, sc[S_ARM_LENGTH])
     c0 = (ra[0] + tip[0], ra[1] + tip[1], ra[2] + tip[2])

@@ -13,12 +13,6 @@ import math
 import numpy as np
 
 from .flexible import (
-    R_AZIMUTH,
-    R_SPEED,
-    R_SPEED_DOT,
-    R_SWIVEL,
-    R_SWIVEL_ACC,
-    R_SWIVEL_RATE,
     WORK_ROWS,
     ZERO3,
     _arm_perp_rate2,
@@ -31,6 +25,7 @@ from .flexible import (
     _elastic_block,
     _rotor_axes,
     _rotor_frame_rate,
+    _rotor_motion,
     _rotor_offset,
     _tip_point,
     _to_arm,
@@ -177,14 +172,7 @@ def assemble_flexible_reference(pos, quat, vel, omega, q, qd, rotor, T, mass, rh
         frame = T.arm_frame[j]
         root = (T.arm_root[j, 0], T.arm_root[j, 1], T.arm_root[j, 2])
         sgn = T.spin_sign[j]
-        speed = rotor[j, R_SPEED]
-        psid = sgn * speed
-        psidd = sgn * rotor[j, R_SPEED_DOT]
-        psi = rotor[j, R_AZIMUTH]
-        beta = rotor[j, R_SWIVEL]
-        betad = rotor[j, R_SWIVEL_RATE]
-        betadd = rotor[j, R_SWIVEL_ACC]
-        cb, sbeta = math.cos(beta), math.sin(beta)
+        speed, psid, psidd, psi, beta, betad, betadd, cb, sbeta = _rotor_motion(rotor, j, sgn)
         for i in range(3):
             for k in range(nj):
                 jac[i, k] = 0.0
