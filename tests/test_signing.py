@@ -122,7 +122,10 @@ def test_only_the_signed_station_is_answered(rig: FirmwareRig) -> None:
         before = sys_status(signed).errors_count3
         assert traffic(unsigned, NO_ANSWER_S) == SILENT
         assert traffic(wrong, NO_ANSWER_S) == SILENT
-        # the signed station gets every answer, each signed with the key (its connection checks them)
+        # the signed station gets every answer, each signed with the key (its connection checks them); first the
+        # telemetry that piled up on its socket during the 5 s above (at the simulation's speed, thousands of signed
+        # frames on a loaded machine), so that parsing it does not eat the answer's time-out
+        drain(signed)
         answers = traffic(signed, ANSWER_S)
         assert answers == {"command": mavlink.MAV_RESULT_ACCEPTED, "read": pytest.approx(2.0), "set": 3.0,
                            "upload": mavlink.MAV_MISSION_ACCEPTED, "count": 2}

@@ -2,8 +2,10 @@
 
 ``python tools/bench.py`` (or ``xsf-sitl bench``) prints a table; ``--json`` prints
 ``{"results": [{"model", "modes_per_body", "step_s", "realtime_factor", "us_per_step", "steps_per_s", ...}],
-"lockstep": [{"model", "transport", "exchange_hz", "realtime_factor", "exchanges_per_s"}], "peak_rss_mb": ...}``.  Each case hovers in the air at 607 rad/s (the default vehicle, its
-default step for that mode count) and is timed after a warm-up, in chunks of 0.1 s of simulated time so the
+"lockstep": [{"model", "transport", "exchange_hz", "realtime_factor", "exchanges_per_s"}],
+"recording": [{"model", "sim_seconds", "recorder_percent", "overhead_percent"}], "peak_rss_mb": ...}``.
+Each case hovers in the air at 607 rad/s (the default vehicle, its default step for that mode count) and is
+timed after a warm-up, in chunks of 0.1 s of simulated time so the
 Python call overhead is amortised as in a long run.  Numbers, not a test: run it on a quiet machine.
 """
 
@@ -120,6 +122,16 @@ def bench_lockstep(vehicle: Vehicle, model: str, transport: str, seconds: float,
             "exchanges_per_s": rate, "realtime_factor": rate / exchange_hz}
 
 
+def bench_recording(vehicle: Vehicle, model: str, sim_seconds: float, repeats: int) -> dict:
+    """What recording to a Rerun file costs (``recording.recording_overhead``): the recorder's own time against the
+    rest of the run (issue budget: under 20 %), and the whole-run slow-down (includes the machine's noise)."""
+    from .recording import recording_overhead
+
+    timing = recording_overhead(vehicle, model, duration_s=sim_seconds, repeats=repeats)
+    return {"model": model, "sim_seconds": sim_seconds, "recorder_percent": timing.recorder_percent,
+            "overhead_percent": timing.overhead_percent}
+
+
 def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
@@ -132,12 +144,14 @@ def run(quick: bool = False, vehicle_path: str | None = None) -> dict:
         results.append(bench_dynamics(vehicle, "flexible", modes, seconds))
     lockstep = [bench_lockstep(vehicle, model, transport, seconds * (4 if model == "rigid" else 1))
                 for model in ("rigid", "flexible") for transport in ("udp", "tcp")]
+    recording = [bench_recording(vehicle, "flexible", 1.0 if quick else 2.0, 1 if quick else 3)]
     return {
         "machine": f"{platform.processor() or platform.machine()}, {platform.python_implementation()} "
         f"{platform.python_version()}",
         "vehicle": vehicle.name,
         "results": [asdict(r) for r in results],
         "lockstep": lockstep,
+        "recording": recording,
         "peak_rss_mb": peak_rss_mb(),
     }
 
@@ -156,6 +170,9 @@ def table(report: dict) -> str:
     for r in report["lockstep"]:
         lines.append(f"  {r['model']:<9}{r['transport']:>4} {r['exchange_hz']:.0f} Hz: {r['exchanges_per_s']:8.0f} "
                      f"exchanges/s = {r['realtime_factor']:6.2f} x real time")
+    for r in report["recording"]:
+        lines.append(f"recording to a .rrd file, {r['model']} ({r['sim_seconds']:g} s simulated): recorder "
+                     f"{r['recorder_percent']:.1f} % of the run, whole run {r['overhead_percent']:+.1f} %")
     lines.append(f"peak RSS {report['peak_rss_mb']:.0f} MB")
     return "\n".join(lines)
 
