@@ -266,6 +266,8 @@ class Simulation:
             raise SimulationError(f"mass matrix lost positive definiteness at t = {self.time_s + self.step_s:.6f} s"
                                   f"{self._most_deflected()}; last good state kept")
         state = self.state
+        if self._within_linear_range(state):  # the common case, without building the per-body list
+            return state
         for body, deflection, limit in self._tip_deflections(state):
             if deflection > limit:  # the state is meaningless: back to the one before this call
                 self._x[:], self._u[:], self._a[:], self._a_prev[:], self._rotor[:], self._steps = before
@@ -275,6 +277,13 @@ class Simulation:
                     f"at t = {state.time_s:.6f} s; last good state kept (t = {self.time_s:.6f} s)"
                 )
         return state
+
+    def _within_linear_range(self, state: State) -> bool:
+        """Every arm and blade tip within LINEAR_BEAM_LIMIT of its length (the quick test before the per-body one)."""
+        arm_limit = LINEAR_BEAM_LIMIT * self.vehicle.arm.length_m
+        blade_limit = LINEAR_BEAM_LIMIT * self.vehicle.blade.length_m
+        return bool(np.abs(state.arm_tip_deflection_m).max(initial=0.0) <= arm_limit
+                    and np.abs(state.blade_tip_deflection_m).max(initial=0.0) <= blade_limit)
 
     def _tip_deflections(self, state: State) -> list[tuple[str, float, float]]:
         """(body, largest tip deflection, linear-beam limit) of each arm and blade, arm1, blade1a, blade1b, arm2..."""
