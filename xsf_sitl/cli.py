@@ -54,6 +54,20 @@ def _add_gcs_output(p: argparse.ArgumentParser) -> None:
                         ":14540); none: stream to nobody, only answer whoever writes to its port")
 
 
+def _check_speed(speed: float) -> None:
+    if not speed >= 0:
+        raise ValueError(f"--speed must be 0 (as fast as possible) or positive, got {speed}")
+
+
+def _add_mission_flight(p: argparse.ArgumentParser, seed_help: str) -> None:
+    """The arguments of a command that flies a mission with the built-in firmware (fly, compare)."""
+    p.add_argument("mission", help="mission file (.waypoints or .plan), e.g. missions/urban_square.plan")
+    _add_vehicle(p)
+    p.add_argument("--seed", type=int, default=0, help=seed_help)
+    p.add_argument("--speed", type=float, default=0.0, help="0: as fast as possible (default); X: X times real time")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+
+
 def _add_vehicle(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicle", default=str(default_vehicle_path()), help="vehicle TOML file (default: %(default)s)")
 
@@ -106,8 +120,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     vehicle = load_vehicle(args.vehicle)
     if not args.rate > 0:
         raise ValueError(f"--rate must be positive, got {args.rate}")
-    if args.speed < 0:
-        raise ValueError(f"--speed must be 0 (as fast as possible) or positive, got {args.speed}")
+    _check_speed(args.speed)
     period = 1.0 / args.rate
     step = default_step_s(vehicle, period) if args.model == "flexible" else period / math.ceil(period / 1e-3 - 1e-9)
     sim = Simulation(vehicle, args.model, step)
@@ -168,8 +181,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     from .fly import INTERRUPTED, fly_mission
 
     vehicle = load_vehicle(args.vehicle)
-    if args.speed < 0:
-        raise ValueError(f"--speed must be 0 (as fast as possible) or positive, got {args.speed}")
+    _check_speed(args.speed)
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM ends the flight like Ctrl-C
     summary = fly_mission(vehicle, args.mission, args.model, args.seed, args.speed, args.csv,
                           _recording_options(args), args.quiet, args.ground_truth, gcs_outputs=args.gcs_output)
@@ -185,8 +197,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from .compare import compare_mission
 
     vehicle = load_vehicle(args.vehicle)
-    if args.speed < 0:
-        raise ValueError(f"--speed must be 0 (as fast as possible) or positive, got {args.speed}")
+    _check_speed(args.speed)
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM ends the flights like Ctrl-C
     record = {"path": args.record} if args.record else None
     result = compare_mission(vehicle, args.mission, args.seed, args.speed, record, args.png, args.quiet)
@@ -260,26 +271,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_serve)
 
     p = sub.add_parser("fly", help="the main job: fly a mission with the built-in firmware and print a summary")
-    p.add_argument("mission", help="mission file (.waypoints or .plan), e.g. missions/urban_square.plan")
-    _add_vehicle(p)
+    _add_mission_flight(p, "sensor noise seed (default %(default)s)")
     p.add_argument("--model", choices=("flexible", "rigid"), default="flexible")
-    p.add_argument("--seed", type=int, default=0, help="sensor noise seed (default %(default)s)")
-    p.add_argument("--speed", type=float, default=0.0,
-                   help="0: as fast as possible (default); X: X times real time")
     p.add_argument("--csv", help="write the true trajectory to this CSV file")
-    p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--ground-truth", action="store_true", help="the firmware flies on ground truth, not its estimator")
     _add_gcs_output(p)
     _add_recording(p)
     p.set_defaults(func=_cmd_fly)
 
     p = sub.add_parser("compare", help="fly a mission on the flexible and the rigid model and compare (Figs. 5-7)")
-    p.add_argument("mission", help="mission file (.waypoints or .plan), e.g. missions/urban_square.plan")
-    _add_vehicle(p)
-    p.add_argument("--seed", type=int, default=0, help="sensor noise seed of both runs (default %(default)s)")
-    p.add_argument("--speed", type=float, default=0.0,
-                   help="0: as fast as possible (default); X: X times real time")
-    p.add_argument("--quiet", action="store_true", help="no progress line")
+    _add_mission_flight(p, "sensor noise seed of both runs (default %(default)s)")
     p.add_argument("--record", metavar="FILE.rrd", help="record both runs into this Rerun file")
     p.add_argument("--png", metavar="FILE.png", help="draw the three comparisons (needs matplotlib); data in FILE.npz")
     p.set_defaults(func=_cmd_compare)
