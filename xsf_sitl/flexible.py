@@ -121,6 +121,19 @@ def _to_body(frame, v):
 
 # ---------------------------------------------------------------- kinematics shared by both assemblies
 @kernel
+def _blade_point_load(T, i, gravity, thrust_blade, drag_blade, sgn, flap, lag):
+    """Mass and external load of blade point i (paper eq. 39-40): its weight, and the blade's thrust along -flap
+    (the rotor axis points down the thrust) and drag against the spin along the lag direction, distributed ~ r^2
+    by the table weights; in the components of ``gravity``, ``flap`` and ``lag`` (any one frame)."""
+    mi = T.blade_m[i]
+    ft = thrust_blade * T.blade_thrust_w[i]
+    fd = -sgn * drag_blade * T.blade_drag_w[i]
+    return mi, (mi * gravity[0] - ft * flap[0] + fd * lag[0],
+                mi * gravity[1] - ft * flap[1] + fd * lag[1],
+                mi * gravity[2] - ft * flap[2] + fd * lag[2])
+
+
+@kernel
 def _bias_load(m, s, sd, sb, force, omega):
     """F - m a_b with a_b = omega x (omega x s) + 2 omega x sdot + s''_bias (all in one frame's components)."""
     c1 = _cross(omega, s)
@@ -504,12 +517,7 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
             rho, rhod = _blade_point(T.blade_r, T.blade_phi, q, qd, o + bo, nbm, i)
             w, wd, wb = _rotor_offset(rho, rhod, cpb, spb, psid, psidd, cb, sbeta, betad, betadd, mast)
             big_w, pd, pb = _tip_point(tipd, ru, omu, omub, w, wd, wb)
-            mi = T.blade_m[i]
-            ft = thrust_blade * T.blade_thrust_w[i]
-            fd = -sgn * drag_blade * T.blade_drag_w[i]
-            force = (mi * ga[0] - ft * flap[0] + fd * lag[0],
-                     mi * ga[1] - ft * flap[1] + fd * lag[1],
-                     mi * ga[2] - ft * flap[2] + fd * lag[2])
+            mi, force = _blade_point_load(T, i, ga, thrust_blade, drag_blade, sgn, flap, lag)
             e = _bias_load(mi, _axpy(1.0, big_w, c0), pd, pb, force, om)
             car = _moments_add(car, mi, big_w, e)
             for k in range(nbm):

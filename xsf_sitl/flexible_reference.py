@@ -20,6 +20,7 @@ from .flexible import (
     _arm_tip,
     _bias_load,
     _blade_point,
+    _blade_point_load,
     _central_body,
     _clamp_base,
     _elastic_block,
@@ -232,12 +233,7 @@ def assemble_flexible_reference(pos, quat, vel, omega, q, qd, rotor, T, mass, rh
                         jac[r, bbase + nbm + k] = ph * t4[r]
                 w, wd, wb = _rotor_offset(rho, rhod, cpb, spb, psid, psidd, cb, sbeta, betad, betadd, mast)
                 s, sd, sb = _carried_point(frame, root, tip, tipd, ru, omu, omub, ey1, w, wd, wb, T, nam, jac)
-                mi = T.blade_m[i]
-                ft = thrust_blade * T.blade_thrust_w[i]
-                fd = -sgn * drag_blade * T.blade_drag_w[i]
-                force = (mi * g_body[0] - ft * t4[0] + fd * t3[0],
-                         mi * g_body[1] - ft * t4[1] + fd * t3[1],
-                         mi * g_body[2] - ft * t4[2] + fd * t3[2])
+                mi, force = _blade_point_load(T, i, g_body, thrust_blade, drag_blade, sgn, t4, t3)
                 e = _bias_load(mi, s, sd, sb, force, om)
                 _add_point(mi, s, e, jac, cols, na + nb, base, mass, rhs)
             # blade elasticity with centrifugal stiffening: K + w_perp^2 K_g1, w_perp from the rotor frame's rate
