@@ -100,7 +100,11 @@ def test_lockstep_one_to_one(xsf, transport):
     assert set(summary.dropped) <= {"lockstep step without an actuator message", "stale actuator message"}, \
         summary.dropped
     assert summary.dropped.get("lockstep step without an actuator message", 0) <= 2
-    assert summary.dropped.get("stale actuator message", 0) <= summary.exchanges - summary.lockstep_exchanges
+    # each stale answer belongs to a frame not answered in lockstep: a free-run one, or one the lockstep time-out
+    # gave up on (on a loaded machine)
+    unanswered = summary.exchanges - summary.lockstep_exchanges
+    unanswered += summary.dropped.get("lockstep step without an actuator message", 0)
+    assert summary.dropped.get("stale actuator message", 0) <= unanswered, summary.dropped
     # HIL_STATE_QUATERNION at the 5000 us PX4 asked for: 200 of 250 exchanges
     with_state = sum(1 for f in pilot.frames[100:] if f.state is not None)
     assert with_state == pytest.approx(0.8 * (len(pilot.frames) - 100), rel=0.02)
