@@ -58,7 +58,10 @@ R_SPEED, R_SPEED_DOT, R_AZIMUTH, R_SWIVEL, R_SWIVEL_RATE, R_SWIVEL_ACC = 0, 1, 2
 
 
 ZERO3 = (0.0, 0.0, 0.0)
+# the moments of a point set as one 16-tuple (``_cloud_add``, ``_beam_add``): [sum m, sum m x (3),
+# sum m x x^T (xx yy zz xy xz yz), sum e (3), sum x cross e (3)] with x a point's offset and e its load
 ZERO16 = (0.0,) * 16
+IDENTITY3 = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
 # rows of the fast kernel's workspace (``workspace``): the attitude matrix, three scratch 3-vectors for the ground
 # contact, then one 3-vector of per-mode moments per coordinate of a rotor block
@@ -121,19 +124,6 @@ def _to_body(frame, v):
 
 # ---------------------------------------------------------------- kinematics shared by both assemblies
 @kernel
-def _blade_point_load(T, i, gravity, thrust_blade, drag_blade, sgn, flap, lag):
-    """Mass and external load of blade point i (paper eq. 39-40): its weight, and the blade's thrust along -flap
-    (the rotor axis points down the thrust) and drag against the spin along the lag direction, distributed ~ r^2
-    by the table weights; in the components of ``gravity``, ``flap`` and ``lag`` (any one frame)."""
-    mi = T.blade_m[i]
-    ft = thrust_blade * T.blade_thrust_w[i]
-    fd = -sgn * drag_blade * T.blade_drag_w[i]
-    return mi, (mi * gravity[0] - ft * flap[0] + fd * lag[0],
-                mi * gravity[1] - ft * flap[1] + fd * lag[1],
-                mi * gravity[2] - ft * flap[2] + fd * lag[2])
-
-
-@kernel
 def _bias_load(m, s, sd, sb, force, omega):
     """F - m a_b with a_b = omega x (omega x s) + 2 omega x sdot + s''_bias (all in one frame's components)."""
     c1 = _cross(omega, s)
@@ -144,19 +134,6 @@ def _bias_load(m, s, sd, sb, force, omega):
         force[1] - m * (c2[1] + 2.0 * c3[1] + sb[1]),
         force[2] - m * (c2[2] + 2.0 * c3[2] + sb[2]),
     )
-
-
-@kernel
-def _arm_point(phi, q, qd, o, nam, i):
-    """(lateral, vertical) deflection of arm quadrature point i and their rates; arm coordinates from q[o]."""
-    lat = ver = latd = verd = 0.0
-    for k in range(nam):
-        ph = phi[k, i]
-        lat += ph * q[o + k]
-        ver += ph * q[o + nam + k]
-        latd += ph * qd[o + k]
-        verd += ph * qd[o + nam + k]
-    return lat, ver, latd, verd
 
 
 @kernel
@@ -261,19 +238,6 @@ def _rotor_offset(rho, rhod, cpsi, spsi, psid, psidd, cb, sb, betad, betadd, mas
 
 
 @kernel
-def _blade_point(r, phi, q, qd, o, nbm, i):
-    """rho = (r_i, lag deflection, flap deflection) of blade quadrature point i and its rate; blade coords q[o]."""
-    lag = flap = lagd = flapd = 0.0
-    for k in range(nbm):
-        ph = phi[k, i]
-        lag += ph * q[o + k]
-        flap += ph * q[o + nbm + k]
-        lagd += ph * qd[o + k]
-        flapd += ph * qd[o + nbm + k]
-    return (r[i], lag, flap), (0.0, lagd, flapd)
-
-
-@kernel
 def _rotor_axes(ru, cb, sb, cpb, spb):
     """Arm axes of a blade's lag direction R_u R_x R_z e_y (increasing azimuth), of its span axis R_u R_x R_z e_x
     and of the rotor axis R_u R_x e_z (flap direction, down when not swivelled)."""
@@ -343,29 +307,6 @@ def _clamp_base(mass, rhs):
 
 # ---------------------------------------------------------------- fast assembly: mass moments per rotor
 @kernel
-def _moments_add(acc, m, x, e):
-    """Add one point to the moments (sum m, sum m x, sum m x x^T [xx yy zz xy xz yz], sum e, sum x cross e)."""
-    return (
-        acc[0] + m,
-        acc[1] + m * x[0],
-        acc[2] + m * x[1],
-        acc[3] + m * x[2],
-        acc[4] + m * x[0] * x[0],
-        acc[5] + m * x[1] * x[1],
-        acc[6] + m * x[2] * x[2],
-        acc[7] + m * x[0] * x[1],
-        acc[8] + m * x[0] * x[2],
-        acc[9] + m * x[1] * x[2],
-        acc[10] + e[0],
-        acc[11] + e[1],
-        acc[12] + e[2],
-        acc[13] + x[1] * e[2] - x[2] * e[1],
-        acc[14] + x[2] * e[0] - x[0] * e[2],
-        acc[15] + x[0] * e[1] - x[1] * e[0],
-    )
-
-
-@kernel
 def _sym_matvec(q6, v):
     """S v for the symmetric S stored as (xx, yy, zz, xy, xz, yz)."""
     return (
@@ -397,7 +338,7 @@ def _congruence(r, h6):
 
 @kernel
 def _cloud_add(acc, m, wc, e, sd, omega, alpha):
-    """Add a rigid point cloud to the moments of ``_moments_add`` in closed form.
+    """Add a rigid point cloud to the moments (``ZERO16``) in closed form.
 
     m: its mass; wc, e: the offset W_c of its centroid and the load of one point of mass m there (which is sum e, the
     load being affine in the position within the cloud); sd = R H R^T its second moment about the centroid in arm
@@ -430,6 +371,161 @@ def _cloud_add(acc, m, wc, e, sd, omega, alpha):
         acc[14] + wc[2] * e[0] - wc[0] * e[2] + sa[1] - tr * alpha[1] + gy[1],
         acc[15] + wc[0] * e[1] - wc[1] * e[0] + sa[2] - tr * alpha[2] + gy[2],
     )
+
+
+@kernel
+def _to_local(rot, v):
+    """R^T v for R given as a tuple of rows."""
+    return (
+        rot[0][0] * v[0] + rot[1][0] * v[1] + rot[2][0] * v[2],
+        rot[0][1] * v[0] + rot[1][1] * v[1] + rot[2][1] * v[2],
+        rot[0][2] * v[0] + rot[1][2] * v[1] + rot[2][2] * v[2],
+    )
+
+
+@kernel
+def _relative_bias(alpha, omega, x, xd):
+    """alpha x x + omega x (omega x x) + 2 omega x xd: the bias acceleration of a point at x moving at xd in a frame
+    of angular velocity omega and bias angular acceleration alpha (relative to that frame's origin), or the same
+    sum over points when x and xd are their first moments."""
+    c1 = _cross(alpha, x)
+    c2 = _cross(omega, _cross(omega, x))
+    c3 = _cross(omega, xd)
+    return (c1[0] + c2[0] + 2.0 * c3[0], c1[1] + c2[1] + 2.0 * c3[1], c1[2] + c2[2] + 2.0 * c3[2])
+
+
+@kernel
+def _beam_add(acc, mom, row, rot, wo, go, omega, alpha, q, qd, oy, ny, oz, nz, sums, mphi, mxphi, mphiphi):
+    """Add a deflecting beam (arm or blade) to the moments (``ZERO16``) in closed form, from its constant
+    modal integrals.  Its points sit at W_i = W_o + R rho_i, rho_i = (x_i, sum_k phi_k(x_i) q_y,k,
+    sum_k phi_k(x_i) q_z,k) in the beam's axes (R: beam axes -> the accumulation axes; q_y, q_z the ``ny`` and ``nz``
+    coordinates of its two bending directions at q[oy], q[oz]), and move at R rhodot_i relative to the beam frame,
+    whose angular velocity is ``omega`` and bias angular acceleration ``alpha``.  A point's load is its weight and
+    inertia at qddot = 0,
+
+        e_i = m_i g_o - m_i [alpha x D_i + omega x (omega x D_i) + 2 omega x R rhodot_i],   D_i = R rho_i,
+
+    g_o = g - a_b(W_o) the load per unit mass of the frame's origin (``go``).  Every sum over the points is then a
+    sum of constant integrals times the coordinates (``sums`` = [sum m, sum m x, sum m x^2], ``mphi`` = sum m phi_k,
+    ``mxphi`` = sum m x phi_k, ``mphiphi`` = sum m phi_k phi_l, all from ``structure.build_tables``): in beam axes
+    sigma = sum m rho = (sum m x, mphi.q_y, mphi.q_z), Q = sum m rho rho^T, Y = sum m rhodot rho^T and per mode
+    mu_k = sum m phi_k rho = (mxphi_k, (mphiphi q_y)_k, (mphiphi q_z)_k), and, with D = R rho,
+
+        sum e = M g_o - R [alpha' x sigma + omega' x (omega' x sigma) + 2 omega' x sigmadot]
+        sum D x e = R [sigma x g_o' - (tr Q alpha' - Q alpha') + omega' x (Q omega') - 2 (tr(Y) omega' - Y omega')]
+
+    (primes: beam axes), sum m W W^T = M W_o W_o^T + W_o S^T + S W_o^T + R Q R^T (S = R sigma), sum W x e =
+    W_o x sum e + sum D x e.  Per mode k it writes mom[row + k] = sum m phi_k W = mphi_k W_o + R mu_k and
+    mom[row + n + k] = sum phi_k e (the same with mu_k), n = max(ny, nz).  Exact for the quadrature the tables
+    were built with: these are the point sums, reordered.
+    """
+    n = max(ny, nz)
+    gl = _to_local(rot, go)
+    oml = _to_local(rot, omega)
+    all_ = _to_local(rot, alpha)
+    ay = az = ayd = azd = by = bz = 0.0
+    qyy = qzz = qyz = 0.0
+    yxy = yxz = yyy = yyz = yzy = yzz = 0.0  # Y entries: (row y|z, column x|y|z)
+    for k in range(n):
+        py = pz = pyd = pzd = 0.0
+        for l in range(ny):
+            py += mphiphi[k, l] * q[oy + l]
+            pyd += mphiphi[k, l] * qd[oy + l]
+        for l in range(nz):
+            pz += mphiphi[k, l] * q[oz + l]
+            pzd += mphiphi[k, l] * qd[oz + l]
+        mu = (mxphi[k], py, pz)
+        rm = _matvec(rot, mu)
+        lb = _matvec(rot, _relative_bias(all_, oml, mu, (0.0, pyd, pzd)))
+        mk = mphi[k]
+        for r in range(3):
+            mom[row + k, r] = mk * wo[r] + rm[r]
+            mom[row + n + k, r] = mk * go[r] - lb[r]
+        if k < ny:
+            y, yd = q[oy + k], qd[oy + k]
+            ay += mk * y
+            ayd += mk * yd
+            by += mxphi[k] * y
+            yxy += mxphi[k] * yd
+            qyy += y * py
+            qyz += y * pz
+            yyy += yd * py
+            yyz += yd * pz
+        if k < nz:
+            z, zd = q[oz + k], qd[oz + k]
+            az += mk * z
+            azd += mk * zd
+            bz += mxphi[k] * z
+            yxz += mxphi[k] * zd
+            qzz += z * pz
+            yzy += zd * py
+            yzz += zd * pz
+    m0 = sums[0]
+    sig = (sums[1], ay, az)
+    ql = (sums[2], qyy, qzz, by, bz, qyz)
+    el_b = _relative_bias(all_, oml, sig, (0.0, ayd, azd))
+    e_tot = _axpy(m0, go, _axpy(-1.0, _matvec(rot, el_b), ZERO3))
+    qo = _sym_matvec(ql, oml)
+    qa = _sym_matvec(ql, all_)
+    trq = ql[0] + ql[1] + ql[2]
+    gyro = _cross(oml, qo)
+    sg = _cross(sig, gl)
+    try_ = yyy + yzz
+    yo = (0.0, yxy * oml[0] + yyy * oml[1] + yyz * oml[2], yxz * oml[0] + yzy * oml[1] + yzz * oml[2])
+    tl = (
+        sg[0] - trq * all_[0] + qa[0] + gyro[0] - 2.0 * (try_ * oml[0] - yo[0]),
+        sg[1] - trq * all_[1] + qa[1] + gyro[1] - 2.0 * (try_ * oml[1] - yo[1]),
+        sg[2] - trq * all_[2] + qa[2] + gyro[2] - 2.0 * (try_ * oml[2] - yo[2]),
+    )
+    t_tot = _axpy(1.0, _cross(wo, e_tot), _matvec(rot, tl))
+    s1 = _matvec(rot, sig)
+    sd = _congruence(rot, ql)
+    return (
+        acc[0] + m0,
+        acc[1] + m0 * wo[0] + s1[0],
+        acc[2] + m0 * wo[1] + s1[1],
+        acc[3] + m0 * wo[2] + s1[2],
+        acc[4] + m0 * wo[0] * wo[0] + 2.0 * wo[0] * s1[0] + sd[0],
+        acc[5] + m0 * wo[1] * wo[1] + 2.0 * wo[1] * s1[1] + sd[1],
+        acc[6] + m0 * wo[2] * wo[2] + 2.0 * wo[2] * s1[2] + sd[2],
+        acc[7] + m0 * wo[0] * wo[1] + wo[0] * s1[1] + s1[0] * wo[1] + sd[3],
+        acc[8] + m0 * wo[0] * wo[2] + wo[0] * s1[2] + s1[0] * wo[2] + sd[4],
+        acc[9] + m0 * wo[1] * wo[2] + wo[1] * s1[2] + s1[1] * wo[2] + sd[5],
+        acc[10] + e_tot[0],
+        acc[11] + e_tot[1],
+        acc[12] + e_tot[2],
+        acc[13] + t_tot[0],
+        acc[14] + t_tot[1],
+        acc[15] + t_tot[2],
+    )
+
+
+@kernel
+def _blade_aero_add(acc, mom, row, rot, wo, q, oy, ny, oz, nz, thrust, drag, T):
+    """Add a blade's thrust and drag (paper eq. 39-40) to its moments, in closed form like ``_beam_add``.
+
+    In blade axes (x span, y lag, z flap = the rotor axis, down) point i carries F_i = (0, drag w_d,i, -thrust
+    w_t,i) with the r^2 spanwise weights of ``structure`` (``drag`` signed against the spin).  With the constant
+    sums of the weights ``blade_load_sums`` = [sum w_t, sum w_t r, sum w_d, sum w_d r] and per mode
+    ``blade_thrust_phi`` = sum w_t phi_k, ``blade_drag_phi`` = sum w_d phi_k: sum F, sum rho x F (rho x (0, F_y,
+    F_z) = (rho_y F_z - rho_z F_y, -x F_z, x F_y)) and per mode sum phi_k F, rotated by R; sum W x F adds W_o x sum F.
+    """
+    ls = T.blade_load_sums
+    tp, dp = T.blade_thrust_phi, T.blade_drag_phi
+    ty = dz = 0.0
+    for k in range(ny):
+        ty += tp[k] * q[oy + k]
+    for k in range(nz):
+        dz += dp[k] * q[oz + k]
+    n = max(ny, nz)
+    for k in range(n):
+        fk = _matvec(rot, (0.0, drag * dp[k], -thrust * tp[k]))
+        for r in range(3):
+            mom[row + n + k, r] += fk[r]
+    f = _matvec(rot, (0.0, drag * ls[2], -thrust * ls[0]))
+    t = _axpy(1.0, _cross(wo, f), _matvec(rot, (-thrust * ty - drag * dz, thrust * ls[1], drag * ls[3])))
+    return (acc[0], acc[1], acc[2], acc[3], acc[4], acc[5], acc[6], acc[7], acc[8], acc[9],
+            acc[10] + f[0], acc[11] + f[1], acc[12] + f[2], acc[13] + t[0], acc[14] + t[1], acc[15] + t[2])
 
 
 @kernel
@@ -467,23 +563,12 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
     mast = sc[S_MAST]
     tip, tipd, ru, ey1, omu, omub = _arm_tip(T.arm_phi_tip, T.arm_dphi_tip, q, qd, o, nam, sc[S_ARM_LENGTH])
     c0 = (ra[0] + tip[0], ra[1] + tip[1], ra[2] + tip[2])
-    for r in range(nj):
-        mom[r, 0] = mom[r, 1] = mom[r, 2] = 0.0
-    # ---- arm quadrature points, moments about O_c: s = r_a + (x, lat, ver)
-    arm = ZERO16
-    for i in range(T.arm_x.shape[0]):
-        lat, ver, latd, verd = _arm_point(T.arm_phi, q, qd, o, nam, i)
-        s = (ra[0] + T.arm_x[i], ra[1] + lat, ra[2] + ver)
-        mi = T.arm_m[i]
-        e = _bias_load(mi, s, (0.0, latd, verd), ZERO3, (mi * ga[0], mi * ga[1], mi * ga[2]), om)
-        arm = _moments_add(arm, mi, s, e)
-        for k in range(nam):
-            ph = T.arm_phi[k, i]
-            for r in range(3):
-                mom[k, r] += mi * ph * s[r]
-                mom[nam + k, r] += ph * e[r]
+    # ---- the arm's points in closed form (``_beam_add``): beam axes = arm axes, origin the root (fixed in the body)
+    go = _axpy(-1.0, _cross(om, _cross(om, ra)), ga)
+    arm = _beam_add(ZERO16, mom, 0, IDENTITY3, ra, go, om, ZERO3, q, qd, o, nam, o + nam, nam,
+                    T.arm_sums, T.arm_mphi, T.arm_mxphi, T.arm_mphiphi)
     # ---- points carried by the arm tip, moments in W = R_u w (s = c0 + W).  The stator cloud and the hub ring are
-    # rigid: each enters in closed form from its constant moments (``_cloud_add``), the blades point by point.
+    # rigid: each enters in closed form from its constant moments (``_cloud_add``).
     smo = T.stator_moments
     ms = smo[0]
     big_w, pd, pb = _tip_point(tipd, ru, omu, omub, (smo[1], smo[2], smo[3]), ZERO3, ZERO3)
@@ -506,25 +591,21 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
     rxz = ((cpsi, -spsi, 0.0), (cb * spsi, cb * cpsi, -sbeta), (sbeta * spsi, sbeta * cpsi, cb))  # R_x(beta) R_z(psi)
     sd = _congruence(_matmul(ru, rxz), (hmo[4], hmo[5], hmo[6], hmo[7], hmo[8], hmo[9]))
     car = _cloud_add(car, mh, big_w, e, sd, om_h, al_h)
+    # ---- the blades in closed form: blade b's axes R_u R_x(beta) R_z(psi + pi b) (x span, y lag, z flap), origin
+    # the rotor centre H, the rotor frame's motion (om_h, al_h); g - a_b(H) per unit mass from H's kinematics
+    w, wd, wb = _rotor_offset(ZERO3, ZERO3, cpsi, spsi, psid, psidd, cb, sbeta, betad, betadd, mast)
+    w_h, pd, pb = _tip_point(tipd, ru, omu, omub, w, wd, wb)
+    go = _bias_load(1.0, _axpy(1.0, w_h, c0), pd, pb, ga, om)
     thrust_blade = 0.5 * sc[S_KL] * speed * speed
-    drag_blade = 0.5 * sc[S_KD] * speed * speed
+    drag_blade = -sgn * 0.5 * sc[S_KD] * speed * speed  # against the spin
     for bl in range(2):
         bo = na + bl * nb  # local index of this blade's first coordinate
         psib = psi + math.pi * bl
         cpb, spb = math.cos(psib), math.sin(psib)
-        lag, span, flap = _rotor_axes(ru, cb, sbeta, cpb, spb)
-        for i in range(T.blade_r.shape[0]):
-            rho, rhod = _blade_point(T.blade_r, T.blade_phi, q, qd, o + bo, nbm, i)
-            w, wd, wb = _rotor_offset(rho, rhod, cpb, spb, psid, psidd, cb, sbeta, betad, betadd, mast)
-            big_w, pd, pb = _tip_point(tipd, ru, omu, omub, w, wd, wb)
-            mi, force = _blade_point_load(T, i, ga, thrust_blade, drag_blade, sgn, flap, lag)
-            e = _bias_load(mi, _axpy(1.0, big_w, c0), pd, pb, force, om)
-            car = _moments_add(car, mi, big_w, e)
-            for k in range(nbm):
-                ph = T.blade_phi[k, i]
-                for r in range(3):
-                    mom[bo + k, r] += mi * ph * big_w[r]
-                    mom[bo + nbm + k, r] += ph * e[r]
+        rot = _matmul(ru, ((cpb, -spb, 0.0), (cb * spb, cb * cpb, -sbeta), (sbeta * spb, sbeta * cpb, cb)))
+        car = _beam_add(car, mom, bo, rot, w_h, go, om_h, al_h, q, qd, o + bo, nbm, o + bo + nbm, nbm,
+                        T.blade_sums, T.blade_mphi, T.blade_mxphi, T.blade_mphiphi)
+        car = _blade_aero_add(car, mom, bo, rot, w_h, q, o + bo, nbm, o + bo + nbm, nbm, thrust_blade, drag_blade, T)
 
     # ---- rigid-rigid block and the body's generalised forces: all points, moments about O_c, then body axes
     mc = car[0]
@@ -658,7 +739,7 @@ def assemble_flexible(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct,
     """Fill M (mass), f (rhs), the tangent stiffness kt and damping ct of the flexible XSF at one state.
 
     Same equations as the point-by-point reference (``flexible_reference.assemble_flexible_reference``), organised so
-    that only the kinematics is done per point.  For rotor j, in arm axes (C^T of body axes, origin O_c), every point
+    that each point set enters through its moments.  For rotor j, in arm axes (C^T of body axes, origin O_c), every point
     has s, its load e = F - m a_b, and partial velocities P = [I, -[s]x, J].  The columns J are:
 
         arm point i, arm mode k:          J = phi_k(x_i) d            d = e_y (lateral), e_z (vertical)
@@ -676,8 +757,7 @@ def assemble_flexible(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct,
     For instance sum m (a d + B x W).(a' d' + B' x W) = M_c a a' d.d' + a d.(B' x S1) + a' d'.(B x S1)
     + B.(tr(S2) B' - S2 B'), sum m s x J = (M_c c0 + S1) x a d + c0 x (B x S1) + tr(S2) B - S2 B, the
     blade-blade block is the constant sum m phi_k phi_l (u.u' = 1 or 0), and sum J.e = a d.E_c + B.T_c.  The
-    rigid-body vectors are rotated to body axes once per rotor.  Per point: about 150 flops of kinematics and
-    moments, against 500-1000 for forming P^T P; the assembly no longer grows with the square of the modes per point.
+    rigid-body vectors are rotated to body axes once per rotor.
 
     The stator cloud and the hub ring are rigid and enter the carried moments in closed form (``_cloud_add``), not
     point by point.  Their points' offsets from the tip are w = w_i (stator, constant in the tip frame) and
@@ -697,8 +777,9 @@ def assemble_flexible(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct,
                  nu = betad e_x + psid n,  n = R_x(beta) e_z,  nudot_b = betadd e_x + psidd n + psid betad e_x x n
 
     (om = C^T omega_c).  -(I alpha + Omega x I Omega), I = tr(S_d) 1 - S_d, is Euler's equation of the cloud about its
-    centroid: for the hub it carries the ring's gyroscopic moment.  The arm and blade points stay point-wise (their
-    offsets are not rigid).
+    centroid: for the hub it carries the ring's gyroscopic moment.  The arms and blades deform, but their offsets are
+    linear in the modal coordinates, so their moments too follow in closed form, from constant modal integrals
+    (``_beam_add``, ``_blade_aero_add``): no point is visited in the step.
 
     ``work`` is ``workspace(per_rotor)``.  Only the block-arrow pattern is written: the 6 x 6 rigid block, each rotor
     block and its coupling to the rigid block (M and f in full there; K_t and C_t: each body direction's modal block

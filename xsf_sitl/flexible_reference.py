@@ -16,11 +16,8 @@ from .flexible import (
     WORK_ROWS,
     ZERO3,
     _arm_perp_rate2,
-    _arm_point,
     _arm_tip,
     _bias_load,
-    _blade_point,
-    _blade_point_load,
     _central_body,
     _clamp_base,
     _elastic_block,
@@ -36,6 +33,45 @@ from .ground import ground_contact
 from .jit import kernel
 from .rotation import quat_to_matrix
 from .structure import S_ARM_LENGTH, S_FIXED_BASE, S_GRAVITY, S_KD, S_KL, S_MAST
+
+
+@kernel
+def _blade_point_load(T, i, gravity, thrust_blade, drag_blade, sgn, flap, lag):
+    """Mass and external load of blade point i (paper eq. 39-40): its weight, and the blade's thrust along -flap
+    (the rotor axis points down the thrust) and drag against the spin along the lag direction, distributed ~ r^2
+    by the table weights; in the components of ``gravity``, ``flap`` and ``lag`` (any one frame)."""
+    mi = T.blade_m[i]
+    ft = thrust_blade * T.blade_thrust_w[i]
+    fd = -sgn * drag_blade * T.blade_drag_w[i]
+    return mi, (mi * gravity[0] - ft * flap[0] + fd * lag[0],
+                mi * gravity[1] - ft * flap[1] + fd * lag[1],
+                mi * gravity[2] - ft * flap[2] + fd * lag[2])
+
+
+@kernel
+def _arm_point(phi, q, qd, o, nam, i):
+    """(lateral, vertical) deflection of arm quadrature point i and their rates; arm coordinates from q[o]."""
+    lat = ver = latd = verd = 0.0
+    for k in range(nam):
+        ph = phi[k, i]
+        lat += ph * q[o + k]
+        ver += ph * q[o + nam + k]
+        latd += ph * qd[o + k]
+        verd += ph * qd[o + nam + k]
+    return lat, ver, latd, verd
+
+
+@kernel
+def _blade_point(r, phi, q, qd, o, nbm, i):
+    """rho = (r_i, lag deflection, flap deflection) of blade quadrature point i and its rate; blade coords q[o]."""
+    lag = flap = lagd = flapd = 0.0
+    for k in range(nbm):
+        ph = phi[k, i]
+        lag += ph * q[o + k]
+        flap += ph * q[o + nbm + k]
+        lagd += ph * qd[o + k]
+        flapd += ph * qd[o + nbm + k]
+    return (r[i], lag, flap), (0.0, lagd, flapd)
 
 
 @kernel

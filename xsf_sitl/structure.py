@@ -53,6 +53,8 @@ class FlexibleTables(NamedTuple):
     arm_c: np.ndarray  # (2, nam, nam) modal damping [lateral, vertical]
     arm_mphi: np.ndarray  # (nam,) sum_i m_i phi_k(x_i) over the arm quadrature points (not the tip)
     arm_mphiphi: np.ndarray  # (nam, nam) sum_i m_i phi_k phi_l over the arm quadrature points
+    arm_mxphi: np.ndarray  # (nam,) sum_i m_i x_i phi_k(x_i)
+    arm_sums: np.ndarray  # (3,) sum_i m_i, sum_i m_i x_i, sum_i m_i x_i^2 (x from the root)
     stator_offset: np.ndarray  # (Ns, 3) non-spinning tip masses, arm axes, relative to the arm tip
     stator_m: np.ndarray  # (Ns,)
     hub_offset: np.ndarray  # (Nh, 3) spinning hub masses in the rotor plane, relative to the rotor centre
@@ -67,8 +69,13 @@ class FlexibleTables(NamedTuple):
     blade_c: np.ndarray  # (2, nbm, nbm) modal damping [lag, flap]
     blade_mphi: np.ndarray  # (nbm,) sum_i m_i phi_k(r_i) over the blade points
     blade_mphiphi: np.ndarray  # (nbm, nbm) sum_i m_i phi_k phi_l over the blade points: the blade's modal mass
+    blade_mxphi: np.ndarray  # (nbm,) sum_i m_i r_i phi_k(r_i)
+    blade_sums: np.ndarray  # (3,) sum_i m_i, sum_i m_i r_i, sum_i m_i r_i^2 (r from the rotor axis)
     blade_thrust_w: np.ndarray  # (Nb,) share of one blade's thrust at each point, ~ w_i r_i^2, sums to 1
     blade_drag_w: np.ndarray  # (Nb,) drag force per unit drag torque at each point, ~ w_i r_i^2 / sum w r^3
+    blade_load_sums: np.ndarray  # (4,) sum thrust_w, sum thrust_w r, sum drag_w, sum drag_w r
+    blade_thrust_phi: np.ndarray  # (nbm,) sum_i thrust_w_i phi_k(r_i)
+    blade_drag_phi: np.ndarray  # (nbm,) sum_i drag_w_i phi_k(r_i)
     feet: np.ndarray  # (Nf, 3) landing-gear feet, body axes
     body_inertia: np.ndarray  # (3, 3) central body about O_c
     scalars: np.ndarray  # see SCALAR_* indices
@@ -238,6 +245,11 @@ def _stator_cloud(mass: float, inertia: float) -> tuple[np.ndarray, np.ndarray]:
     return offsets, np.full(6, mass / 6.0)
 
 
+def _sums(masses: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """[sum m, sum m x, sum m x^2] of a beam's quadrature points (``flexible._beam_add``)."""
+    return np.array([masses.sum(), masses @ x, masses @ x**2], dtype=float)
+
+
 def cloud_moments(offsets: np.ndarray, masses: np.ndarray) -> np.ndarray:
     """Moments of a rigid point cloud: [M, c (3), H (6: xx yy zz xy xz yz)] with M = sum m, c = sum m x / M its
     centroid and H = sum m (x - c)(x - c)^T its second moment about the centroid (c = 0 and H = 0 if M = 0)."""
@@ -326,6 +338,8 @@ def build_tables(vehicle: Vehicle, fixed_base: bool = False) -> tuple[FlexibleTa
         arm_c=arm_c,
         arm_mphi=np.ascontiguousarray(arm_phi @ arm_m, dtype=float),
         arm_mphiphi=_symmetric((arm_phi * arm_m) @ arm_phi.T),
+        arm_mxphi=np.ascontiguousarray(arm_phi @ (arm_m * arm_x), dtype=float),
+        arm_sums=_sums(arm_m, arm_x),
         stator_offset=stator_offset,
         stator_m=stator_m,
         hub_offset=hub_offset,
@@ -340,8 +354,13 @@ def build_tables(vehicle: Vehicle, fixed_base: bool = False) -> tuple[FlexibleTa
         blade_c=blade_c,
         blade_mphi=np.ascontiguousarray(blade_phi @ blade_m, dtype=float),
         blade_mphiphi=_symmetric((blade_phi * blade_m) @ blade_phi.T),
+        blade_mxphi=np.ascontiguousarray(blade_phi @ (blade_m * blade_r), dtype=float),
+        blade_sums=_sums(blade_m, blade_r),
         blade_thrust_w=thrust_w,
         blade_drag_w=drag_w,
+        blade_load_sums=np.array([thrust_w.sum(), thrust_w @ blade_r, drag_w.sum(), drag_w @ blade_r]),
+        blade_thrust_phi=np.ascontiguousarray(blade_phi @ thrust_w, dtype=float),
+        blade_drag_phi=np.ascontiguousarray(blade_phi @ drag_w, dtype=float),
         feet=np.array(gear.feet_m, dtype=float),
         body_inertia=np.diag(vehicle.central_body_inertia_kg_m2),
         scalars=scalars,
