@@ -84,7 +84,8 @@ def test_modes_json_has_the_documented_shape(modes_json, vehicle):
         arm = body["name"].startswith("arm")
         assert body["kind"] == ("arm" if arm else "blade")
         directions = ARM_DIRECTIONS if arm else BLADE_DIRECTIONS
-        n_modes = vehicle.arm.modes if arm else vehicle.blade.modes
+        counts = ({d: vehicle.arm.modes for d in ARM_DIRECTIONS} if arm
+                  else {"lag": vehicle.blade.lag_modes, "flap": vehicle.blade.modes})
         assert set(body["EI_Nm2"]) == set(directions)
         for key in ("length_m", "hub_radius_m", "mass_per_length_kg_m", "tip_mass_kg", "tip_rotary_inertia_kg_m2"):
             assert isinstance(body[key], float) and math.isfinite(body[key]), (body["name"], key)
@@ -96,7 +97,7 @@ def test_modes_json_has_the_documented_shape(modes_json, vehicle):
             assert all(set(m) == {"direction", "index", "hz"} for m in entry["modes"])
             # every direction, indices 1..n per direction, positive finite frequencies
             got = sorted((m["direction"], m["index"]) for m in entry["modes"])
-            assert got == sorted((d, i) for d in directions for i in range(1, n_modes + 1))
+            assert got == sorted((d, i) for d in directions for i in range(1, counts[d] + 1))
             assert all(isinstance(m["hz"], float) and 0.0 < m["hz"] < 1e5 for m in entry["modes"])
 
 

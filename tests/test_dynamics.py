@@ -26,7 +26,7 @@ def xsf():
     return load_vehicle(default_vehicle_path())
 
 
-STEP = 4e-3 / 74  # default step of vehicles/xsf.toml (10 steps per period of its 1.79 kHz lag mode)
+STEP = 4e-3 / 74  # test-stand step: 10 steps per period of the blade's second lag mode (1.79 kHz), if retained
 
 
 def undamped(vehicle, **changes):
@@ -50,12 +50,47 @@ def record(sim, motors, seconds, probe):
 
 def blade_coordinate(sim, direction, mode, j=0, b=0):
     """Index in modal_coords of blade (j, b)'s mode ``mode`` in ``direction`` ("lag" or "flap")."""
-    offset = 0 if direction == "lag" else sim.layout.blade_modes
+    offset = 0 if direction == "lag" else sim.layout.blade_lag_modes
     return sim.layout.blade(j, b) - 6 + offset + mode
 
 
 def test_default_step(xsf):
-    assert Simulation(xsf).step_s == pytest.approx(STEP, rel=1e-12)
+    # vehicles/xsf.toml: the azimuth rule (10 deg per step at 1100 rad/s: 159 us) rounded to 4 ms / 26; with the
+    # second lag mode retained, 10 steps per period of its 1.79 kHz
+    assert Simulation(xsf).step_s == pytest.approx(4e-3 / 26, rel=1e-12)
+    assert Simulation(xsf.with_modes(2)).step_s == pytest.approx(STEP, rel=1e-12)
+
+
+def test_second_lag_mode_truncation(xsf):
+    """The default vehicle drops the blade's second lag mode (docs/model.md, "Which modes are retained"): 0.5 s of
+    flight with differential thrust and a swivel sweep, with two lag modes and with one, at the same step.
+
+    Tolerances: the blade lag tip deflection within 1 % of its largest value (measured 0.1 %: lag 2's static share
+    is 1/38 of lag 1's and it is barely excited), the flap and arm tips within 0.1 % (measured 0.003 %), the attitude
+    within 0.01 deg (measured 0.001 deg).  Control: dropping lag 1 too (lag_modes = 0) loses the whole lag deflection.
+    """
+    hover = xsf.rotor.hover_speed_rad_s / xsf.rotor.max_speed_rad_s
+
+    def fly(vehicle):
+        sim = Simulation(vehicle, step_s=STEP, on_ground=False)
+        sim.set_state(position_ned_m=[0.0, 0.0, -20.0], rotor_speed_rad_s=[xsf.rotor.hover_speed_rad_s] * 4)
+        rows = []
+        for k in range(125):
+            t = 0.004 * k
+            motors = [hover * (1.04 if t > 0.1 else 1.0), hover, hover * (0.97 if t > 0.2 else 1.0), hover * 1.02]
+            state = sim.step(motors, [0.5 * math.sin(6.0 * t), 0.0], 0.004)
+            rows.append((state.blade_tip_deflection_m[..., 0].ravel(), state.blade_tip_deflection_m[..., 1].ravel(),
+                         state.arm_tip_deflection_m.ravel(), state.euler_rad))
+        return [np.array(part) for part in zip(*rows)]
+
+    full = fly(xsf.with_modes(2, 2))
+    lag, flap, arm, euler = (np.max(np.abs(a - b)) for a, b in zip(fly(xsf.with_modes(2, 1)), full))
+    lag_scale, flap_scale, arm_scale = (np.max(np.abs(a)) for a in full[:3])
+    assert lag < 0.01 * lag_scale, (lag, lag_scale)
+    assert flap < 1e-3 * flap_scale and arm < 1e-3 * arm_scale, (flap, flap_scale, arm, arm_scale)
+    assert math.degrees(euler) < 0.01, math.degrees(euler)
+    no_lag = fly(xsf.with_modes(2, 0))[0]
+    assert np.max(np.abs(no_lag - full[0])) > 0.9 * lag_scale
 
 
 def test_clamped_free_blade_frequencies(xsf):
@@ -110,10 +145,12 @@ def _rotating_mode(vehicle, direction, speed):
     from scipy.linalg import eigh
 
     disc = discretise(vehicle)
-    k = disc.blade_stiffness[direction] + speed**2 * disc.blade_kg1
+    n = vehicle.blade.lag_modes if direction == "lag" else vehicle.blade.modes
+    mass = disc.blade_mass[:n, :n]
+    k = disc.blade_stiffness[direction][:n, :n] + speed**2 * disc.blade_kg1[:n, :n]
     if direction == "lag":
-        k = k - speed**2 * disc.blade_mass
-    _, vecs = eigh(k, disc.blade_mass)
+        k = k - speed**2 * mass
+    _, vecs = eigh(k, mass)
     return vecs[:, 0] / np.max(np.abs(vecs[:, 0]))
 
 
@@ -142,7 +179,8 @@ def test_rotating_blade_frequency(xsf, direction, t_flap, reference):
     sim = Simulation(vehicle, step_s=STEP, fixed_base=True, gravity=False, aerodynamics=False)
     q0 = np.zeros(sim.layout.flexible_dofs)
     first = blade_coordinate(sim, direction, 0)
-    q0[first : first + blade.modes] = 1e-3 * _rotating_mode(vehicle, direction, speed)
+    mode = _rotating_mode(vehicle, direction, speed)
+    q0[first : first + mode.size] = 1e-3 * mode
     sim.set_state(modal_coords=q0, rotor_speed_rad_s=[speed] * 4)
     command = speed / vehicle.rotor.max_speed_rad_s
     t, y = record(sim, [command] * 4, 12.0 / expected, lambda s: s.blade_tip_deflection_m[0, 0, 0 if direction == "lag" else 1])
@@ -150,12 +188,13 @@ def test_rotating_blade_frequency(xsf, direction, t_flap, reference):
     assert measured == pytest.approx(expected, rel=0.02), (measured, expected)
 
 
-def _free_floating(vehicle, stiffening):
+def _free_floating(vehicle, stiffening, corrections=1):
     """10 s of the free-floating vehicle (no gravity, aerodynamics, damping, ground), rotors stopped, deformed and
     moving; returns the worst energy error over the run relative to the initial elastic energy, and the relative
     changes of linear and angular momentum."""
     sim = Simulation(
-        vehicle, gravity=False, aerodynamics=False, on_ground=False, centrifugal_stiffening=stiffening
+        vehicle, gravity=False, aerodynamics=False, on_ground=False, centrifugal_stiffening=stiffening,
+        corrections=corrections,
     )
     rng = np.random.default_rng(7)
     q0 = np.zeros(sim.layout.flexible_dofs)
@@ -185,18 +224,21 @@ def _free_floating(vehicle, stiffening):
 
 
 def test_free_floating_conservation(xsf):
-    # References: conservation of energy and of linear and angular momentum (no external force or moment).
-    # Without the centrifugal-stiffening term the equations are exactly Lagrangian: measured energy error 1e-5 of
-    # the elastic energy (Newmark average acceleration keeps it bounded, O(h^2), beam-references.md), momenta
-    # 1e-7 (the one Newton correction per step leaves a small residual; two corrections give 1e-9).  Tolerances:
-    # energy 5e-5, momenta 1e-6.
+    # References: conservation of energy and of linear and angular momentum (no external force or moment), at the
+    # default step (154 us).  Without the centrifugal-stiffening term the equations are exactly Lagrangian: solved
+    # to convergence (two Newton corrections per step) the energy error stays bounded at 9e-6 of the elastic energy
+    # (Newmark average acceleration, beam-references.md) and the momenta change by 3e-8; tolerances 5e-5 and 1e-6.
+    # The integrator's one linearised correction per step leaves a residual: measured energy 7.5e-4 and momenta
+    # 2.7e-6 here (1.2e-5 and 5e-8 at 54 us: it falls as h^4); tolerances 2e-3 and 1e-5.
     # With stiffening (K_g w_perp^2, a standard but not potential-derived term: docs/model.md) the energy error
-    # stays bounded at 2.3e-3 of the elastic energy; tolerance 1e-2.
+    # stays bounded at the 1e-3 level of the elastic energy; tolerance 1e-2.
     vehicle = undamped(xsf)
-    energy, linear, angular = _free_floating(vehicle, stiffening=False)
+    energy, linear, angular = _free_floating(vehicle, stiffening=False, corrections=2)
     assert energy < 5e-5 and linear < 1e-6 and angular < 1e-6, (energy, linear, angular)
+    energy, linear, angular = _free_floating(vehicle, stiffening=False)
+    assert energy < 2e-3 and linear < 1e-5 and angular < 1e-5, (energy, linear, angular)
     energy, linear, angular = _free_floating(vehicle, stiffening=True)
-    assert energy < 1e-2 and linear < 1e-6 and angular < 1e-6, (energy, linear, angular)
+    assert energy < 1e-2 and linear < 1e-5 and angular < 1e-5, (energy, linear, angular)
 
 
 @pytest.mark.parametrize("model", ["flexible", "rigid"])
@@ -271,9 +313,10 @@ def test_step_size_convergence(xsf):
     # Second order: halving the step divides the change in the end point of a 1 s ascent by about 4.  The ratio
     # of successive differences must lie in [3, 5.5] (pure O(h^2) gives 4; the first-order motor lag is exact).
     # Started in the air at hover so no ground contact event enters; the blades and arms are resolved at all
-    # three steps (the coarsest is 2x the default, still 5 steps per period of the 1.8 kHz lag mode).
+    # three steps (half the default and below).  Measured ratios: 6.0 from 2x the default (12 deg of azimuth per
+    # step: not yet asymptotic), 5.3 from the default, 4.35 from half of it (used here).
     hover = xsf.rotor.hover_speed_rad_s
-    base = Simulation(xsf).step_s * 2
+    base = Simulation(xsf).step_s / 2
     ends = []
     for div in (1, 2, 4):
         sim = Simulation(xsf, step_s=base / div, on_ground=False)

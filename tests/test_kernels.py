@@ -33,9 +33,6 @@ def xsf():
     return load_vehicle(default_vehicle_path())
 
 
-def with_modes(vehicle, modes):
-    return vehicle.with_changes(arm={"modes": modes, "damping_ratio": (0.02,) * modes},
-                                blade={"modes": modes, "damping_ratio": (0.01,) * modes})
 
 
 def random_state(rng, nq, on_ground=False):
@@ -59,7 +56,7 @@ def random_state(rng, nq, on_ground=False):
 def assemble(kernel, sim, state):
     n = sim.layout.total
     out = (np.zeros((n, n)), np.zeros(n), np.zeros((n, n)), np.zeros((n, n)))
-    kernel(*state, sim._flex_tables, *out, workspace(sim.layout.per_rotor))
+    kernel(*state, sim._flex_tables, *out, workspace(sim.layout))
     return out
 
 
@@ -78,10 +75,10 @@ def assert_same_system(ref, fast, tol=ASSEMBLY_TOL):
     assert np.allclose(np.linalg.solve(m, f), np.linalg.solve(m_ref, f_ref), rtol=1e-10, atol=1e-10)
 
 
-@pytest.mark.parametrize("modes", [1, 2, 3, 4])
-def test_fast_assembly_matches_reference(xsf, modes):
-    sim = Simulation(with_modes(xsf, modes), "flexible", on_ground=False)
-    rng = np.random.default_rng(modes)
+@pytest.mark.parametrize("modes, lag_modes", [(1, 1), (2, 2), (3, 3), (4, 4), (2, 1), (3, 1), (2, 0)])
+def test_fast_assembly_matches_reference(xsf, modes, lag_modes):
+    sim = Simulation(xsf.with_modes(modes, lag_modes), "flexible", on_ground=False)
+    rng = np.random.default_rng(10 * modes + lag_modes)
     for on_ground in (False, False, False, False, True):
         state = random_state(rng, sim.layout.flexible_dofs, on_ground)
         assert_same_system(assemble(assemble_flexible_reference, sim, state), assemble(assemble_flexible, sim, state))
@@ -105,24 +102,25 @@ def test_fast_assembly_writes_only_the_block_arrow(xsf):
         arrow[o:o + nb, o:o + nb] = True
     mats = [np.where(arrow, 0.0, np.nan) for _ in range(3)]
     state = random_state(np.random.default_rng(3), layout.flexible_dofs, on_ground=True)
-    assemble_flexible(*state, sim._flex_tables, mats[0], np.zeros(n), mats[1], mats[2], workspace(nb))
+    assemble_flexible(*state, sim._flex_tables, mats[0], np.zeros(n), mats[1], mats[2], workspace(layout))
     for mat in mats:
         assert np.all(np.isnan(mat[~arrow])) and np.all(np.isfinite(mat[arrow]))
 
 
-@pytest.mark.parametrize("modes", [1, 2, 4])
-def test_block_arrow_solve_matches_dense(xsf, modes):
-    sim = Simulation(with_modes(xsf, modes), "flexible", on_ground=False)
-    rng = np.random.default_rng(10 + modes)
+@pytest.mark.parametrize("modes, lag_modes", [(1, 1), (2, 2), (4, 4), (2, 1), (2, 0)])
+def test_block_arrow_solve_matches_dense(xsf, modes, lag_modes):
+    sim = Simulation(xsf.with_modes(modes, lag_modes), "flexible", on_ground=False)
+    rng = np.random.default_rng(10 + modes + 5 * lag_modes)
     for on_ground in (False, True):
         mass, f, kt, ct = assemble(assemble_flexible, sim, random_state(rng, sim.layout.flexible_dofs, on_ground))
         s = mass + 0.5 * H * ct + 0.25 * H * H * kt
         x_dense, s_dense = f.copy(), s.copy()
         assert cholesky_solve(s_dense, x_dense, s.shape[0])
         layout = sim.layout
-        for hub, leaf in ((layout.arm_dofs, layout.blade_modes), (0, 0)):  # nested, and rotor blocks kept whole
+        nested = (layout.arm_dofs, layout.blade_lag_modes, layout.blade_modes)
+        for hub, leaf, leaf2 in (nested, (0, 0, 0)):  # nested, and rotor blocks kept whole
             x_block, s_block = f.copy(), s.copy()
-            assert block_arrow_solve(s_block, x_block, layout.per_rotor, hub, leaf)
+            assert block_arrow_solve(s_block, x_block, layout.per_rotor, hub, leaf, leaf2)
             assert np.max(np.abs(x_block - x_dense)) < SOLVE_TOL * np.max(np.abs(x_dense))
             assert np.allclose(s @ x_block, f, rtol=0.0, atol=1e-9 * np.max(np.abs(f)))
 
@@ -131,7 +129,7 @@ def test_block_arrow_solve_detects_indefinite():
     for bad in (0, 6, 7, 9):  # rigid, hub, leaf pivots of 4 rotor blocks [hub 2, leaf 1, leaf 1]
         a = np.eye(22)
         a[bad, bad] = -1.0
-        assert not block_arrow_solve(a, np.ones(22), 4, 2, 1)
+        assert not block_arrow_solve(a, np.ones(22), 4, 2, 1, 1)
 
 
 def test_hover_run_fast_matches_reference(xsf):

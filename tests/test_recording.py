@@ -224,9 +224,9 @@ def test_logged_state_series(flexible_run):
         np.testing.assert_allclose(attitude[i], np.degrees(states[i].euler_rad), atol=1e-12)
         np.testing.assert_allclose(position[i], states[i].position_ned_m, rtol=1e-15)
         np.testing.assert_allclose(thrust[i], states[i].rotor_thrust_n, rtol=1e-15)
-        coords = states[i].modal_coords[first - 6 : first - 6 + 2 * modes]
+        coords = states[i].modal_coords[first - 6 : first - 6 + sum(modes)]
         np.testing.assert_allclose(np.array(modal[i]) * 1e-3, coords)
-    assert len(modal[0]) == 2 * modes
+    assert len(modal[0]) == sum(modes) == 3  # blade lag 1, flap 1, flap 2
     assert actuators[0] == COMMANDS and len(imu[0]) == 3
     names = static_values(chunks["/world/series/actuators"], "SeriesLines:names")
     assert names == ["motor1", "motor2", "motor3", "motor4", "swivel1", "swivel3"]

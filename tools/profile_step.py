@@ -1,6 +1,6 @@
 """Where one time step of the flexible model goes: assembly, solve, rest (printed numbers, not a test).
 
-    python tools/profile_step.py [--modes 1 2 3 4] [--repeat 3]
+    python tools/profile_step.py [--modes 1 2 3 4] [--lag-modes N] [--repeat 3]
 
 Times, in compiled loops (no Python call per evaluation): ``assemble_model`` at a hover state, the linear solve of
 the iteration matrix as the integrator does it (``linalg.block_arrow_solve``), and a whole ``run_steps`` step;
@@ -30,7 +30,7 @@ def _time_assembly(n, model, flex, rigid, x, u, rotor, mass, rhs, kt, ct, work):
 
 
 @njit
-def _time_solve(n, s0, s, r0, r, nb, hub, leaf):
+def _time_solve(n, s0, s, r0, r, nb, hub, leaf, leaf2):
     ok = True
     for _ in range(n):
         m = s0.shape[0]
@@ -38,7 +38,7 @@ def _time_solve(n, s0, s, r0, r, nb, hub, leaf):
             r[i] = r0[i]
             for k in range(m):
                 s[i, k] = s0[i, k]
-        ok &= block_arrow_solve(s, r, nb, hub, leaf)
+        ok &= block_arrow_solve(s, r, nb, hub, leaf, leaf2)
     return ok
 
 
@@ -53,12 +53,9 @@ def _time_copy(n, s0, s, r0, r):
     return r[0]
 
 
-def profile(modes: int, repeat: int) -> dict:
+def profile(modes: int, lag_modes: int | None, repeat: int) -> dict:
     vehicle = load_vehicle(default_vehicle_path())
-    damping_a = tuple(vehicle.arm.damping_ratio[:1]) * modes
-    damping_b = tuple(vehicle.blade.damping_ratio[:1]) * modes
-    vehicle = vehicle.with_changes(arm={"modes": modes, "damping_ratio": damping_a},
-                                   blade={"modes": modes, "damping_ratio": damping_b})
+    vehicle = vehicle.with_modes(modes, lag_modes)
     sim = Simulation(vehicle, "flexible", on_ground=False)
     hover = vehicle.rotor.hover_speed_rad_s
     sim.set_state(position_ned_m=[0.0, 0.0, -50.0], rotor_speed_rad_s=[hover] * 4)
@@ -72,7 +69,7 @@ def profile(modes: int, repeat: int) -> dict:
     s0 = mass + 0.5 * h * ct + 0.25 * h * h * kt
     r0 = rhs.copy()
     s, r = np.empty_like(s0), np.empty_like(r0)
-    nb = (sim.layout.per_rotor, sim.layout.arm_dofs, sim.layout.blade_modes)
+    nb = (sim.layout.per_rotor, sim.layout.arm_dofs, sim.layout.blade_lag_modes, sim.layout.blade_modes)
     _time_assembly(1, *args)
     _time_solve(1, s0, s, r0, r, *nb)
     _time_copy(1, s0, s, r0, r)
@@ -105,12 +102,13 @@ def profile(modes: int, repeat: int) -> dict:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--modes", type=int, nargs="+", default=[1, 2, 3, 4])
+    p.add_argument("--lag-modes", type=int, help="blade lag modes (default: as many as --modes)")
     p.add_argument("--repeat", type=int, default=3)
     args = p.parse_args()
     print("solve: block-arrow Cholesky (linalg.block_arrow_solve)")
     print(f"{'modes':>5}{'DOF':>5}{'h [us]':>8}{'assembly':>10}{'solve':>8}{'rest':>8}{'step':>8}{'x real time':>13}")
     for modes in args.modes:
-        o = profile(modes, args.repeat)
+        o = profile(modes, args.lag_modes, args.repeat)
         print(f"{modes:>5}{o['dofs']:>5}{1e6 * o['step_s']:>8.2f}{o['assembly']:>10.2f}{o['solve']:>8.2f}"
               f"{o['rest']:>8.2f}{o['step']:>8.2f}{o['step_s'] / (1e-6 * o['step']):>13.2f}")
 

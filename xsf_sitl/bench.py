@@ -28,7 +28,9 @@ CHUNK_S = 0.1
 @dataclass(frozen=True)
 class BenchResult:
     model: str
-    modes_per_body: int
+    modes_per_body: int  # arm modes per direction and blade flap modes
+    lag_modes: int  # blade lag modes
+    default_vehicle: bool  # the vehicle file's own modes (the others: the same number in every direction)
     dofs: int
     step_s: float
     sim_seconds: float
@@ -38,14 +40,8 @@ class BenchResult:
     us_per_step: float
 
 
-def bench_dynamics(vehicle: Vehicle, model: str, modes: int, sim_seconds: float) -> BenchResult:
-    """Time ``sim_seconds`` of hover of ``vehicle`` with ``modes`` per body and direction (ignored when rigid)."""
-    if model == "flexible":
-        damping_a = tuple(vehicle.arm.damping_ratio[:1]) * modes
-        damping_b = tuple(vehicle.blade.damping_ratio[:1]) * modes
-        vehicle = vehicle.with_changes(
-            arm={"modes": modes, "damping_ratio": damping_a}, blade={"modes": modes, "damping_ratio": damping_b}
-        )
+def bench_dynamics(vehicle: Vehicle, model: str, sim_seconds: float, default: bool = False) -> BenchResult:
+    """Time ``sim_seconds`` of hover of ``vehicle`` (``default``: it is the vehicle file as given)."""
     sim = Simulation(vehicle, model, on_ground=False)
     hover = vehicle.rotor.hover_speed_rad_s
     sim.set_state(position_ned_m=[0.0, 0.0, -50.0], rotor_speed_rad_s=[hover] * 4)
@@ -60,7 +56,9 @@ def bench_dynamics(vehicle: Vehicle, model: str, modes: int, sim_seconds: float)
     simulated = chunks * CHUNK_S
     return BenchResult(
         model=model,
-        modes_per_body=modes if model == "flexible" else 0,
+        modes_per_body=vehicle.arm.modes if model == "flexible" else 0,
+        lag_modes=vehicle.blade.lag_modes if model == "flexible" else 0,
+        default_vehicle=default,
         dofs=sim.layout.total,
         step_s=sim.step_s,
         sim_seconds=simulated,
@@ -139,9 +137,10 @@ def peak_rss_mb() -> float:
 def run(quick: bool = False, vehicle_path: str | None = None) -> dict:
     vehicle = load_vehicle(vehicle_path or default_vehicle_path())
     seconds = 0.5 if quick else 3.0
-    results = [bench_dynamics(vehicle, "rigid", 0, seconds * 10)]
+    results = [bench_dynamics(vehicle, "rigid", seconds * 10, default=True),
+               bench_dynamics(vehicle, "flexible", seconds, default=True)]
     for modes in (1, 2, 3, 4):
-        results.append(bench_dynamics(vehicle, "flexible", modes, seconds))
+        results.append(bench_dynamics(vehicle.with_modes(modes), "flexible", seconds))
     lockstep = [bench_lockstep(vehicle, model, transport, seconds * (4 if model == "rigid" else 1))
                 for model in ("rigid", "flexible") for transport in ("udp", "tcp")]
     recording = [bench_recording(vehicle, "flexible", 1.0 if quick else 2.0, 1 if quick else 3)]
@@ -159,14 +158,16 @@ def run(quick: bool = False, vehicle_path: str | None = None) -> dict:
 def table(report: dict) -> str:
     lines = [
         f"vehicle {report['vehicle']}; {report['machine']}",
-        f"{'model':<9}{'modes':>6}{'DOF':>5}{'step [us]':>11}{'us/step':>10}{'steps/s':>10}{'x real time':>13}",
+        f"{'model':<9}{'modes':>8}{'DOF':>5}{'step [us]':>11}{'us/step':>10}{'steps/s':>10}{'x real time':>13}",
     ]
     for r in report["results"]:
+        modes = f"{r['modes_per_body']}/{r['lag_modes']}" if r["model"] == "flexible" else "-"
         lines.append(
-            f"{r['model']:<9}{r['modes_per_body']:>6}{r['dofs']:>5}{1e6 * r['step_s']:>11.2f}"
+            f"{r['model'] + (' *' if r['default_vehicle'] else ''):<9}{modes:>8}{r['dofs']:>5}{1e6 * r['step_s']:>11.2f}"
             f"{r['us_per_step']:>10.2f}{r['steps_per_s']:>10.0f}{r['realtime_factor']:>13.2f}"
         )
-    lines.append("lockstep with a PX4-like autopilot process (loopback):")
+    lines.append("* the vehicle file as given; modes: arm per direction and blade flap / blade lag")
+    lines.append("lockstep with a PX4-like autopilot process (loopback), the vehicle file as given:")
     for r in report["lockstep"]:
         lines.append(f"  {r['model']:<9}{r['transport']:>4} {r['exchange_hz']:.0f} Hz: {r['exchanges_per_s']:8.0f} "
                      f"exchanges/s = {r['realtime_factor']:6.2f} x real time")

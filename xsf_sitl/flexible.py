@@ -50,7 +50,9 @@ from .structure import (
     S_GRAVITY,
     S_KD,
     S_KL,
+    S_LAG_MODES,
     S_MAST,
+    DofLayout,
 )
 
 # columns of the rotor state array (4, 6)
@@ -64,13 +66,14 @@ ZERO16 = (0.0,) * 16
 IDENTITY3 = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
 # rows of the fast kernel's workspace (``workspace``): the attitude matrix, three scratch 3-vectors for the ground
-# contact, then one 3-vector of per-mode moments per coordinate of a rotor block
+# contact, then the per-mode moments of a rotor block
 W_ATT, W_SCRATCH, WORK_ROWS = 0, 3, 6
 
 
-def workspace(per_rotor: int) -> np.ndarray:
-    """Scratch of ``assemble_flexible`` for ``per_rotor`` coordinates per rotor block (``DofLayout.per_rotor``)."""
-    return np.zeros((WORK_ROWS + max(1, per_rotor), 3))
+def workspace(layout: DofLayout) -> np.ndarray:
+    """Scratch of ``assemble_flexible`` (and of the reference's J columns) for this layout: per rotor, the arm's
+    per-mode moments (2 rows per arm mode) and each blade's (2 rows per flap mode), or the rotor block's J columns."""
+    return np.zeros((WORK_ROWS + max(1, 2 * layout.arm_modes + 4 * layout.blade_modes, layout.per_rotor), 3))
 
 
 # ---------------------------------------------------------------- 3-vectors as tuples (stay in registers)
@@ -235,16 +238,6 @@ def _rotor_offset(rho, rhod, cpsi, spsi, psid, psidd, cb, sb, betad, betadd, mas
         betadd * w[1] + betad * wd[1] + betad * t1[1] + sb * mby,
     )
     return w, wd, wb
-
-
-@kernel
-def _rotor_axes(ru, cb, sb, cpb, spb):
-    """Arm axes of a blade's lag direction R_u R_x R_z e_y (increasing azimuth), of its span axis R_u R_x R_z e_x
-    and of the rotor axis R_u R_x e_z (flap direction, down when not swivelled)."""
-    lag = _matvec(ru, (-spb, cb * cpb, sb * cpb))
-    span = _matvec(ru, (cpb, cb * spb, sb * spb))
-    flap = _matvec(ru, (0.0, -sb, cb))
-    return lag, span, flap
 
 
 @kernel
@@ -544,13 +537,50 @@ def _arm_column(c, nam, phi_tip, dphi_tip, ey1):
 
 
 @kernel
+def _blade_columns(T, frame, base, bo, rb, nbl, nj, rot, c0, ey1, mom, mass, rhs):
+    """One blade's mode columns of its rotor block: J = phi_k(r) u, u the blade's lag axis R e_y for its first
+    ``nbl`` coordinates (from local index ``bo``), the rotor axis R e_z for the flap ones.  From its moments
+    (``mom[rb + k]`` = F_k = sum m phi_k W, ``mom[rb + nbm + k]`` = L_k = sum phi_k e): M_t,k = (sum m phi_k) u,
+    M_theta,k = (sum m phi_k c0 + F_k) x u, M_arm c,k = (sum m phi_k) a_c u.d_c + u.(B_c x F_k), f_k = u.L_k and
+    the constant modal mass sum m phi_k phi_l within one direction (lag and flap are orthogonal), body axes for the
+    rigid rows."""
+    nam = T.arm_phi.shape[0]
+    nbm = T.blade_phi.shape[0]
+    na = 2 * nam
+    for dd in range(2):
+        u = (rot[0][1], rot[1][1], rot[2][1]) if dd == 0 else (rot[0][2], rot[1][2], rot[2][2])
+        nd = nbl if dd == 0 else nbm
+        first = bo if dd == 0 else bo + nbl
+        for k in range(nd):
+            g = base + first + k
+            f_k = (mom[rb + k, 0], mom[rb + k, 1], mom[rb + k, 2])
+            l_k = (mom[rb + nbm + k, 0], mom[rb + nbm + k, 1], mom[rb + nbm + k, 2])
+            mb = T.blade_mphi[k]
+            tvb = _to_body(frame, (mb * u[0], mb * u[1], mb * u[2]))
+            rvb = _to_body(frame, _cross(_axpy(mb, c0, f_k), u))
+            for i in range(3):
+                mass[i, g] = mass[g, i] = tvb[i]
+                mass[3 + i, g] = mass[g, 3 + i] = rvb[i]
+            rhs[g] = _dot(u, l_k)
+            for ca in range(na):
+                _, d, a, bc = _arm_column(ca, nam, T.arm_phi_tip, T.arm_dphi_tip, ey1)
+                val = mb * a * _dot(u, d) + _dot(u, _cross(bc, f_k))
+                mass[g, base + ca] = mass[base + ca, g] = val
+            for c2 in range(na, nj):
+                mass[g, base + c2] = 0.0
+            for k2 in range(nd):
+                mass[g, base + first + k2] = T.blade_mphiphi[k, k2]
+
+
+@kernel
 def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
     """Rotor j's contribution to M, f, K_t and C_t by mass moments (see ``assemble_flexible``)."""
     sc = T.scalars
     nam = T.arm_phi.shape[0]
-    nbm = T.blade_phi.shape[0]
+    nbm = T.blade_phi.shape[0]  # flap modes
+    nbl = int(sc[S_LAG_MODES])  # lag modes (at most nbm)
     na = 2 * nam
-    nb = 2 * nbm
+    nb = nbl + nbm
     nj = na + 2 * nb
     base = 6 + j * nj
     o = base - 6
@@ -589,7 +619,8 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
     om_h = (om_s[0] + nua[0], om_s[1] + nua[1], om_s[2] + nua[2])
     al_h = _axpy(1.0, _cross(om_s, nua), _axpy(1.0, nuda, al_s))
     rxz = ((cpsi, -spsi, 0.0), (cb * spsi, cb * cpsi, -sbeta), (sbeta * spsi, sbeta * cpsi, cb))  # R_x(beta) R_z(psi)
-    sd = _congruence(_matmul(ru, rxz), (hmo[4], hmo[5], hmo[6], hmo[7], hmo[8], hmo[9]))
+    rot_h = _matmul(ru, rxz)  # rotor-plane axes -> arm axes
+    sd = _congruence(rot_h, (hmo[4], hmo[5], hmo[6], hmo[7], hmo[8], hmo[9]))
     car = _cloud_add(car, mh, big_w, e, sd, om_h, al_h)
     # ---- the blades in closed form: blade b's axes R_u R_x(beta) R_z(psi + pi b) (x span, y lag, z flap), origin
     # the rotor centre H, the rotor frame's motion (om_h, al_h); g - a_b(H) per unit mass from H's kinematics
@@ -598,14 +629,24 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
     go = _bias_load(1.0, _axpy(1.0, w_h, c0), pd, pb, ga, om)
     thrust_blade = 0.5 * sc[S_KL] * speed * speed
     drag_blade = -sgn * 0.5 * sc[S_KD] * speed * speed  # against the spin
+    # the blades' centrifugal stiffening: K + w_perp^2 K_g1, w_perp the rotor frame's rate off the span axis
+    om_rot = _rotor_frame_rate(om, omu, ru, betad, psid, sbeta, cb)
     for bl in range(2):
-        bo = na + bl * nb  # local index of this blade's first coordinate
-        psib = psi + math.pi * bl
-        cpb, spb = math.cos(psib), math.sin(psib)
-        rot = _matmul(ru, ((cpb, -spb, 0.0), (cb * spb, cb * cpb, -sbeta), (sbeta * spb, sbeta * cpb, cb)))
-        car = _beam_add(car, mom, bo, rot, w_h, go, om_h, al_h, q, qd, o + bo, nbm, o + bo + nbm, nbm,
+        bo = na + bl * nb  # local index of this blade's first coordinate (its lag, then its flap modes)
+        rb = na + 2 * nbm * bl  # its rows of ``mom``: sum m phi_k W, then sum phi_k e, for k < nbm
+        # R_z(psi + pi) = R_z(psi) diag(-1, -1, 1): blade b's axes are the rotor plane's, x and y flipped for b = 1
+        f = 1.0 if bl == 0 else -1.0
+        rot = ((f * rot_h[0][0], f * rot_h[0][1], rot_h[0][2]),
+               (f * rot_h[1][0], f * rot_h[1][1], rot_h[1][2]),
+               (f * rot_h[2][0], f * rot_h[2][1], rot_h[2][2]))
+        car = _beam_add(car, mom, rb, rot, w_h, go, om_h, al_h, q, qd, o + bo, nbl, o + bo + nbl, nbm,
                         T.blade_sums, T.blade_mphi, T.blade_mxphi, T.blade_mphiphi)
-        car = _blade_aero_add(car, mom, bo, rot, w_h, q, o + bo, nbm, o + bo + nbm, nbm, thrust_blade, drag_blade, T)
+        car = _blade_aero_add(car, mom, rb, rot, w_h, q, o + bo, nbl, o + bo + nbl, nbm, thrust_blade, drag_blade, T)
+        _blade_columns(T, frame, base, bo, rb, nbl, nj, rot, c0, ey1, mom, mass, rhs)
+        ax = om_rot[0] * rot[0][0] + om_rot[1] * rot[1][0] + om_rot[2] * rot[2][0]  # along the span axis R e_x
+        wperp2 = _dot(om_rot, om_rot) - ax * ax
+        _elastic_block(base + bo, nbl, T.blade_k[0], T.blade_kg, T.blade_c[0], wperp2, q, qd, kt, ct, rhs)
+        _elastic_block(base + bo + nbl, nbm, T.blade_k[1], T.blade_kg, T.blade_c[1], wperp2, q, qd, kt, ct, rhs)
 
     # ---- rigid-rigid block and the body's generalised forces: all points, moments about O_c, then body axes
     mc = car[0]
@@ -695,39 +736,6 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
                 val += T.arm_mphiphi[k, k2] + mc * a * a2
             mass[g, base + c2] = mass[base + c2, g] = val
 
-    # ---- blade-mode columns: J = phi_k(r) u with u the blade's lag or the rotor's flap direction
-    for bl in range(2):
-        bo = na + bl * nb
-        psib = psi + math.pi * bl
-        lag, span, flap = _rotor_axes(ru, cb, sbeta, math.cos(psib), math.sin(psib))
-        for dd in range(2):
-            u = lag if dd == 0 else flap
-            for k in range(nbm):
-                c = bo + dd * nbm + k
-                g = base + c
-                f_k = (mom[bo + k, 0], mom[bo + k, 1], mom[bo + k, 2])  # sum m phi_k W
-                l_k = (mom[bo + nbm + k, 0], mom[bo + nbm + k, 1], mom[bo + nbm + k, 2])  # sum phi_k e
-                mb = T.blade_mphi[k]
-                tvb = _to_body(frame, (mb * u[0], mb * u[1], mb * u[2]))
-                rvb = _to_body(frame, _cross(_axpy(mb, c0, f_k), u))
-                for i in range(3):
-                    mass[i, g] = mass[g, i] = tvb[i]
-                    mass[3 + i, g] = mass[g, 3 + i] = rvb[i]
-                rhs[g] = _dot(u, l_k)
-                for ca in range(na):
-                    _, d, a, bc = _arm_column(ca, nam, T.arm_phi_tip, T.arm_dphi_tip, ey1)
-                    val = mb * a * _dot(u, d) + _dot(u, _cross(bc, f_k))
-                    mass[g, base + ca] = mass[base + ca, g] = val
-                for c2 in range(na, nj):  # blade-blade: the constant modal mass, lag and flap orthogonal
-                    mass[g, base + c2] = 0.0
-                for k2 in range(nbm):
-                    mass[g, base + bo + dd * nbm + k2] = T.blade_mphiphi[k, k2]
-        # blade elasticity with centrifugal stiffening: K + w_perp^2 K_g1, w_perp from the rotor frame's rate
-        om_rot = _rotor_frame_rate(om, omu, ru, betad, psid, sbeta, cb)
-        ax = _dot(om_rot, span)
-        wperp2 = _dot(om_rot, om_rot) - ax * ax
-        for d in range(2):
-            _elastic_block(base + bo + d * nbm, nbm, T.blade_k[d], T.blade_kg, T.blade_c[d], wperp2, q, qd, kt, ct, rhs)
     # arm elasticity, stiffened by the body's rate perpendicular to the arm
     wperp2 = _arm_perp_rate2(frame, omega)
     for d in range(2):
@@ -781,7 +789,7 @@ def assemble_flexible(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct,
     linear in the modal coordinates, so their moments too follow in closed form, from constant modal integrals
     (``_beam_add``, ``_blade_aero_add``): no point is visited in the step.
 
-    ``work`` is ``workspace(per_rotor)``.  Only the block-arrow pattern is written: the 6 x 6 rigid block, each rotor
+    ``work`` is ``workspace(layout)``.  Only the block-arrow pattern is written: the 6 x 6 rigid block, each rotor
     block and its coupling to the rigid block (M and f in full there; K_t and C_t: each body direction's modal block
     and the rigid 6 x 6 of the ground contact).  Every other entry of mass, kt and ct must be zero on entry
     (freshly zeroed arrays that only this kernel fills stay so).

@@ -21,7 +21,7 @@ from .flexible import (
     _central_body,
     _clamp_base,
     _elastic_block,
-    _rotor_axes,
+    _matvec,
     _rotor_frame_rate,
     _rotor_motion,
     _rotor_offset,
@@ -32,7 +32,7 @@ from .flexible import (
 from .ground import ground_contact
 from .jit import kernel
 from .rotation import quat_to_matrix
-from .structure import S_ARM_LENGTH, S_FIXED_BASE, S_GRAVITY, S_KD, S_KL, S_MAST
+from .structure import S_ARM_LENGTH, S_FIXED_BASE, S_GRAVITY, S_KD, S_KL, S_LAG_MODES, S_MAST
 
 
 @kernel
@@ -62,16 +62,27 @@ def _arm_point(phi, q, qd, o, nam, i):
 
 
 @kernel
-def _blade_point(r, phi, q, qd, o, nbm, i):
-    """rho = (r_i, lag deflection, flap deflection) of blade quadrature point i and its rate; blade coords q[o]."""
+def _blade_point(r, phi, q, qd, o, nbl, nbm, i):
+    """rho = (r_i, lag deflection, flap deflection) of blade quadrature point i and its rate; the blade's nbl lag
+    coordinates from q[o], then its nbm flap ones."""
     lag = flap = lagd = flapd = 0.0
+    for k in range(nbl):
+        lag += phi[k, i] * q[o + k]
+        lagd += phi[k, i] * qd[o + k]
     for k in range(nbm):
-        ph = phi[k, i]
-        lag += ph * q[o + k]
-        flap += ph * q[o + nbm + k]
-        lagd += ph * qd[o + k]
-        flapd += ph * qd[o + nbm + k]
+        flap += phi[k, i] * q[o + nbl + k]
+        flapd += phi[k, i] * qd[o + nbl + k]
     return (r[i], lag, flap), (0.0, lagd, flapd)
+
+
+@kernel
+def _rotor_axes(ru, cb, sb, cpb, spb):
+    """Arm axes of a blade's lag direction R_u R_x R_z e_y (increasing azimuth), of its span axis R_u R_x R_z e_x
+    and of the rotor axis R_u R_x e_z (flap direction, down when not swivelled)."""
+    lag = _matvec(ru, (-spb, cb * cpb, sb * cpb))
+    span = _matvec(ru, (cpb, cb * spb, sb * spb))
+    flap = _matvec(ru, (0.0, -sb, cb))
+    return lag, span, flap
 
 
 @kernel
@@ -177,7 +188,7 @@ def assemble_flexible_reference(pos, quat, vel, omega, q, qd, rotor, T, mass, rh
     """Fill M (mass), f (rhs), the tangent stiffness kt and damping ct of the flexible XSF at one state, point by
     point (every entry of the n x n arrays is set).
 
-    ``work`` is ``flexible.workspace(per_rotor)`` (the same as the fast kernel's; its last rows hold the J columns of
+    ``work`` is ``flexible.workspace(layout)`` (the same as the fast kernel's; its last rows hold the J columns of
     one point, transposed).  ``rotor`` holds, per rotor, speed, its rate, azimuth,
     swivel, swivel rate and swivel acceleration (prescribed by the motor and servo models).
     """
@@ -198,9 +209,10 @@ def assemble_flexible_reference(pos, quat, vel, omega, q, qd, rotor, T, mass, rh
     _central_body(om, g_body, T, mass, rhs)
 
     nam = T.arm_phi.shape[0]
-    nbm = T.blade_phi.shape[0]
+    nbm = T.blade_phi.shape[0]  # flap modes
+    nbl = int(sc[S_LAG_MODES])  # lag modes
     na = 2 * nam
-    nb = 2 * nbm
+    nb = nbl + nbm
     nj = na + 2 * nb
     mast = sc[S_MAST]
     cols = np.arange(nj)
@@ -261,12 +273,13 @@ def assemble_flexible_reference(pos, quat, vel, omega, q, qd, rotor, T, mass, rh
             for k in range(nb):  # J columns of a blade point: the arm's, then this blade's
                 cols[na + k] = bbase + k
             for i in range(T.blade_r.shape[0]):
-                rho, rhod = _blade_point(T.blade_r, T.blade_phi, q, qd, base - 6 + bbase, nbm, i)
+                rho, rhod = _blade_point(T.blade_r, T.blade_phi, q, qd, base - 6 + bbase, nbl, nbm, i)
                 for k in range(nbm):
                     ph = T.blade_phi[k, i]
                     for r in range(3):
-                        jac[r, bbase + k] = ph * t3[r]
-                        jac[r, bbase + nbm + k] = ph * t4[r]
+                        if k < nbl:
+                            jac[r, bbase + k] = ph * t3[r]
+                        jac[r, bbase + nbl + k] = ph * t4[r]
                 w, wd, wb = _rotor_offset(rho, rhod, cpb, spb, psid, psidd, cb, sbeta, betad, betadd, mast)
                 s, sd, sb = _carried_point(frame, root, tip, tipd, ru, omu, omub, ey1, w, wd, wb, T, nam, jac)
                 mi, force = _blade_point_load(T, i, g_body, thrust_blade, drag_blade, sgn, t4, t3)
@@ -275,9 +288,9 @@ def assemble_flexible_reference(pos, quat, vel, omega, q, qd, rotor, T, mass, rh
             # blade elasticity with centrifugal stiffening: K + w_perp^2 K_g1, w_perp from the rotor frame's rate
             ax = om_rot[0] * span[0] + om_rot[1] * span[1] + om_rot[2] * span[2]
             wperp2 = om_rot[0] ** 2 + om_rot[1] ** 2 + om_rot[2] ** 2 - ax * ax
-            for d in range(2):
-                _elastic_block(base + bbase + d * nbm, nbm, T.blade_k[d], T.blade_kg, T.blade_c[d], wperp2,
-                               q, qd, kt, ct, rhs)
+            _elastic_block(base + bbase, nbl, T.blade_k[0], T.blade_kg, T.blade_c[0], wperp2, q, qd, kt, ct, rhs)
+            _elastic_block(base + bbase + nbl, nbm, T.blade_k[1], T.blade_kg, T.blade_c[1], wperp2,
+                           q, qd, kt, ct, rhs)
         # arm elasticity, stiffened by the body's rate perpendicular to the arm
         wperp2 = _arm_perp_rate2(frame, omega)
         for d in range(2):

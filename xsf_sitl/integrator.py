@@ -29,6 +29,7 @@ from .actuators import advance_rotors
 from .linalg import block_arrow_solve, cholesky_solve
 from .models import MODEL_FLEXIBLE_REFERENCE, assemble_model
 from .rotation import quat_mul_exp, quat_to_matrix
+from .structure import S_LAG_MODES
 
 NEWMARK_BETA = 0.25
 NEWMARK_GAMMA = 0.5
@@ -100,7 +101,7 @@ def run_steps(model, flex, rigid, x, u, a, a_prev, rotor, command, actuator, h, 
     n = 6 + nq
     nb = nq // 4  # coordinates per rotor block: the arm's, then one block per blade direction
     n_arm = 2 * flex.arm_phi.shape[0]
-    n_leaf = flex.blade_phi.shape[0]
+    n_lag, n_flap = int(flex.scalars[S_LAG_MODES]), flex.blade_phi.shape[0]  # a blade's two leaf blocks
     mass, kt, ct, s = work[0], work[1], work[2], work[3]
     rhs = np.empty(n)
     anew = np.empty(n)
@@ -133,7 +134,7 @@ def run_steps(model, flex, rigid, x, u, a, a_prev, rotor, command, actuator, h, 
             if reference:
                 ok = cholesky_solve(s, r, n)
             else:
-                ok = block_arrow_solve(s, r, nb, n_arm, n_leaf)
+                ok = block_arrow_solve(s, r, nb, n_arm, n_lag, n_flap)
             if not ok:
                 return NOT_POSITIVE_DEFINITE, step
             for i in range(3):

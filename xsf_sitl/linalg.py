@@ -129,27 +129,31 @@ def cholesky_solve(a: np.ndarray, b: np.ndarray, n: int) -> bool:
 
 
 @kernel
-def block_arrow_solve(a: np.ndarray, b: np.ndarray, nb: int, n_hub: int, leaf: int) -> bool:
+def block_arrow_solve(a: np.ndarray, b: np.ndarray, nb: int, n_hub: int, leaf: int, leaf2: int) -> bool:
     """Solve A x = b in place for SPD A with a nested block-arrow pattern, eliminating the small blocks first.
 
     A: a 6 x 6 rigid block, then (n - 6) / nb rotor blocks of size nb, each coupled only to the rigid block and
     itself.  Inside a rotor block the first ``n_hub`` coordinates (the arm) couple to all of it; the rest are leaf
-    blocks of size ``leaf`` (one blade direction each) coupled only to the hub and the rigid block, not to each
-    other.  Elimination order: each leaf onto its hub and the rigid block, each hub onto the rigid block, the rigid
-    block last (Schur complements, ``_eliminate``), so nothing fills in outside the pattern.  Only the lower
-    triangle of the pattern is read; other entries are ignored (taken as zero).  ``leaf = 0`` treats each rotor
-    block as one dense block.  Returns False if A is not positive definite.
+    blocks, alternately of size ``leaf`` and ``leaf2`` (a blade's lag and flap directions), coupled only to the hub
+    and the rigid block, not to each other.  Elimination order: each leaf onto its hub and the rigid block, each hub
+    onto the rigid block, the rigid block last (Schur complements, ``_eliminate``), so nothing fills in outside the
+    pattern.  Only the lower triangle of the pattern is read; other entries are ignored (taken as zero).
+    ``leaf + leaf2 = 0`` treats each rotor block as one dense block.  Returns False if A is not positive definite.
     """
     n = b.shape[0]
     n0 = min(n, 6)
     blocks = (n - n0) // nb if nb > 0 else 0
-    if leaf <= 0:
+    pair = leaf + leaf2
+    if pair <= 0:
         n_hub = nb
-    n_leaves = (nb - n_hub) // leaf if leaf > 0 else 0
+    n_pairs = (nb - n_hub) // pair if pair > 0 else 0
     for r in range(blocks):
         o = n0 + r * nb
-        for lf in range(n_leaves):
-            if not _eliminate(a, b, o + n_hub + lf * leaf, leaf, n0, o, n_hub):
+        for lp in range(n_pairs):
+            first = o + n_hub + lp * pair
+            if not _eliminate(a, b, first, leaf, n0, o, n_hub):
+                return False
+            if not _eliminate(a, b, first + leaf, leaf2, n0, o, n_hub):
                 return False
         if not _eliminate(a, b, o, n_hub, n0, o, 0):
             return False
@@ -160,6 +164,8 @@ def block_arrow_solve(a: np.ndarray, b: np.ndarray, nb: int, n_hub: int, leaf: i
     for r in range(blocks):
         o = n0 + r * nb
         _back_substitute(a, b, o, n_hub, n0, o, 0)
-        for lf in range(n_leaves):
-            _back_substitute(a, b, o + n_hub + lf * leaf, leaf, n0, o, n_hub)
+        for lp in range(n_pairs):
+            first = o + n_hub + lp * pair
+            _back_substitute(a, b, first, leaf, n0, o, n_hub)
+            _back_substitute(a, b, first + leaf, leaf2, n0, o, n_hub)
     return True

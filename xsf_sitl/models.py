@@ -20,7 +20,7 @@ MODEL_FLEXIBLE_REFERENCE = 2  # the flexible model by the point-wise reference a
 def assemble_model(model, flex, rigid, pos, quat, vel, omega, q, qd, rotor, mass, rhs, kt, ct, work):
     """Assemble the selected model's equations of motion at one state (see ``flexible.assemble_flexible``).
 
-    ``work``: ``flexible.workspace(layout.per_rotor)``.  Both models write only the block-arrow pattern of M, K_t
+    ``work``: ``flexible.workspace(layout)``.  Both models write only the block-arrow pattern of M, K_t
     and C_t (the rigid one only the 6 x 6): pass arrays that are zero elsewhere.
     """
     if model == MODEL_FLEXIBLE:

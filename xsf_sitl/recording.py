@@ -49,7 +49,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from .simulation import Simulation, State
-from .structure import build_tables
+from .structure import ARM_DIRECTIONS, BLADE_DIRECTIONS, build_tables
 from .vehicle import GRAVITY_M_S2, Vehicle
 
 if TYPE_CHECKING:
@@ -146,7 +146,8 @@ class SceneGeometry:
         self.roots = tables.arm_root  # (4, 3)
         self.mast_m = vehicle.rotor.mast_height_m
         self.exaggeration = float(exaggeration)
-        self.arm_modes, self.blade_modes, self.per_rotor = layout.arm_modes, layout.blade_modes, layout.per_rotor
+        self.arm_modes, self.per_rotor = layout.arm_modes, layout.per_rotor
+        self.blade_lag_modes, self.blade_modes = layout.blade_lag_modes, layout.blade_modes
         arm, blade = vehicle.arm, vehicle.blade
         if disc.arm_table is not None:
             t = disc.arm_table
@@ -175,7 +176,7 @@ class SceneGeometry:
         ..., 4b, from the rotor centre through the blade root to the tip.
         """
         frames = modal_coords.shape[0]
-        nam, nbm = self.arm_modes, self.blade_modes
+        nam, nbl, nbm = self.arm_modes, self.blade_lag_modes, self.blade_modes
         q = self.exaggeration * modal_coords.reshape(frames, 4, self.per_rotor)
         lateral = q[..., :nam] @ self.arm_phi  # (F, 4, Na)
         vertical = q[..., nam : 2 * nam] @ self.arm_phi
@@ -184,9 +185,9 @@ class SceneGeometry:
         section = _rot_z(q[..., :nam] @ self.arm_dphi_tip) @ _rot_y(-(q[..., nam : 2 * nam] @ self.arm_dphi_tip))
         carrier = section @ _rot_x(swivel_rad)  # rotor frame (before the azimuth) -> arm axes: R_u R_x(beta)
         centre = tip - self.mast_m * carrier[..., :, 2]
-        start = 2 * nam + 2 * nbm * np.arange(2)
-        lag = np.stack([q[..., s : s + nbm] @ self.blade_phi for s in start], axis=2)  # (F, 4, 2, Nb)
-        flap = np.stack([q[..., s + nbm : s + 2 * nbm] @ self.blade_phi for s in start], axis=2)
+        start = 2 * nam + (nbl + nbm) * np.arange(2)
+        lag = np.stack([q[..., s : s + nbl] @ self.blade_phi[:nbl] for s in start], axis=2)  # (F, 4, 2, Nb)
+        flap = np.stack([q[..., s + nbl : s + nbl + nbm] @ self.blade_phi for s in start], axis=2)
         psi = azimuth_rad[..., None, None] + np.array([0.0, math.pi])[:, None]  # (F, 4, 2, 1)
         c, s = np.cos(psi), np.sin(psi)
         rotor = np.stack([c * self.blade_r - s * lag, s * self.blade_r + c * lag, flap - self.mast_m], axis=-1)
@@ -670,10 +671,10 @@ def _state_series(sim: Simulation) -> list[Series]:
             names = [f"{blade} lag", f"{blade} flap"]
             series.append((f"blade_tip_deflection_mm/{blade}", names, _columns(slice(o, o + 2), 1e3)))
     for name, kind, first, modes in sim.flexible_bodies:
-        directions = ("lateral", "vertical") if kind == "arm" else ("lag", "flap")
-        names = [f"{name} {d}{n + 1}" for d in directions for n in range(modes)]
+        directions = ARM_DIRECTIONS if kind == "arm" else BLADE_DIRECTIONS
+        names = [f"{name} {d}{n + 1}" for d, count in zip(directions, modes) for n in range(count)]
         o = _MODAL + first - 6
-        series.append((f"modal_coords_mm/{name}", names, _columns(slice(o, o + 2 * modes), 1e3)))
+        series.append((f"modal_coords_mm/{name}", names, _columns(slice(o, o + sum(modes)), 1e3)))
     return series
 
 

@@ -125,7 +125,7 @@ class Simulation:
             self._stiffness = structural_stiffness(flex_tables, layout)
             default = default_step_s(vehicle)
         else:
-            self.layout = DofLayout(0, 0)
+            self.layout = DofLayout(0, 0, 0)
             self._model = MODEL_RIGID
             self._stiffness = np.zeros((0, 0))
             default = RIGID_STEP_S
@@ -144,7 +144,7 @@ class Simulation:
         self._rotor = np.zeros((4, 6))
         self._command = np.zeros(N_COMMANDS)
         self._work = (np.zeros((n, n)), np.zeros((n, n)), np.zeros((n, n)), np.zeros((n, n)))
-        self._jac = workspace(self.layout.per_rotor)
+        self._jac = workspace(self.layout)
         self._steps = 0
         self.time_s = 0.0
         self._names = body_names(self.layout)
@@ -318,11 +318,11 @@ class Simulation:
                 phi = disc.arm_table.phi_tip
                 arm_tip[j] = (phi @ q[o : o + n], phi @ q[o + n : o + 2 * n])
             if layout.blade_modes:
-                n = layout.blade_modes
+                nl, nf = layout.blade_lag_modes, layout.blade_modes
                 phi = disc.blade_table.phi_tip
                 for b in range(2):
                     o = layout.blade(j, b) - 6
-                    blade_tip[j, b] = (phi @ q[o : o + n], phi @ q[o + n : o + 2 * n])
+                    blade_tip[j, b] = (phi[:nl] @ q[o : o + nl], phi @ q[o + nl : o + nl + nf])
         speed = self._rotor[:, R_SPEED].copy()
         rotor = self.vehicle.rotor
         return State(
@@ -345,8 +345,8 @@ class Simulation:
         )
 
     @property
-    def flexible_bodies(self) -> list[tuple[str, str, int, int]]:
-        """(name, kind, first coordinate index, modes per direction) of every flexible body."""
+    def flexible_bodies(self) -> list[tuple[str, str, int, tuple[int, int]]]:
+        """(name, kind, first coordinate index, modes in each of its two directions) of every flexible body."""
         return list(self._names)
 
     def energy(self) -> dict[str, float]:

@@ -11,6 +11,8 @@ Generalised coordinates, in this order (``DofLayout``):
   [0:3]  translation of O_c, inertial NED   (the kernel solves for A_c^T d/dt v_NED, body components)
   [3:6]  rotation of the central body        (body angular velocity omega_c, FRD)
   then for rotor j = 1..4: arm j [lateral modes, vertical modes], blade ja [lag, flap], blade jb [lag, flap].
+The blade may retain fewer lag than flap modes (``Blade.lag_modes``): the lag coordinates are then the first of the
+same clamped-free shapes, and every blade table below is sized for the flap count.
 """
 
 from __future__ import annotations
@@ -84,15 +86,17 @@ class FlexibleTables(NamedTuple):
 # indices into FlexibleTables.scalars
 S_ARM_LENGTH, S_MAST, S_KL, S_KD, S_BODY_MASS, S_GRAVITY = 0, 1, 2, 3, 4, 5
 S_GEAR_K, S_GEAR_C, S_GEAR_MU, S_GEAR_V, S_FIXED_BASE = 6, 7, 8, 9, 10
-N_SCALARS = 11
+S_LAG_MODES = 11  # the blade's lag modes (its flap modes: blade_phi.shape[0])
+N_SCALARS = 12
 
 
 @dataclass(frozen=True)
 class DofLayout:
     """Where each body's modal coordinates sit in the generalised-coordinate vector."""
 
-    arm_modes: int
-    blade_modes: int
+    arm_modes: int  # per direction (lateral, vertical)
+    blade_modes: int  # flap
+    blade_lag_modes: int  # lag, at most blade_modes
 
     @property
     def arm_dofs(self) -> int:
@@ -100,7 +104,7 @@ class DofLayout:
 
     @property
     def blade_dofs(self) -> int:
-        return 2 * self.blade_modes
+        return self.blade_lag_modes + self.blade_modes
 
     @property
     def per_rotor(self) -> int:
@@ -122,15 +126,16 @@ class DofLayout:
         return self.arm(j) + self.arm_dofs + b * self.blade_dofs
 
 
-def body_names(layout: DofLayout) -> list[tuple[str, str, int, int]]:
-    """(name, kind, first index, modes per direction) of every flexible body, in coordinate order."""
+def body_names(layout: DofLayout) -> list[tuple[str, str, int, tuple[int, int]]]:
+    """(name, kind, first index, modes in its two directions) of every flexible body, in coordinate order; the
+    directions are ``ARM_DIRECTIONS`` or ``BLADE_DIRECTIONS``."""
     out = []
     for j in range(4):
         if layout.arm_modes:
-            out.append((f"arm{j + 1}", "arm", layout.arm(j), layout.arm_modes))
+            out.append((f"arm{j + 1}", "arm", layout.arm(j), (layout.arm_modes, layout.arm_modes)))
         if layout.blade_modes:
             for b, tag in enumerate("ab"):
-                out.append((f"blade{j + 1}{tag}", "blade", layout.blade(j, b), layout.blade_modes))
+                out.append((f"blade{j + 1}{tag}", "blade", layout.blade(j, b), (layout.blade_lag_modes, layout.blade_modes)))
     return out
 
 
@@ -264,7 +269,7 @@ def build_tables(vehicle: Vehicle, fixed_base: bool = False) -> tuple[FlexibleTa
     """Tables of the flexible model.  ``fixed_base`` clamps the central body (a test stand, for validation)."""
     disc = discretise(vehicle)
     arm, blade, rotor = vehicle.arm, vehicle.blade, vehicle.rotor
-    layout = DofLayout(arm.modes, blade.modes)
+    layout = DofLayout(arm.modes, blade.modes, blade.lag_modes)
     order = sorted(vehicle.rotors, key=lambda r: r.number)
     frames = np.zeros((4, 3, 3))
     roots = np.zeros((4, 3))
@@ -308,7 +313,8 @@ def build_tables(vehicle: Vehicle, fixed_base: bool = False) -> tuple[FlexibleTa
     for d, name in enumerate(BLADE_DIRECTIONS):
         if nbm:
             blade_k[d] = disc.blade_stiffness[name]
-            blade_c[d] = _modal_damping(disc.blade_mass, blade_k[d], blade.damping_ratio)
+            n = blade.lag_modes if name == "lag" else nbm  # lag: the leading block of the same shapes
+            blade_c[d, :n, :n] = _modal_damping(disc.blade_mass[:n, :n], blade_k[d, :n, :n], blade.damping_ratio[:n])
 
     scalars = np.zeros(N_SCALARS)
     scalars[S_ARM_LENGTH] = arm.length_m
@@ -323,6 +329,7 @@ def build_tables(vehicle: Vehicle, fixed_base: bool = False) -> tuple[FlexibleTa
     scalars[S_GEAR_MU] = gear.friction_coefficient
     scalars[S_GEAR_V] = gear.friction_speed_m_s
     scalars[S_FIXED_BASE] = 1.0 if fixed_base else 0.0
+    scalars[S_LAG_MODES] = blade.lag_modes
 
     tables = FlexibleTables(
         arm_frame=frames,
@@ -383,17 +390,23 @@ def retained_frequencies_hz(
         f = component_frequencies(disc.arm_mass, disc.arm_stiffness)
         for d in ARM_DIRECTIONS:
             out[f"arm/{d}"] = [float(v) for v in f]
-    if vehicle.blade.modes:
-        for d in BLADE_DIRECTIONS:
+    for d in BLADE_DIRECTIONS:
+        n = blade_direction_modes(vehicle)[d]
+        if n:
             f = component_frequencies(
-                disc.blade_mass,
-                disc.blade_stiffness[d],
-                disc.blade_kg1,
+                disc.blade_mass[:n, :n],
+                disc.blade_stiffness[d][:n, :n],
+                disc.blade_kg1[:n, :n],
                 rotor_speed=rotor_speed_rad_s,
                 in_plane=(d == "lag"),
             )
             out[f"blade/{d}"] = [float(v) for v in f]
     return out
+
+
+def blade_direction_modes(vehicle: Vehicle) -> dict[str, int]:
+    """Retained blade modes by direction (``BLADE_DIRECTIONS``)."""
+    return {"lag": vehicle.blade.lag_modes, "flap": vehicle.blade.modes}
 
 
 def default_step_s(vehicle: Vehicle, exchange_period_s: float = 0.004) -> float:
@@ -420,12 +433,13 @@ def default_step_s(vehicle: Vehicle, exchange_period_s: float = 0.004) -> float:
 def structural_stiffness(tables: FlexibleTables, layout: DofLayout) -> np.ndarray:
     """Block-diagonal modal stiffness K of all flexible coordinates (paper eq. 27-29), without stiffening."""
     k = np.zeros((layout.flexible_dofs, layout.flexible_dofs))
-    nam, nbm = layout.arm_modes, layout.blade_modes
+    nam, nbl, nbf = layout.arm_modes, layout.blade_lag_modes, layout.blade_modes
     for j in range(4):
         for d in range(2):
             o = layout.arm(j) - 6 + d * nam
             k[o : o + nam, o : o + nam] = tables.arm_k
-            for b in range(2):
-                o = layout.blade(j, b) - 6 + d * nbm
-                k[o : o + nbm, o : o + nbm] = tables.blade_k[d]
+        for b in range(2):
+            for d, (first, n) in enumerate(((0, nbl), (nbl, nbf))):
+                o = layout.blade(j, b) - 6 + first
+                k[o : o + n, o : o + n] = tables.blade_k[d, :n, :n]
     return k

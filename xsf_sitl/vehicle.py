@@ -81,8 +81,9 @@ class Blade:
     thickness_m: float
     density_kg_m3: float
     youngs_modulus_pa: float
-    modes: int
-    damping_ratio: tuple[float, ...]
+    modes: int  # flap (out-of-plane) modes
+    damping_ratio: tuple[float, ...]  # per mode index, both directions
+    lag_modes: int  # lag (in-plane) modes: the first ``lag_modes`` of the same shapes, at most ``modes``
 
     @property
     def mass_per_length_kg_m(self) -> float:
@@ -262,6 +263,15 @@ class Vehicle:
         _check_vehicle(changed)
         return changed
 
+    def with_modes(self, modes: int, lag_modes: int | None = None) -> "Vehicle":
+        """A copy with ``modes`` per bending direction on the arms and in flap, ``lag_modes`` (default: the same) in
+        lag, each damped like this vehicle's first mode."""
+        return self.with_changes(
+            arm={"modes": modes, "damping_ratio": tuple(self.arm.damping_ratio[:1]) * modes},
+            blade={"modes": modes, "damping_ratio": tuple(self.blade.damping_ratio[:1]) * modes,
+                   "lag_modes": modes if lag_modes is None else lag_modes},
+        )
+
 
 # ----------------------------------------------------------------------------------------------------------------
 # Loading and validation
@@ -426,6 +436,8 @@ def _vehicle_from_dict(data: dict[str, Any], source: str) -> Vehicle:
         youngs_modulus_pa=s.number("youngs_modulus_pa", positive=True),
         modes=blade_modes,
         damping_ratio=s.ratios("damping_ratio", blade_modes),
+        # optional (vehicle files before it had as many lag modes as flap modes)
+        lag_modes=s.integer("lag_modes", minimum=0) if "lag_modes" in s.data else blade_modes,
     )
     s.finish()
 
@@ -574,6 +586,11 @@ def _check_vehicle(v: Vehicle) -> None:
         raise VehicleError("blade geometry is empty")
     if v.blade.thickness_m > v.blade.chord_m:
         raise VehicleError("blade.thickness_m exceeds blade.chord_m (flap must be the soft direction)")
+    if v.blade.lag_modes > v.blade.modes:
+        raise VehicleError(
+            f"blade.lag_modes ({v.blade.lag_modes}) must not exceed blade.modes ({v.blade.modes}): lag is the stiff "
+            "direction, its modes are the first of the same shapes"
+        )
     lowest_foot = max(f[2] for f in v.landing_gear.feet_m)
     if lowest_foot <= 0.0:
         raise VehicleError("landing_gear.feet_m must have at least one foot below the body (z > 0, FRD)")
