@@ -1,12 +1,19 @@
 """Resident memory over a long recorded run: does it stay bounded?  (Printed numbers, not a test; issue #6.)
 
-    python tools/memory_check.py [--model rigid|flexible] [--minutes 60] [--every 5]
+    python tools/memory_check.py [--model rigid|flexible] [--minutes 60] [--every 5] [--output FILE]
 
 Flies a hover of ``--minutes`` simulated minutes with the recorder writing every exchange (4 ms) to a ``.rrd``
-file in a temporary directory, as ``fly --record`` does, and prints the process's resident set size (from
-/proc/self/statm) every ``--every`` simulated minutes and the growth per simulated hour over the second half (the
-start-up, the compiled kernels and Rerun's buffers come first).  The file's size is printed beside it: that is
-the recording sink, which grows by design.
+file in a temporary directory (or ``--output``), as ``fly --record`` does, and prints the process's resident set
+size (from /proc/self/statm) every ``--every`` simulated minutes and the growth per simulated hour over the second
+half (the start-up, the compiled kernels and Rerun's buffers come first).  The file's size is printed beside it:
+that is the recording sink, which grows by design.  At the end: the time the recorder took to close (which adds the
+file's footer, see ``RecordingSession``), the final size, whether the file has its footer, and this process's peak
+RSS.
+
+Measured (rerun-sdk 0.41, rigid, 60 simulated minutes, 331 000 chunks, 790 MB of file): with the footer built
+by Rerun's file sink, RSS 306 -> 643 MB from minute 5 to 60 (+398 MB per hour over the second half; ~1.1 kB of
+footer manifest per chunk, kept until the file is closed); with the recorder's footerless sink and the footer added
+at close, 288 -> 294 MB (+4 MB per hour), closing in 23 s (a ``rerun rrd filter`` child peaking at 640 MB).
 """
 
 from __future__ import annotations
@@ -31,11 +38,27 @@ def resident_mb() -> float:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
+def has_footer(path: Path) -> bool:
+    """Whether the file ends with an RRD stream footer (its last 8 bytes: "FOOT" and a version); cheap, unlike
+    ``rerun_bindings.check_for_rrd_footer``, which reads the whole file into memory."""
+    with open(path, "rb") as f:
+        f.seek(max(0, path.stat().st_size - 8))
+        return f.read(4) == b"FOOT"
+
+
+def peak_resident_mb() -> float:
+    """The peak resident set size of this process so far (VmHWM)."""
+    with open("/proc/self/status") as f:
+        line = next(line for line in f if line.startswith("VmHWM:"))
+    return int(line.split()[1]) / 1024
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--model", choices=("rigid", "flexible"), default="rigid")
     p.add_argument("--minutes", type=float, default=60.0, help="simulated minutes (default %(default)s)")
     p.add_argument("--every", type=float, default=5.0, help="report every so many simulated minutes")
+    p.add_argument("--output", type=Path, help="keep the recording in this file (default: a temporary directory)")
     args = p.parse_args(argv)
     vehicle = load_vehicle(default_vehicle_path())
     sim = Simulation(vehicle, args.model, on_ground=False)
@@ -44,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     command = [hover / vehicle.rotor.max_speed_rad_s] * 4
     samples: list[tuple[float, float]] = []
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "long.rrd"
+        path = args.output or Path(tmp) / "long.rrd"
         wall0 = time.perf_counter()
         with Recorder(sim, path) as recorder:
             per_report = round(args.every * 60.0 / EXCHANGE_S)
@@ -56,6 +79,10 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"t = {state.time_s / 60.0:6.1f} min  RSS {samples[-1][1]:7.1f} MB  "
                           f".rrd {path.stat().st_size / 2**20:7.1f} MB  wall {time.perf_counter() - wall0:6.0f} s",
                           flush=True)
+            closing = time.perf_counter()
+        footer = "with" if has_footer(path) else "WITHOUT"
+        print(f"closed in {time.perf_counter() - closing:.1f} s: .rrd {path.stat().st_size / 2**20:.1f} MB {footer} "
+              f"its footer; RSS {resident_mb():.1f} MB, peak {peak_resident_mb():.1f} MB")
     half = samples[len(samples) // 2:]
     if len(half) >= 2:
         growth = (half[-1][1] - half[0][1]) / ((half[-1][0] - half[0][0]) / 3600.0)

@@ -25,23 +25,30 @@ Sinks (any combination): an ``.rrd`` file, a native viewer spawned for the run, 
 and a gRPC server with a headless web viewer, both bound to 127.0.0.1 only.  A file is complete (it has its footer
 and passes ``rerun rrd verify``) once :meth:`Recorder.close` has run: at the end of a ``with`` block (also on an
 exception or Ctrl-C), from a SIGTERM handler that closes or raises, or at interpreter exit (``atexit``).
+
+The file is written without a footer while recording, and the footer is added when it is closed: Rerun's file sink
+would keep one row of its footer's chunk manifest in memory per chunk until the end (about 1.1 kB per chunk here:
+the 23 ``send_columns`` of a rigid run's batch make 331 000 chunks per simulated hour, +340-400 MB of resident
+memory per hour; rerun-io/rerun#12623).  See :class:`RecordingSession`.
 """
 
 from __future__ import annotations
 
 import atexit
+import contextlib
 import math
 import os
 import shutil
 import signal
 import socket
+import stat
 import subprocess
 import sys
 import tempfile
 import time
 import warnings
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, NamedTuple, Sequence
+from typing import TYPE_CHECKING, Callable, Iterator, NamedTuple, Sequence
 from urllib.parse import quote
 
 import numpy as np
@@ -64,6 +71,7 @@ START_TIMEOUT_S = 15.0  # for a spawned viewer or web viewer to start listening
 POLL_S = 0.05
 STOP_TIMEOUT_S = 5.0  # for a started web viewer to exit on SIGTERM before it is killed
 FLUSH_TIMEOUT_S = 5.0  # a sink that cannot take the data by then (an unreachable viewer) is given up
+_NO_FOOTER_WARNING = b"write_footer=false"  # Rerun's warning on opening a footerless file sink (the footer follows)
 DISPLAY_FRACTION = 0.25  # default exaggeration: the hover arm-tip deflection is drawn at ~1/4 of the arm length
 ROW_CAPACITY = 1024  # states buffered at most between two sends
 ACTUATOR_NAMES = ("motor1", "motor2", "motor3", "motor4", "swivel1", "swivel3")
@@ -225,6 +233,16 @@ class RecordingSession:
     127.0.0.1:``viewer_port``; ``connect`` a running viewer's gRPC URL; ``serve_web`` a gRPC server on
     127.0.0.1:``grpc_port`` and a web viewer on 127.0.0.1:``web_port`` (:attr:`web_url`).  ``prefixes``: the runs'
     entity paths, for the default blueprint (:func:`build_blueprint`); ``name``: the recording's name in the viewer.
+
+    Memory: the file sink is opened with ``write_footer=False`` and :meth:`close` adds the footer afterwards
+    (:func:`_add_footer`: ``rerun rrd filter`` in a child process streams the file into a copy with its footer,
+    which replaces it), so that resident memory stays flat however long the run.  A sink that writes the footer
+    itself keeps each chunk's manifest row (chunk id, byte span, and a start, end, row count and static flag for
+    every index column: 25 static components, ``sim_time`` and 4 temporal components here) in memory until the file
+    is closed (``RrdManifestBuilder`` in ``re_log_encoding``, rerun-io/rerun#12623).  Measured with
+    ``tools/memory_check.py`` (rerun-sdk 0.41, rigid hover, 60 simulated minutes, 331 000 chunks, 790 MB of file):
+    footer by the sink, RSS 306 -> 643 MB from minute 5 to 60; footer at close, 288 -> 294 MB, but closing takes
+    23 s instead of under 1 s, with the child peaking at 640 MB (it holds the manifest while it rewrites the file).
     """
 
     def __init__(
@@ -246,12 +264,12 @@ class RecordingSession:
         self.web_url: str | None = None
         self._web_process: subprocess.Popen | None = None
         self._closed = False
+        self._path = None if path is None else Path(path)
         self.recording = rr.RecordingStream(application_id)
         try:
-            self.recording.set_sinks(
-                *self._open_sinks(path, spawn, connect, serve_web, viewer_port, grpc_port, web_port),
-                default_blueprint=build_blueprint(prefixes),
-            )
+            sinks = self._open_sinks(path, spawn, connect, serve_web, viewer_port, grpc_port, web_port)
+            with _dropping_stderr_lines(_NO_FOOTER_WARNING):  # the footer is added by close()
+                self.recording.set_sinks(*sinks, default_blueprint=build_blueprint(prefixes))
         except BaseException:
             self._stop_web_viewer()
             raise
@@ -272,7 +290,7 @@ class RecordingSession:
         sinks: list = []
         if path is not None:
             open(path, "wb").close()  # a plain OSError (missing directory, permission) rather than Rerun's
-            sinks.append(rr.FileSink(str(path)))
+            sinks.append(rr.FileSink(str(path), write_footer=False))  # close() adds the footer: see the class
         if spawn:
             sinks.append(_grpc_sink(_start_viewer(viewer_port)))
         if connect is not None:
@@ -298,7 +316,7 @@ class RecordingSession:
 
     def close(self) -> None:
         """Flush (an unreachable viewer is given up with a warning; the file still gets its footer), disconnect
-        the sinks and stop the web viewer this session started: idempotent."""
+        the sinks, stop the web viewer this session started and add the file's footer: idempotent."""
         if self._closed:
             return
         self._closed = True
@@ -308,8 +326,10 @@ class RecordingSession:
         except RuntimeError as exc:
             warnings.warn(f"Rerun recording: {exc}", RuntimeWarning, stacklevel=2)
         finally:
-            self.recording.disconnect()
+            self.recording.disconnect()  # the file sink has written and closed the file when this returns
             self._stop_web_viewer()
+            if self._path is not None:
+                _add_footer(self._path)
 
     def __enter__(self) -> RecordingSession:
         return self
@@ -744,6 +764,72 @@ def build_blueprint(prefixes: Sequence[str] = ("world",)) -> rrb.Blueprint:
             column_shares=[3, 2],
         )
     )
+
+
+# ---------------------------------------------------------------------------------------------- the file
+def _add_footer(path: Path) -> None:
+    """Give the complete but footerless ``.rrd`` at ``path`` its footer (the manifest of its chunks).
+
+    ``rerun rrd filter`` (nothing filtered out) streams the file into a sibling file with the same messages and a
+    footer, which then replaces it; resident memory of this process is not involved (the child's is, briefly: the
+    manifest of the file's chunks).  On any failure the footerless file is kept as it is, with a warning: it holds
+    all the data, and the viewer and ``RrdReader`` read it.  Only a regular file is rewritten (a symlink's target).
+    """
+    target = Path(os.path.realpath(path))
+    try:
+        if not stat.S_ISREG(target.stat().st_mode):
+            return
+    except OSError:
+        return
+    partial = target.with_name(f".{target.name}.{os.getpid()}.footer.rrd")
+    try:
+        result = subprocess.run(
+            [*_rerun_command(), "rrd", "filter", str(target), "--output", str(partial)],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            env={**os.environ, "RERUN_APP_ONLY": "true"},
+            check=False,
+        )
+        if result.returncode != 0 or not partial.is_file():
+            message = result.stderr.decode(errors="replace").strip().splitlines()[-1:] or ["no output"]
+            raise OSError(f"rerun rrd filter exited with code {result.returncode}: {message[0]}")
+        shutil.copymode(target, partial)
+        os.replace(partial, target)
+    except OSError as exc:
+        warnings.warn(f"Rerun recording {path}: footer not written ({exc}); the file is complete without it",
+                      RuntimeWarning, stacklevel=3)
+    finally:
+        partial.unlink(missing_ok=True)
+
+
+@contextlib.contextmanager
+def _dropping_stderr_lines(marker: bytes) -> Iterator[None]:
+    """What is written to file descriptor 2 inside the block (Rust's log lines) is written back after it, but for
+    the lines that contain ``marker``.  A plain block where descriptor 2 cannot be duplicated."""
+    try:
+        sys.stderr.flush()
+        saved: int | None = os.dup(2)
+    except (AttributeError, OSError, ValueError):
+        saved = None
+    if saved is None:
+        yield
+        return
+    with tempfile.TemporaryFile() as capture:
+        os.dup2(capture.fileno(), 2)
+        try:
+            yield
+        finally:
+            try:
+                sys.stderr.flush()
+            except (AttributeError, OSError, ValueError):
+                pass
+            os.dup2(saved, 2)
+            os.close(saved)
+            capture.seek(0)
+            kept = [line for line in capture.read().splitlines(keepends=True) if marker not in line]
+            if kept:
+                os.write(2, b"".join(kept))
 
 
 # ---------------------------------------------------------------------------------------------- processes
