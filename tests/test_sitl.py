@@ -85,16 +85,16 @@ def test_lockstep_one_to_one(xsf, transport):
     pilot.join(120)
     summary = served.join()
     assert pilot.error is None, pilot.error
-    assert len(pilot.frames) == 3000
+    assert len(pilot.frames) == 3000, (len(pilot.frames), summary.text())
     times = np.array([f.time_usec for f in pilot.frames])
     assert times[0] > 0
     steps = np.diff(times)
-    assert np.all(steps > 0)
+    assert np.all(steps > 0), np.unique(steps)
     # once lockstep runs, exactly one period per exchange: no sensor message is skipped or repeated
-    assert np.all(steps[10:] == 4000), np.unique(steps)
-    assert summary.received["HIL_ACTUATOR_CONTROLS"] >= 2999
-    assert summary.lockstep_exchanges >= 2990
-    assert summary.received.get("HEARTBEAT") == 1 and summary.received.get("COMMAND_LONG") == 1
+    assert np.all(steps[10:] == 4000), (np.unique(steps), np.flatnonzero(steps[10:] != 4000)[:10] + 10, summary.text())
+    assert summary.received["HIL_ACTUATOR_CONTROLS"] >= 2999, summary.received
+    assert summary.lockstep_exchanges >= 2990, summary.text()
+    assert summary.received.get("HEARTBEAT") == 1 and summary.received.get("COMMAND_LONG") == 1, summary.received
     # nothing dropped, except (UDP) the steps taken after the autopilot fell silent, before the time-out, and the
     # late answers to free-run frames that arrive once the lockstep has begun (applied, not taken as answers)
     assert set(summary.dropped) <= {"lockstep step without an actuator message", "stale actuator message"}, \

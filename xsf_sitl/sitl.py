@@ -54,6 +54,24 @@ UTC_START = datetime(2026, 12, 1, 12, 0, 0, tzinfo=timezone.utc)  # GPS clock at
 WAIT_REPORT_S = 2.0  # period of the "waiting for autopilot" line
 LOCKSTEP_TIMEOUT_S = 0.5  # a lockstep step goes on without its actuator message after this long (wall clock)
 POLL_S = 0.05  # longest blocking wait, so a stop request is seen promptly
+SPIN_S = 0.0005  # a lockstep wait polls this long before it blocks (``_wait_readable``)
+
+
+def _wait_readable(sock: socket.socket, timeout: float) -> bool:
+    """True when ``sock`` has data within ``timeout`` s.  A positive timeout first polls for up to ``SPIN_S``.
+
+    An autopilot's lockstep answer usually comes within tens of microseconds; blocking for it costs a sleep and a
+    wake-up, which on a virtual machine is longer than the answer and leaves the caches cold for the next step.
+    Measured with the benchmark's autopilot over UDP on the 2-core development machine: the flexible model's lockstep
+    went from 3.6-3.8x to 5.6-6.1x real time, the rigid model's from 9-14x to 13-16x.  The poll is bounded, so a slow
+    autopilot (PX4) costs at most 0.5 ms of one core per exchange.
+    """
+    if timeout > 0.0:
+        end = time.perf_counter() + min(timeout, SPIN_S)
+        while time.perf_counter() < end:
+            if select.select([sock], [], [], 0.0)[0]:
+                return True
+    return bool(select.select([sock], [], [], timeout)[0])
 
 
 class LinkClosed(Exception):
@@ -92,8 +110,7 @@ class _TcpServer:
 
     def recv(self, timeout: float) -> bytes | None:
         assert self.conn is not None
-        ready, _, _ = select.select([self.conn], [], [], timeout)
-        if not ready:
+        if not _wait_readable(self.conn, timeout):
             return None
         try:
             data = self.conn.recv(65536)
@@ -134,8 +151,7 @@ class _UdpClient:
             pass  # nobody listening yet (ICMP unreachable): keep sending, as Gazebo does
 
     def recv(self, timeout: float) -> bytes | None:
-        ready, _, _ = select.select([self.sock], [], [], timeout)
-        if not ready:
+        if not _wait_readable(self.sock, timeout):
             return None
         try:
             data, _ = self.sock.recvfrom(65536)
@@ -348,6 +364,8 @@ class SitlVehicle:
         imu = self.sensors.imu(state, self.period_s)
         mag = self.sensors.mag(state) if self._due("mag", t, 1.0 / MAG_RATE_HZ) else None
         baro = self.sensors.baro(state) if self._due("baro", t, 1.0 / BARO_RATE_HZ) else None
+        # HIL_SENSOR goes out first, on its own: the autopilot starts on it while the rest is computed (sending the
+        # frame's messages in one write measured slower: the autopilot then parses all of them before it answers)
         self._send(self.mav.hil_sensor_encode(**hil_sensor_fields(imu, baro, mag, time_usec)))
         gps = self.sensors.gps(state)
         if gps is not None:
