@@ -122,11 +122,13 @@ def bench_lockstep(vehicle: Vehicle, model: str, transport: str, seconds: float,
 
 def bench_recording(vehicle: Vehicle, model: str, sim_seconds: float, repeats: int) -> dict:
     """What recording to a Rerun file costs (``recording.recording_overhead``): the recorder's own time against the
-    rest of the run (issue budget: under 20 %), and the whole-run slow-down (includes the machine's noise)."""
+    rest of the run (issue budget: under 20 %), the same without its fixed open and close (``logging_percent``),
+    that fixed time, and the whole-run slow-down (includes the machine's noise)."""
     from .recording import recording_overhead
 
     timing = recording_overhead(vehicle, model, duration_s=sim_seconds, repeats=repeats)
     return {"model": model, "sim_seconds": sim_seconds, "recorder_percent": timing.recorder_percent,
+            "logging_percent": timing.logging_percent, "open_close_s": timing.open_close_s,
             "overhead_percent": timing.overhead_percent}
 
 
@@ -143,7 +145,7 @@ def run(quick: bool = False, vehicle_path: str | None = None) -> dict:
         results.append(bench_dynamics(vehicle.with_modes(modes), "flexible", seconds))
     lockstep = [bench_lockstep(vehicle, model, transport, seconds * (4 if model == "rigid" else 1))
                 for model in ("rigid", "flexible") for transport in ("udp", "tcp")]
-    recording = [bench_recording(vehicle, "flexible", 1.0 if quick else 2.0, 1 if quick else 3)]
+    recording = [bench_recording(vehicle, "flexible", 1.0 if quick else 5.0, 1 if quick else 3)]
     return {
         "machine": f"{platform.processor() or platform.machine()}, {platform.python_implementation()} "
         f"{platform.python_version()}",
@@ -173,7 +175,8 @@ def table(report: dict) -> str:
                      f"exchanges/s = {r['realtime_factor']:6.2f} x real time")
     for r in report["recording"]:
         lines.append(f"recording to a .rrd file, {r['model']} ({r['sim_seconds']:g} s simulated): recorder "
-                     f"{r['recorder_percent']:.1f} % of the run, whole run {r['overhead_percent']:+.1f} %")
+                     f"{r['recorder_percent']:.1f} % of the run ({r['logging_percent']:.1f} % logging, "
+                     f"{r['open_close_s']:.2f} s to open and close), whole run {r['overhead_percent']:+.1f} %")
     lines.append(f"peak RSS {report['peak_rss_mb']:.0f} MB")
     return "\n".join(lines)
 

@@ -74,6 +74,11 @@ FLUSH_TIMEOUT_S = 5.0  # a sink that cannot take the data by then (an unreachabl
 _NO_FOOTER_WARNING = b"write_footer=false"  # Rerun's warning on opening a footerless file sink (the footer follows)
 DISPLAY_FRACTION = 0.25  # default exaggeration: the hover arm-tip deflection is drawn at ~1/4 of the arm length
 ROW_CAPACITY = 1024  # states buffered at most between two sends
+# Simulated seconds per send.  Each send is one chunk per entity (about 30): with a live viewer, a quarter second of
+# latency; to a file alone, 2 s, which costs 4 times less time per simulated second (measured: log_state 17 % ->
+# 5 % of a flexible run at 11 x real time) and makes 8 times fewer chunks (a smaller file and a faster close).
+LIVE_BATCH_S = 0.25
+FILE_BATCH_S = 2.0
 ACTUATOR_NAMES = ("motor1", "motor2", "motor3", "motor4", "swivel1", "swivel3")
 _TIME_EPS_S = 1e-9
 _DISPLAY_VARIABLES = ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET")
@@ -98,12 +103,14 @@ class RecordingError(RuntimeError):
 class OverheadTiming(NamedTuple):
     """Wall seconds of the same run without and with a recorder (file sink): see :func:`recording_overhead`.
 
-    ``recorder_s`` is the part of ``recorded_s`` spent inside the recorder (construction, ``log_state``, close).
+    ``recorder_s`` is the part of ``recorded_s`` spent inside the recorder (construction, ``log_state``, close),
+    ``open_close_s`` the construction and close alone (a fixed cost: close adds the file's footer, about 0.1 s).
     """
 
     plain_s: float
     recorded_s: float
     recorder_s: float
+    open_close_s: float
 
     @property
     def overhead_percent(self) -> float:
@@ -114,6 +121,11 @@ class OverheadTiming(NamedTuple):
     def recorder_percent(self) -> float:
         """Time in the recorder against the rest of the same recorded run (insensitive to run-to-run noise)."""
         return 100.0 * self.recorder_s / (self.recorded_s - self.recorder_s)
+
+    @property
+    def logging_percent(self) -> float:
+        """The same for ``log_state`` alone: the recorder's cost per simulated second, without the fixed cost."""
+        return 100.0 * (self.recorder_s - self.open_close_s) / (self.recorded_s - self.recorder_s)
 
 
 def default_exaggeration(vehicle: Vehicle) -> float:
@@ -351,8 +363,8 @@ class Recorder:
 
     ``scene_rate_hz``: rate of the 3D scene; ``exaggeration``: deflection scale of the 3D scene (default
     :func:`default_exaggeration`); ``prefix``: entity path of this run ("world"; e.g. "world/flexible" and
-    "world/rigid" for two runs in one recording); ``batch_s``: simulated seconds of data per send (the latency of
-    a live viewer).
+    "world/rigid" for two runs in one recording); ``batch_s``: simulated seconds of data per send, the latency of
+    a live viewer (default: ``LIVE_BATCH_S`` with a viewer or a shared stream, ``FILE_BATCH_S`` to a file alone).
     """
 
     def __init__(
@@ -368,13 +380,16 @@ class Recorder:
         application_id: str = "xsf_sitl",
         prefix: str = "world",
         recording: rr.RecordingStream | None = None,
-        batch_s: float = 0.25,
+        batch_s: float | None = None,
         viewer_port: int = VIEWER_PORT,
         grpc_port: int = SERVE_GRPC_PORT,
         web_port: int = SERVE_WEB_PORT,
     ) -> None:
         if exaggeration is None:
             exaggeration = default_exaggeration(sim.vehicle)
+        if batch_s is None:
+            live = spawn or connect is not None or serve_web or recording is not None
+            batch_s = LIVE_BATCH_S if live else FILE_BATCH_S
         for name, value in (("scene_rate_hz", scene_rate_hz), ("exaggeration", exaggeration), ("batch_s", batch_s)):
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be positive and finite, got {value!r}")
@@ -941,20 +956,21 @@ def recording_overhead(
     motors, swivels = [throttle] * 4, [0.0, 0.0]
     steps = max(1, round(duration_s / exchange_s))
 
-    def plain() -> tuple[float, float]:
+    def plain() -> float:
         sim = Simulation(vehicle, model)
         sim.step(motors, swivels, exchange_s)
         start = time.perf_counter()
         for _ in range(steps):
             sim.step(motors, swivels, exchange_s)
-        return time.perf_counter() - start, 0.0
+        return time.perf_counter() - start
 
-    def recorded(directory: str) -> tuple[float, float]:
+    def recorded(directory: str) -> tuple[float, float, float]:
         sim = Simulation(vehicle, model)
         sim.step(motors, swivels, exchange_s)
         start = time.perf_counter()
         recorder = Recorder(sim, Path(directory) / "overhead.rrd")
-        inside = time.perf_counter() - start
+        fixed = time.perf_counter() - start
+        inside = fixed
         for _ in range(steps):
             state = sim.step(motors, swivels, exchange_s)
             before = time.perf_counter()
@@ -963,9 +979,10 @@ def recording_overhead(
         before = time.perf_counter()
         recorder.close()
         end = time.perf_counter()
-        return end - start, inside + end - before
+        return end - start, inside + end - before, fixed + end - before
 
     with tempfile.TemporaryDirectory() as directory:
         runs = [(plain(), recorded(directory)) for _ in range(max(1, repeats))]
     best = min((r for _, r in runs), key=lambda r: r[0])
-    return OverheadTiming(plain_s=min(p[0] for p, _ in runs), recorded_s=best[0], recorder_s=best[1])
+    return OverheadTiming(plain_s=min(p for p, _ in runs), recorded_s=best[0], recorder_s=best[1],
+                          open_close_s=best[2])
