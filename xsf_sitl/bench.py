@@ -1,17 +1,21 @@
 """Benchmark of the dynamics core: simulated seconds per wall second, steps per second, microseconds per step.
 
 ``python tools/bench.py`` (or ``xsf-sitl bench``) prints a table; ``--json`` prints
-``{"results": [{"model", "modes_per_body", "step_s", "realtime_factor", "us_per_step", "steps_per_s", ...}],
-"lockstep": [{"model", "transport", "exchange_hz", "realtime_factor", "exchanges_per_s"}],
-"recording": [{"model", "sim_seconds", "recorder_percent", "overhead_percent"}], "peak_rss_mb": ...}``.
-Each case hovers in the air at 607 rad/s (the default vehicle, its default step for that mode count) and is
-timed after a warm-up, in chunks of 0.1 s of simulated time so the
-Python call overhead is amortised as in a long run.  Numbers, not a test: run it on a quiet machine.
+``{"results": [{"model", "modes_per_body", "lag_modes", "default_vehicle", "dofs", "step_s", "realtime_factor",
+"us_per_step", "steps_per_s", "assembly_us", "solve_us", "rest_us", ...}], "lockstep": [{"model", "transport",
+"exchange_hz", "realtime_factor", "exchanges_per_s"}], "recording": [{"model", "sim_seconds", "recorder_percent",
+"logging_percent", "open_close_s", "overhead_percent"}], "peak_rss_mb": ...}``.
+Each case hovers in the air at 607 rad/s (its default step for that mode count) and is timed after a warm-up, in
+chunks of 0.1 s of simulated time so the Python call overhead is amortised as in a long run.  The step is then
+split (``step_split``): the assembly of M and f (with the tangent stiffness and damping; the forces are computed in
+the same pass, so they are not timed apart), the block solve of the iteration matrix, and the rest (predictor,
+Newmark update, rotor and servo models).  Numbers, not a test: run it on a quiet machine.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import platform
 import resource
 import sys
@@ -19,10 +23,16 @@ import time
 from dataclasses import asdict, dataclass
 from typing import Sequence
 
+import numpy as np
+from numba import njit
+
+from .linalg import block_arrow_solve
+from .models import assemble_model
 from .simulation import Simulation
 from .vehicle import Vehicle, default_vehicle_path, load_vehicle
 
 CHUNK_S = 0.1
+SPLIT_EVALUATIONS = 20000  # assemblies and solves timed per repeat of ``step_split``
 
 
 @dataclass(frozen=True)
@@ -38,14 +48,74 @@ class BenchResult:
     realtime_factor: float
     steps_per_s: float
     us_per_step: float
+    assembly_us: float  # M, f, K_t, C_t at one state (``assemble_model``)
+    solve_us: float  # the block-arrow Cholesky solve of the iteration matrix
+    rest_us: float  # us_per_step less the two: predictor, residual, Newmark update, rotors and servos
 
 
-def bench_dynamics(vehicle: Vehicle, model: str, sim_seconds: float, default: bool = False) -> BenchResult:
-    """Time ``sim_seconds`` of hover of ``vehicle`` (``default``: it is the vehicle file as given)."""
+@njit
+def _time_assembly(n, model, flex, rigid, x, u, rotor, mass, rhs, kt, ct, work):
+    for _ in range(n):
+        assemble_model(model, flex, rigid, x[0:3], x[3:7], u[0:3], u[3:6], x[7:], u[6:], rotor, mass, rhs, kt, ct, work)
+    return rhs[0]
+
+
+@njit
+def _time_solve(n, s0, s, r0, r, nb, hub, leaf, leaf2, copy_only):
+    """n solves of S x = r (S, r copied from s0, r0 each time, as the integrator refills them); ``copy_only``: the
+    copies alone, to subtract."""
+    ok = True
+    m = s0.shape[0]
+    for _ in range(n):
+        for i in range(m):
+            r[i] = r0[i]
+            for k in range(m):
+                s[i, k] = s0[i, k]
+        if not copy_only:
+            ok &= block_arrow_solve(s, r, nb, hub, leaf, leaf2)
+    return ok
+
+
+def hovering(vehicle: Vehicle, model: str) -> tuple[Simulation, list[float]]:
+    """A simulation hovering 50 m up at the hover speed, and the hover motor command."""
     sim = Simulation(vehicle, model, on_ground=False)
     hover = vehicle.rotor.hover_speed_rad_s
     sim.set_state(position_ned_m=[0.0, 0.0, -50.0], rotor_speed_rad_s=[hover] * 4)
-    command = [hover / vehicle.rotor.max_speed_rad_s] * 4
+    return sim, [hover / vehicle.rotor.max_speed_rad_s] * 4
+
+
+def step_split(sim: Simulation, repeats: int = 3) -> tuple[float, float]:
+    """Microseconds of one assembly and of one block solve at ``sim``'s current state, each timed in a compiled
+    loop (no Python call per evaluation); best of ``repeats``."""
+    n = sim.layout.total
+    mass, rhs, kt, ct = np.zeros((n, n)), np.zeros(n), np.zeros((n, n)), np.zeros((n, n))
+    args = (sim._model, sim._flex_tables, sim._rigid_tables, sim._x, sim._u, sim._rotor, mass, rhs, kt, ct, sim._jac)
+    _time_assembly(1, *args)
+    h = sim.step_s
+    s0 = mass + 0.5 * h * ct + 0.25 * h * h * kt  # the iteration matrix (Newmark gamma h, beta h^2)
+    r0 = rhs.copy()
+    s, r = np.empty_like(s0), np.empty_like(r0)
+    layout = sim.layout
+    sizes = (layout.per_rotor, layout.arm_dofs, layout.blade_lag_modes, layout.blade_modes)
+    _time_solve(1, s0, s, r0, r, *sizes, False)
+    count = SPLIT_EVALUATIONS
+    assembly = solve = math.inf
+    for _ in range(repeats):
+        start = time.perf_counter()
+        _time_assembly(count, *args)
+        assembly = min(assembly, (time.perf_counter() - start) / count)
+        start = time.perf_counter()
+        _time_solve(count, s0, s, r0, r, *sizes, False)
+        middle = time.perf_counter()
+        _time_solve(count, s0, s, r0, r, *sizes, True)
+        solve = min(solve, (2.0 * middle - start - time.perf_counter()) / count)
+    return 1e6 * assembly, 1e6 * solve
+
+
+def bench_dynamics(vehicle: Vehicle, model: str, sim_seconds: float, default: bool = False) -> BenchResult:
+    """Time ``sim_seconds`` of hover of ``vehicle`` (``default``: it is the vehicle file as given), then split
+    the step (``step_split``)."""
+    sim, command = hovering(vehicle, model)
     sim.step(command, [0.0, 0.0], CHUNK_S)  # warm-up (and compilation, if the cache is cold)
     chunks = max(1, round(sim_seconds / CHUNK_S))
     start = time.perf_counter()
@@ -54,6 +124,8 @@ def bench_dynamics(vehicle: Vehicle, model: str, sim_seconds: float, default: bo
     wall = time.perf_counter() - start
     steps = chunks * round(CHUNK_S / sim.step_s)
     simulated = chunks * CHUNK_S
+    us_per_step = 1e6 * wall / steps
+    assembly, solve = step_split(sim)
     return BenchResult(
         model=model,
         modes_per_body=vehicle.arm.modes if model == "flexible" else 0,
@@ -65,7 +137,10 @@ def bench_dynamics(vehicle: Vehicle, model: str, sim_seconds: float, default: bo
         wall_seconds=wall,
         realtime_factor=simulated / wall,
         steps_per_s=steps / wall,
-        us_per_step=1e6 * wall / steps,
+        us_per_step=us_per_step,
+        assembly_us=assembly,
+        solve_us=solve,
+        rest_us=us_per_step - assembly - solve,
     )
 
 
@@ -102,9 +177,7 @@ def bench_lockstep(vehicle: Vehicle, model: str, transport: str, seconds: float,
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
         probe.close()
-    sim = Simulation(vehicle, model, on_ground=False)
-    hover = vehicle.rotor.hover_speed_rad_s
-    sim.set_state(position_ned_m=[0.0, 0.0, -50.0], rotor_speed_rad_s=[hover] * 4)
+    sim, _ = hovering(vehicle, model)
     config = SitlConfig(transport=transport, port=port, speed=0.0, exchange_hz=exchange_hz, autopilot_timeout_s=2.0)
     stamps: list[float] = []
     endpoint = SitlVehicle(sim, SensorSuite(vehicle, seed=0), config, log=lambda line: None,
@@ -160,13 +233,15 @@ def run(quick: bool = False, vehicle_path: str | None = None) -> dict:
 def table(report: dict) -> str:
     lines = [
         f"vehicle {report['vehicle']}; {report['machine']}",
-        f"{'model':<9}{'modes':>8}{'DOF':>5}{'step [us]':>11}{'us/step':>10}{'steps/s':>10}{'x real time':>13}",
+        f"{'model':<11}{'modes':>6}{'DOF':>5}{'step [us]':>11}{'us/step':>9}{'steps/s':>9}{'x real time':>13}"
+        f"  {'assembly':>9}{'solve':>7}{'rest':>7}  [us]",
     ]
     for r in report["results"]:
         modes = f"{r['modes_per_body']}/{r['lag_modes']}" if r["model"] == "flexible" else "-"
         lines.append(
-            f"{r['model'] + (' *' if r['default_vehicle'] else ''):<9}{modes:>8}{r['dofs']:>5}{1e6 * r['step_s']:>11.2f}"
-            f"{r['us_per_step']:>10.2f}{r['steps_per_s']:>10.0f}{r['realtime_factor']:>13.2f}"
+            f"{r['model'] + (' *' if r['default_vehicle'] else ''):<11}{modes:>6}{r['dofs']:>5}"
+            f"{1e6 * r['step_s']:>11.2f}{r['us_per_step']:>9.2f}{r['steps_per_s']:>9.0f}{r['realtime_factor']:>13.2f}"
+            f"  {r['assembly_us']:>9.2f}{r['solve_us']:>7.2f}{r['rest_us']:>7.2f}"
         )
     lines.append("* the vehicle file as given; modes: arm per direction and blade flap / blade lag")
     lines.append("lockstep with a PX4-like autopilot process (loopback), the vehicle file as given:")
