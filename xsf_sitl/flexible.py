@@ -63,6 +63,7 @@ ZERO3 = (0.0, 0.0, 0.0)
 # the moments of a point set as one 16-tuple (``_cloud_add``, ``_beam_add``): [sum m, sum m x (3),
 # sum m x x^T (xx yy zz xy xz yz), sum e (3), sum x cross e (3)] with x a point's offset and e its load
 ZERO16 = (0.0,) * 16
+ZERO8 = (0.0,) * 8
 IDENTITY3 = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
 # rows of the fast kernel's workspace (``workspace``): the attitude matrix, three scratch 3-vectors for the ground
@@ -388,6 +389,29 @@ def _relative_bias(alpha, omega, x, xd):
 
 
 @kernel
+def _shifted_second_moment(acc, m, o, s1, s2):
+    """acc + sum m (o + x)(o + x)^T = acc + m o o^T + o s1^T + s1 o^T + s2 for points at o + x with sum m = m,
+    sum m x = s1, sum m x x^T = s2; symmetric 3 x 3 as (xx, yy, zz, xy, xz, yz)."""
+    return (
+        acc[0] + m * o[0] * o[0] + 2.0 * o[0] * s1[0] + s2[0],
+        acc[1] + m * o[1] * o[1] + 2.0 * o[1] * s1[1] + s2[1],
+        acc[2] + m * o[2] * o[2] + 2.0 * o[2] * s1[2] + s2[2],
+        acc[3] + m * o[0] * o[1] + o[0] * s1[1] + s1[0] * o[1] + s2[3],
+        acc[4] + m * o[0] * o[2] + o[0] * s1[2] + s1[0] * o[2] + s2[4],
+        acc[5] + m * o[1] * o[2] + o[1] * s1[2] + s1[1] * o[2] + s2[5],
+    )
+
+
+@kernel
+def _mode_sums(acc, c, cd, mk, xk, py, pz):
+    """Add one mode's coordinate c (rate cd) in one direction to the 8 sums of ``_beam_add``: m phi q, m phi qdot,
+    m x phi q, m x phi qdot, q (P q_y), q (P q_z), qdot (P q_y), qdot (P q_z) (mk = sum m phi_k, xk = sum m x phi_k,
+    py and pz this mode's row of P = sum m phi phi^T times q_y and q_z)."""
+    return (acc[0] + mk * c, acc[1] + mk * cd, acc[2] + xk * c, acc[3] + xk * cd,
+            acc[4] + c * py, acc[5] + c * pz, acc[6] + cd * py, acc[7] + cd * pz)
+
+
+@kernel
 def _beam_add(acc, mom, row, rot, wo, go, omega, alpha, q, qd, oy, ny, oz, nz, sums, mphi, mxphi, mphiphi):
     """Add a deflecting beam (arm or blade) to the moments (``ZERO16``) in closed form, from its constant
     modal integrals.  Its points sit at W_i = W_o + R rho_i, rho_i = (x_i, sum_k phi_k(x_i) q_y,k,
@@ -416,9 +440,7 @@ def _beam_add(acc, mom, row, rot, wo, go, omega, alpha, q, qd, oy, ny, oz, nz, s
     gl = _to_local(rot, go)
     oml = _to_local(rot, omega)
     all_ = _to_local(rot, alpha)
-    ay = az = ayd = azd = by = bz = 0.0
-    qyy = qzz = qyz = 0.0
-    yxy = yxz = yyy = yyz = yzy = yzz = 0.0  # Y entries: (row y|z, column x|y|z)
+    sy = sz = ZERO8  # the sums of ``_mode_sums`` for the y and the z direction
     for k in range(n):
         py = pz = pyd = pzd = 0.0
         for l in range(ny):
@@ -435,24 +457,11 @@ def _beam_add(acc, mom, row, rot, wo, go, omega, alpha, q, qd, oy, ny, oz, nz, s
             mom[row + k, r] = mk * wo[r] + rm[r]
             mom[row + n + k, r] = mk * go[r] - lb[r]
         if k < ny:
-            y, yd = q[oy + k], qd[oy + k]
-            ay += mk * y
-            ayd += mk * yd
-            by += mxphi[k] * y
-            yxy += mxphi[k] * yd
-            qyy += y * py
-            qyz += y * pz
-            yyy += yd * py
-            yyz += yd * pz
+            sy = _mode_sums(sy, q[oy + k], qd[oy + k], mk, mxphi[k], py, pz)
         if k < nz:
-            z, zd = q[oz + k], qd[oz + k]
-            az += mk * z
-            azd += mk * zd
-            bz += mxphi[k] * z
-            yxz += mxphi[k] * zd
-            qzz += z * pz
-            yzy += zd * py
-            yzz += zd * pz
+            sz = _mode_sums(sz, q[oz + k], qd[oz + k], mk, mxphi[k], py, pz)
+    ay, ayd, by, yxy, qyy, qyz, yyy, yyz = sy
+    az, azd, bz, yxz, _, qzz, yzy, yzz = sz  # (Y's entries: row y|z, column x|y|z)
     m0 = sums[0]
     sig = (sums[1], ay, az)
     ql = (sums[2], qyy, qzz, by, bz, qyz)
@@ -478,12 +487,7 @@ def _beam_add(acc, mom, row, rot, wo, go, omega, alpha, q, qd, oy, ny, oz, nz, s
         acc[1] + m0 * wo[0] + s1[0],
         acc[2] + m0 * wo[1] + s1[1],
         acc[3] + m0 * wo[2] + s1[2],
-        acc[4] + m0 * wo[0] * wo[0] + 2.0 * wo[0] * s1[0] + sd[0],
-        acc[5] + m0 * wo[1] * wo[1] + 2.0 * wo[1] * s1[1] + sd[1],
-        acc[6] + m0 * wo[2] * wo[2] + 2.0 * wo[2] * s1[2] + sd[2],
-        acc[7] + m0 * wo[0] * wo[1] + wo[0] * s1[1] + s1[0] * wo[1] + sd[3],
-        acc[8] + m0 * wo[0] * wo[2] + wo[0] * s1[2] + s1[0] * wo[2] + sd[4],
-        acc[9] + m0 * wo[1] * wo[2] + wo[1] * s1[2] + s1[1] * wo[2] + sd[5],
+        *_shifted_second_moment((acc[4], acc[5], acc[6], acc[7], acc[8], acc[9]), m0, wo, s1, sd),
         acc[10] + e_tot[0],
         acc[11] + e_tot[1],
         acc[12] + e_tot[2],
@@ -658,14 +662,7 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
     sc_ = (mc * c0[0] + s1[0], mc * c0[1] + s1[1], mc * c0[2] + s1[2])  # sum m s of the carried points
     st = (arm[1] + sc_[0], arm[2] + sc_[1], arm[3] + sc_[2])
     # sum m s s^T = arm's + mc c0 c0^T + c0 s1^T + s1 c0^T + s2
-    qt = (
-        arm[4] + mc * c0[0] * c0[0] + 2.0 * c0[0] * s1[0] + s2[0],
-        arm[5] + mc * c0[1] * c0[1] + 2.0 * c0[1] * s1[1] + s2[1],
-        arm[6] + mc * c0[2] * c0[2] + 2.0 * c0[2] * s1[2] + s2[2],
-        arm[7] + mc * c0[0] * c0[1] + c0[0] * s1[1] + s1[0] * c0[1] + s2[3],
-        arm[8] + mc * c0[0] * c0[2] + c0[0] * s1[2] + s1[0] * c0[2] + s2[4],
-        arm[9] + mc * c0[1] * c0[2] + c0[1] * s1[2] + s1[1] * c0[2] + s2[5],
-    )
+    qt = _shifted_second_moment((arm[4], arm[5], arm[6], arm[7], arm[8], arm[9]), mc, c0, s1, s2)
     e_tot = (arm[10] + ec[0], arm[11] + ec[1], arm[12] + ec[2])
     c0e = _cross(c0, ec)
     t_tot = (arm[13] + c0e[0] + tc[0], arm[14] + c0e[1] + tc[1], arm[15] + c0e[2] + tc[2])
