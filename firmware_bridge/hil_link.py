@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
+from xsf_sitl.sitl import wait_readable  # noqa: E402
+
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 LOCKSTEP_FLAG = 1
@@ -131,8 +133,7 @@ class HilLink:
 
     def _read(self, timeout_s: float) -> None:
         assert self.sock is not None
-        ready, _, _ = select.select([self.sock], [], [], timeout_s)
-        if not ready:
+        if not wait_readable(self.sock, timeout_s):
             return
         try:
             if self.transport == "tcp":

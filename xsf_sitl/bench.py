@@ -216,7 +216,9 @@ def run(quick: bool = False, vehicle_path: str | None = None) -> dict:
                bench_dynamics(vehicle, "flexible", seconds, default=True)]
     for modes in (1, 2, 3, 4):
         results.append(bench_dynamics(vehicle.with_modes(modes), "flexible", seconds))
-    lockstep = [bench_lockstep(vehicle, model, transport, seconds * (4 if model == "rigid" else 1))
+    # lockstep runs of a few wall seconds each: shorter ones vary by +-30 % on this machine (scheduling)
+    lockstep_s = {"rigid": 2.0 if quick else 24.0, "flexible": 0.5 if quick else 8.0}
+    lockstep = [bench_lockstep(vehicle, model, transport, lockstep_s[model])
                 for model in ("rigid", "flexible") for transport in ("udp", "tcp")]
     recording = [bench_recording(vehicle, "flexible", 1.0 if quick else 5.0, 1 if quick else 3)]
     return {

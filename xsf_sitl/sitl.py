@@ -54,17 +54,18 @@ UTC_START = datetime(2026, 12, 1, 12, 0, 0, tzinfo=timezone.utc)  # GPS clock at
 WAIT_REPORT_S = 2.0  # period of the "waiting for autopilot" line
 LOCKSTEP_TIMEOUT_S = 0.5  # a lockstep step goes on without its actuator message after this long (wall clock)
 POLL_S = 0.05  # longest blocking wait, so a stop request is seen promptly
-SPIN_S = 0.0005  # a lockstep wait polls this long before it blocks (``_wait_readable``)
+SPIN_S = 0.0005  # a lockstep wait polls this long before it blocks (``wait_readable``)
 
 
-def _wait_readable(sock: socket.socket, timeout: float) -> bool:
+def wait_readable(sock: socket.socket, timeout: float) -> bool:
     """True when ``sock`` has data within ``timeout`` s.  A positive timeout first polls for up to ``SPIN_S``.
 
     An autopilot's lockstep answer usually comes within tens of microseconds; blocking for it costs a sleep and a
     wake-up, which on a virtual machine is longer than the answer and leaves the caches cold for the next step.
     Measured with the benchmark's autopilot over UDP on the 2-core development machine: the flexible model's lockstep
     went from 3.6-3.8x to 5.6-6.1x real time, the rigid model's from 9-14x to 13-16x.  The poll is bounded, so a slow
-    autopilot (PX4) costs at most 0.5 ms of one core per exchange.
+    autopilot (PX4) costs at most 0.5 ms of one core per exchange.  The firmware_bridge's HIL link waits the same way
+    for the simulator's sensor frames.
     """
     if timeout > 0.0:
         end = time.perf_counter() + min(timeout, SPIN_S)
@@ -110,7 +111,7 @@ class _TcpServer:
 
     def recv(self, timeout: float) -> bytes | None:
         assert self.conn is not None
-        if not _wait_readable(self.conn, timeout):
+        if not wait_readable(self.conn, timeout):
             return None
         try:
             data = self.conn.recv(65536)
@@ -151,7 +152,7 @@ class _UdpClient:
             pass  # nobody listening yet (ICMP unreachable): keep sending, as Gazebo does
 
     def recv(self, timeout: float) -> bytes | None:
-        if not _wait_readable(self.sock, timeout):
+        if not wait_readable(self.sock, timeout):
             return None
         try:
             data, _ = self.sock.recvfrom(65536)
