@@ -101,12 +101,6 @@ def _matvec(m, v):
 
 
 @kernel
-def _frame_rows(a):
-    """A 3 x 3 array as a tuple of row tuples."""
-    return ((a[0, 0], a[0, 1], a[0, 2]), (a[1, 0], a[1, 1], a[1, 2]), (a[2, 0], a[2, 1], a[2, 2]))
-
-
-@kernel
 def _to_arm(frame, v):
     """C^T v: body components -> arm components (``frame`` = C as an array, columns the arm axes)."""
     return (

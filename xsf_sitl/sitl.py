@@ -115,6 +115,8 @@ class _TcpServer:
             return None
         try:
             data = self.conn.recv(65536)
+        except ConnectionResetError:  # closed with our messages unread: a reset instead of an orderly close
+            raise LinkClosed("the autopilot closed the connection (reset)") from None
         except OSError as exc:
             raise LinkClosed(f"receive failed: {exc}") from None
         if not data:
@@ -449,13 +451,18 @@ class SitlVehicle:
                 self._wait_for_actuators()
                 self.stats.lockstep_exchanges += 1
             else:
+                answers = self.stats.received.get("HIL_ACTUATOR_CONTROLS", 0)
                 data = self.transport.recv(0.0)
                 while data:
-                    if self._handle(data) and cfg.lockstep and not lockstep_on:
-                        self._last_answer = time.monotonic()
-                        lockstep_on = True
-                        self.log(f"sitl: first actuator message at t = {state.time_s:.3f} s: lockstep from now on")
+                    self._handle(data)
                     data = self.transport.recv(0.0)
+                # any actuator message starts the lockstep, also one that answers an earlier free-run frame (the
+                # usual case: the answer comes while the next frame is computed); its successor is then stale and
+                # the lockstep settles on the frame after (``_handle``)
+                if cfg.lockstep and not lockstep_on and self.stats.received.get("HIL_ACTUATOR_CONTROLS", 0) > answers:
+                    self._last_answer = time.monotonic()
+                    lockstep_on = True
+                    self.log(f"sitl: first actuator message at t = {state.time_s:.3f} s: lockstep from now on")
             for observer in self.observers:
                 observer(state)
             state = self.sim.step(self.motors, self.swivels, self.period_s)
