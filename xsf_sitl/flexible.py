@@ -236,13 +236,6 @@ def _rotor_offset(rho, rhod, cpsi, spsi, psid, psidd, cb, sb, betad, betadd, mas
 
 
 @kernel
-def _rotor_frame_rate(omega_arm, omu, ru, betad, psid, sb, cb):
-    """Angular velocity of the rotor frame, arm axes: C^T omega + omega_u + R_u (betad e_x + psid R_x e_z)."""
-    t = _matvec(ru, (betad, -psid * sb, psid * cb))
-    return (omega_arm[0] + omu[0] + t[0], omega_arm[1] + omu[1] + t[1], omega_arm[2] + omu[2] + t[2])
-
-
-@kernel
 def _elastic_block(off, n_modes, k_mat, kg_mat, c_mat, wperp2, q, qd, kt, ct, rhs):
     """One body direction's elasticity with centrifugal stiffening: K_t = K + w_perp^2 K_g1, C_t = C, and
     f -= K_t q + C qdot, for the n_modes coordinates starting at generalised index ``off``."""
@@ -606,11 +599,13 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
     sd = _congruence(ru, (smo[4], smo[5], smo[6], smo[7], smo[8], smo[9]))
     car = _cloud_add(ZERO16, ms, big_w, e, sd, om_s, al_s)
     cpsi, spsi = math.cos(psi), math.sin(psi)
+    # the rotor centre H: the hub ring's centroid (the ring is centred on the axis) and the blades' origin;
+    # g - a_b(H) per unit mass from its kinematics
+    w, wd, wb = _rotor_offset(ZERO3, ZERO3, cpsi, spsi, psid, psidd, cb, sbeta, betad, betadd, mast)
+    w_h, pd, pb = _tip_point(tipd, ru, omu, omub, w, wd, wb)
+    go = _bias_load(1.0, _axpy(1.0, w_h, c0), pd, pb, ga, om)
     hmo = T.hub_moments
     mh = hmo[0]
-    w, wd, wb = _rotor_offset((hmo[1], hmo[2], hmo[3]), ZERO3, cpsi, spsi, psid, psidd, cb, sbeta, betad, betadd, mast)
-    big_w, pd, pb = _tip_point(tipd, ru, omu, omub, w, wd, wb)
-    e = _bias_load(mh, _axpy(1.0, big_w, c0), pd, pb, (mh * ga[0], mh * ga[1], mh * ga[2]), om)
     # rotor frame relative to the tip section: nu = betad e_x + psid n, n = R_x e_z; its rate (e_x x n = (0, -cb, -sb))
     nua = _matvec(ru, (betad, -psid * sbeta, psid * cb))
     nuda = _matvec(ru, (betadd, -psidd * sbeta - psid * betad * cb, psidd * cb - psid * betad * sbeta))
@@ -619,16 +614,12 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
     rxz = ((cpsi, -spsi, 0.0), (cb * spsi, cb * cpsi, -sbeta), (sbeta * spsi, sbeta * cpsi, cb))  # R_x(beta) R_z(psi)
     rot_h = _matmul(ru, rxz)  # rotor-plane axes -> arm axes
     sd = _congruence(rot_h, (hmo[4], hmo[5], hmo[6], hmo[7], hmo[8], hmo[9]))
-    car = _cloud_add(car, mh, big_w, e, sd, om_h, al_h)
+    car = _cloud_add(car, mh, w_h, (mh * go[0], mh * go[1], mh * go[2]), sd, om_h, al_h)
     # ---- the blades in closed form: blade b's axes R_u R_x(beta) R_z(psi + pi b) (x span, y lag, z flap), origin
-    # the rotor centre H, the rotor frame's motion (om_h, al_h); g - a_b(H) per unit mass from H's kinematics
-    w, wd, wb = _rotor_offset(ZERO3, ZERO3, cpsi, spsi, psid, psidd, cb, sbeta, betad, betadd, mast)
-    w_h, pd, pb = _tip_point(tipd, ru, omu, omub, w, wd, wb)
-    go = _bias_load(1.0, _axpy(1.0, w_h, c0), pd, pb, ga, om)
+    # the rotor centre H, the rotor frame's motion (om_h, al_h)
     thrust_blade = 0.5 * sc[S_KL] * speed * speed
     drag_blade = -sgn * 0.5 * sc[S_KD] * speed * speed  # against the spin
-    # the blades' centrifugal stiffening: K + w_perp^2 K_g1, w_perp the rotor frame's rate off the span axis
-    om_rot = _rotor_frame_rate(om, omu, ru, betad, psid, sbeta, cb)
+    # the blades' centrifugal stiffening: K + w_perp^2 K_g1, w_perp the rotor frame's rate om_h off the span axis
     for bl in range(2):
         bo = na + bl * nb  # local index of this blade's first coordinate (its lag, then its flap modes)
         rb = na + 2 * nbm * bl  # its rows of ``mom``: sum m phi_k W, then sum phi_k e, for k < nbm
@@ -641,8 +632,8 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
                         T.blade_sums, T.blade_mphi, T.blade_mxphi, T.blade_mphiphi)
         car = _blade_aero_add(car, mom, rb, rot, w_h, q, o + bo, nbl, o + bo + nbl, nbm, thrust_blade, drag_blade, T)
         _blade_columns(T, frame, base, bo, rb, nbl, nj, rot, c0, ey1, mom, mass, rhs)
-        ax = om_rot[0] * rot[0][0] + om_rot[1] * rot[1][0] + om_rot[2] * rot[2][0]  # along the span axis R e_x
-        wperp2 = _dot(om_rot, om_rot) - ax * ax
+        ax = om_h[0] * rot[0][0] + om_h[1] * rot[1][0] + om_h[2] * rot[2][0]  # along the span axis R e_x
+        wperp2 = _dot(om_h, om_h) - ax * ax
         _elastic_block(base + bo, nbl, T.blade_k[0], T.blade_kg, T.blade_c[0], wperp2, q, qd, kt, ct, rhs)
         _elastic_block(base + bo + nbl, nbm, T.blade_k[1], T.blade_kg, T.blade_c[1], wperp2, q, qd, kt, ct, rhs)
 

@@ -22,7 +22,6 @@ from .flexible import (
     _clamp_base,
     _elastic_block,
     _matvec,
-    _rotor_frame_rate,
     _rotor_motion,
     _rotor_offset,
     _tip_point,
@@ -83,6 +82,13 @@ def _rotor_axes(ru, cb, sb, cpb, spb):
     span = _matvec(ru, (cpb, cb * spb, sb * spb))
     flap = _matvec(ru, (0.0, -sb, cb))
     return lag, span, flap
+
+
+@kernel
+def _rotor_frame_rate(omega_arm, omu, ru, betad, psid, sb, cb):
+    """Angular velocity of the rotor frame, arm axes: C^T omega + omega_u + R_u (betad e_x + psid R_x e_z)."""
+    t = _matvec(ru, (betad, -psid * sb, psid * cb))
+    return (omega_arm[0] + omu[0] + t[0], omega_arm[1] + omu[1] + t[1], omega_arm[2] + omu[2] + t[2])
 
 
 @kernel

@@ -62,7 +62,7 @@ class FlexibleTables(NamedTuple):
     hub_offset: np.ndarray  # (Nh, 3) spinning hub masses in the rotor plane, relative to the rotor centre
     hub_m: np.ndarray  # (Nh,)
     stator_moments: np.ndarray  # (10,) of the stator cloud, arm axes: ``cloud_moments`` (the fast kernel's closed form)
-    hub_moments: np.ndarray  # (10,) of the hub ring, rotor-plane axes: ``cloud_moments``
+    hub_moments: np.ndarray  # (10,) of the hub ring, rotor-plane axes: ``cloud_moments`` (centroid on the axis)
     blade_r: np.ndarray  # (Nb,) distance of each blade quadrature point from the rotor axis
     blade_m: np.ndarray  # (Nb,)
     blade_phi: np.ndarray  # (nbm, Nb)
