@@ -29,7 +29,7 @@ from enum import Enum
 
 import numpy as np
 
-from xsf_sitl.geodesy import Home, geodetic_to_ned, ned_to_geodetic
+from xsf_sitl.wire.geodesy import Home, geodetic_to_ned, ned_to_geodetic
 
 from .mission import (
     DO_CHANGE_SPEED,

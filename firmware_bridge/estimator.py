@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from xsf_sitl.geodesy import Home, geodetic_to_ned, isa_pressure_altitude_m
-from xsf_sitl.rotation import cross3, rotation_matrix
+from xsf_sitl.wire.geodesy import Home, geodetic_to_ned, isa_pressure_altitude_m
+from xsf_sitl.dynamics.rotation import cross3, rotation_matrix
 from xsf_sitl.vehicle import GRAVITY_M_S2
 
 from .commander import Estimate

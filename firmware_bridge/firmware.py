@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from xsf_sitl.geodesy import Home
-from xsf_sitl.rotation import rotation_matrix
+from xsf_sitl.wire.geodesy import Home
+from xsf_sitl.dynamics.rotation import rotation_matrix
 from xsf_sitl.vehicle import Vehicle, VehicleError, default_vehicle_path, load_vehicle
 
 from .airframe import airframe_from_vehicle

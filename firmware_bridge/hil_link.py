@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-from xsf_sitl.sitl import wait_readable  # noqa: E402
+from xsf_sitl.sitl.endpoint import wait_readable  # noqa: E402
 
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 MAV_MODE_FLAG_SAFETY_ARMED = 128

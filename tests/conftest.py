@@ -5,7 +5,7 @@ from __future__ import annotations
 
 
 def pytest_sessionstart(session) -> None:
-    from xsf_sitl.simulation import Simulation
+    from xsf_sitl.dynamics.simulation import Simulation
     from xsf_sitl.vehicle import default_vehicle_path, load_vehicle
 
     vehicle = load_vehicle(default_vehicle_path())

@@ -22,9 +22,9 @@ from typing import Any
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
-from xsf_sitl.sensors import SensorSuite  # noqa: E402
-from xsf_sitl.simulation import Simulation  # noqa: E402
-from xsf_sitl.sitl import SitlConfig, SitlSummary, SitlVehicle  # noqa: E402
+from xsf_sitl.sitl.sensors import SensorSuite  # noqa: E402
+from xsf_sitl.dynamics.simulation import Simulation  # noqa: E402
+from xsf_sitl.sitl.endpoint import SitlConfig, SitlSummary, SitlVehicle  # noqa: E402
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle  # noqa: E402
 
 from .test_gcs import command, wait  # noqa: E402  (the ground-station helpers, shared)

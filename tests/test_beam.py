@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from xsf_sitl.beam import (
+from xsf_sitl.dynamics.beam import (
     ModalTable,
     clamped_free_roots,
     component_frequencies,

@@ -19,7 +19,7 @@ RECORDING_KEYS = {"model", "sim_seconds", "recorder_percent", "logging_percent",
 
 
 def test_bench_json_shape():
-    proc = subprocess.run([sys.executable, "-m", "xsf_sitl.cli", "bench", "--quick", "--json"],
+    proc = subprocess.run([sys.executable, "-m", "xsf_sitl", "bench", "--quick", "--json"],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     report = json.loads(proc.stdout)

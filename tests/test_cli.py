@@ -1,8 +1,8 @@
-"""The command line as users run it: ``python -m xsf_sitl.cli`` and the installed ``xsf-sitl`` script, in subprocesses.
+"""The command line as users run it: ``python -m xsf_sitl`` and the installed ``xsf-sitl`` script, in subprocesses.
 
-References: the JSON shape of ``modes --json`` (an interface, xsf_sitl/modes.py and the "dynamics core" issue), the
+References: the JSON shape of ``modes --json`` (an interface, xsf_sitl/dynamics/modes.py and the "dynamics core" issue), the
 clamped-free beam's first frequency (b1 L)^2 = 3.51602 (Blevins, Formulas for Natural Frequency and Mode Shape,
-table 8-1), the CSV columns ``xsf_sitl.trajectory.COLUMNS``, the first-order motor of xsf_sitl/actuators.py, and
+table 8-1), the CSV columns ``xsf_sitl.recording.trajectory.COLUMNS``, the first-order motor of xsf_sitl/dynamics/actuators.py, and
 the CLI's error convention (exit status 2, one line "xsf-sitl: error: ..." on stderr).
 
 Each command runs once per module (fixtures), so the whole file takes a few seconds once the numba kernels are cached.
@@ -20,12 +20,12 @@ from pathlib import Path
 
 import pytest
 
-from xsf_sitl.trajectory import COLUMNS
+from xsf_sitl.recording.trajectory import COLUMNS
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle
 
 SHIPPED = default_vehicle_path()
 SCRIPT = shutil.which("xsf-sitl")
-MODULE_CMD = [sys.executable, "-m", "xsf_sitl.cli"]
+MODULE_CMD = [sys.executable, "-m", "xsf_sitl"]
 RUNNERS = [
     pytest.param(MODULE_CMD, id="python-m"),
     pytest.param(

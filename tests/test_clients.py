@@ -2,7 +2,7 @@
 ``xsf-sitl serve --autopilot builtin``, pymavlink reading the firmware's mission back, and the ``fly`` main job
 as a subprocess (rigid and flexible model, determinism).
 
-Every vehicle is a subprocess (``python -m xsf_sitl.cli ...``) in its own session, stopped with SIGTERM and, if it
+Every vehicle is a subprocess (``python -m xsf_sitl.commands.cli ...``) in its own session, stopped with SIGTERM and, if it
 does not end, SIGKILL of its process group (the simulator and the firmware process it started).  The built-in
 firmware streams to the fixed UDP ports 127.0.0.1:14550 and :14540 (``serve`` does not expose the firmware's
 ``--gcs-output``), so these tests must not run in parallel with anything else listening there.
@@ -36,7 +36,7 @@ import pytest  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
 from firmware_bridge.mission_file import GLOBAL_FRAMES, MissionItem, load_mission  # noqa: E402
-from xsf_sitl.geodesy import DEFAULT_HOME, geodetic_to_ned  # noqa: E402
+from xsf_sitl.wire.geodesy import DEFAULT_HOME, geodetic_to_ned  # noqa: E402
 
 if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # mavutil was imported before MAVLINK20 was set
     mavutil.set_dialect(mavutil.current_dialect)
@@ -103,7 +103,7 @@ def run_bounded(cmd: list[str], timeout_s: float, cwd: Path = ROOT) -> subproces
 def serve_builtin(log_path: Path, model: str = "rigid", transport: str = "udp") -> Iterator[int]:
     """``xsf-sitl serve --autopilot builtin`` at --speed 0; yields the firmware's ground-station UDP port."""
     gcs_port = free_udp_port()
-    cmd = [sys.executable, "-m", "xsf_sitl.cli", "serve", "--autopilot", "builtin", "--model", model,
+    cmd = [sys.executable, "-m", "xsf_sitl", "serve", "--autopilot", "builtin", "--model", model,
            "--speed", "0", "--gcs-port", str(gcs_port), "--transport", transport]
     with open(log_path, "w") as log:
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
@@ -478,7 +478,7 @@ def test_mavproxy_uploads_the_urban_waypoints(tmp_path):
 
 # ------------------------------------------------------------------------------------------------ fly
 def fly(mission: Path, csv: Path, *args: str) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "xsf_sitl.cli", "fly", str(mission), "--quiet", "--csv", str(csv), *args]
+    cmd = [sys.executable, "-m", "xsf_sitl", "fly", str(mission), "--quiet", "--csv", str(csv), *args]
     return run_bounded(cmd, FLY_TIMEOUT_S)
 
 

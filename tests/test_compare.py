@@ -25,8 +25,8 @@ import numpy as np
 import pytest
 
 from tests.test_recording import column, read_rrd, temporal_rows, verify
-from xsf_sitl.cli import main as cli_main
-from xsf_sitl.compare import (
+from xsf_sitl.commands.cli import main as cli_main
+from xsf_sitl.commands.compare import (
     AXES,
     MODELS,
     ROTOR_COLORS,
@@ -35,8 +35,8 @@ from xsf_sitl.compare import (
     comparison_figure,
     differences,
 )
-from xsf_sitl.fly import fly_mission
-from xsf_sitl.recording import TIMELINE
+from xsf_sitl.commands.fly import fly_mission
+from xsf_sitl.recording.recorder import TIMELINE
 from xsf_sitl.vehicle import load_vehicle
 
 ROOT = Path(__file__).resolve().parents[1]

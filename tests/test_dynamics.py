@@ -13,9 +13,9 @@ import math
 import numpy as np
 import pytest
 
-from xsf_sitl.beam import clamped_free_roots, tip_mass_roots
-from xsf_sitl.simulation import Simulation
-from xsf_sitl.structure import discretise
+from xsf_sitl.dynamics.beam import clamped_free_roots, tip_mass_roots
+from xsf_sitl.dynamics.simulation import Simulation
+from xsf_sitl.dynamics.structure import discretise
 from xsf_sitl.vehicle import GRAVITY_M_S2, default_vehicle_path, load_vehicle
 
 from .helpers import zero_crossing_frequency

@@ -18,10 +18,10 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from firmware_bridge.estimator import K_ACC, K_MAG, StateEstimator, _quat_mul, read_sensor  # noqa: E402
-from xsf_sitl.geodesy import DEFAULT_HOME  # noqa: E402
-from xsf_sitl.mavlink_units import hil_gps_fields, hil_sensor_fields  # noqa: E402
-from xsf_sitl.sensors import SensorSuite  # noqa: E402
-from xsf_sitl.simulation import Simulation  # noqa: E402
+from xsf_sitl.wire.geodesy import DEFAULT_HOME  # noqa: E402
+from xsf_sitl.wire.hil import hil_gps_fields, hil_sensor_fields  # noqa: E402
+from xsf_sitl.sitl.sensors import SensorSuite  # noqa: E402
+from xsf_sitl.dynamics.simulation import Simulation  # noqa: E402
 from xsf_sitl.vehicle import load_vehicle  # noqa: E402
 
 PERIOD_S = 0.004  # the exchange period: one HIL_SENSOR per cycle, mag and baro every one, GPS when due

@@ -1,7 +1,7 @@
 """Faults, over real sockets and processes: the autopilot going away mid-flight, the ground station falling silent,
 SIGINT/SIGTERM, numerical divergence, and bad input files.
 
-``xsf-sitl serve`` runs as a subprocess (``python -m xsf_sitl.cli``) with a recording, flown by the PX4-like test
+``xsf-sitl serve`` runs as a subprocess (``python -m xsf_sitl``) with a recording, flown by the PX4-like test
 autopilot (tests/px4_autopilot.py) from this process; the built-in firmware by tests/firmware_rig.py.  A recording
 is checked with ``rerun rrd verify`` and read back.  The rigid model except where the flexible one is the point.
 """
@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from xsf_sitl.simulation import Simulation, SimulationError
+from xsf_sitl.dynamics.simulation import Simulation, SimulationError
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle
 
 from .firmware_rig import (
@@ -52,7 +52,7 @@ class Serve:
     from its "waiting for the autopilot" line.  ``lines`` collects its output."""
 
     def __init__(self, record: Path, *args: str) -> None:
-        cmd = [sys.executable, "-u", "-m", "xsf_sitl.cli", "serve", "--transport", "tcp", "--port", "0",
+        cmd = [sys.executable, "-u", "-m", "xsf_sitl", "serve", "--transport", "tcp", "--port", "0",
                "--speed", "0", "--record", str(record), *args]
         self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                      stdin=subprocess.DEVNULL, start_new_session=True)
@@ -192,7 +192,7 @@ def test_signal_during_fly_prints_the_summary_and_leaves_a_readable_recording(tm
     """``fly --record`` stopped mid-flight: exit 130, the summary of what flew (with the seed), the firmware
     process gone, and a recording that ``rerun rrd verify`` accepts with everything up to the signal."""
     path = tmp_path / "fly.rrd"
-    proc = subprocess.Popen([sys.executable, "-m", "xsf_sitl.cli", "fly", "missions/urban_square.plan", "--model",
+    proc = subprocess.Popen([sys.executable, "-m", "xsf_sitl", "fly", "missions/urban_square.plan", "--model",
                              "rigid", "--seed", "5", "--record", str(path), "--gcs-output", "none"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
     try:
@@ -360,7 +360,7 @@ def test_divergence_stops_serve_naming_the_body_and_the_time(tmp_path: Path) -> 
 
 def test_divergence_in_simulate_is_one_line_and_the_csv_ends_with_the_last_good_state(tmp_path: Path) -> None:
     csv = tmp_path / "t.csv"
-    proc = subprocess.run([sys.executable, "-m", "xsf_sitl.cli", "simulate", "--vehicle", str(soft_vehicle(tmp_path)),
+    proc = subprocess.run([sys.executable, "-m", "xsf_sitl", "simulate", "--vehicle", str(soft_vehicle(tmp_path)),
                            "--throttle", "1", "--duration", "1", "--csv", str(csv)], cwd=ROOT, capture_output=True,
                           text=True, timeout=300, check=False)
     assert proc.returncode == 2, proc.stderr
@@ -423,7 +423,7 @@ def test_bad_input_file_is_one_line_naming_file_and_place(tmp_path: Path, cmd: s
     path = edited(tmp_path, name, old, new)
     args = cmd.format(mission=path, vehicle=path).split()
     program = ["-m", "firmware_bridge.firmware", "--hil", "udp:127.0.0.1:1"] if args[0] == "firmware" else \
-        ["-m", "xsf_sitl.cli", args[0]]
+        ["-m", "xsf_sitl", args[0]]
     proc = subprocess.run([sys.executable, *program, *args[1:]], cwd=ROOT, capture_output=True, text=True, timeout=60,
                           check=False)
     assert proc.returncode == 2 and proc.stdout == "", (proc.returncode, proc.stdout)
@@ -459,7 +459,7 @@ def bound_sockets(pid: int) -> set[tuple[str, str, int]]:
 def serve_sockets(*args: str) -> tuple[set[tuple[str, str, int]], int]:
     """The sockets of ``serve --autopilot builtin --transport udp ARGS`` once its firmware is up; its gcs port."""
     gcs_port = free_port()
-    cmd = [sys.executable, "-u", "-m", "xsf_sitl.cli", "serve", "--autopilot", "builtin", "--transport", "udp",
+    cmd = [sys.executable, "-u", "-m", "xsf_sitl", "serve", "--autopilot", "builtin", "--transport", "udp",
            "--model", "rigid", "--gcs-port", str(gcs_port), "--gcs-output", "none", *args]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             stdin=subprocess.DEVNULL, start_new_session=True)

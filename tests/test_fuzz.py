@@ -51,7 +51,7 @@ from firmware_bridge.gcs import MAX_BACKLOG, MAX_MESSAGES_PER_POLL, PARAMS_PER_P
 from firmware_bridge.hil_link import SensorFrame  # noqa: E402
 from firmware_bridge.mission_file import MissionItem  # noqa: E402
 from firmware_bridge.params import SPECS  # noqa: E402
-from xsf_sitl.geodesy import DEFAULT_HOME  # noqa: E402
+from xsf_sitl.wire.geodesy import DEFAULT_HOME  # noqa: E402
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle  # noqa: E402
 
 from .firmware_rig import ANSWER_S, FirmwareRig, station, sys_status  # noqa: E402

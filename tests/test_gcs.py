@@ -28,7 +28,7 @@ from firmware_bridge.commander import Commander, Estimate, Setpoint  # noqa: E40
 from firmware_bridge.gcs import GroundStationLink  # noqa: E402
 from firmware_bridge.mission_file import GLOBAL_FRAMES, MissionItem  # noqa: E402
 from firmware_bridge.params import INTEGER, SPECS, Params  # noqa: E402
-from xsf_sitl.geodesy import DEFAULT_HOME  # noqa: E402
+from xsf_sitl.wire.geodesy import DEFAULT_HOME  # noqa: E402
 
 if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # mavutil was imported before MAVLINK20 was set
     mavutil.set_dialect(mavutil.current_dialect)

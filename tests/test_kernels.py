@@ -16,11 +16,11 @@ import math
 import numpy as np
 import pytest
 
-from xsf_sitl.flexible import assemble_flexible, workspace
-from xsf_sitl.flexible_reference import assemble_flexible_reference
-from xsf_sitl.linalg import block_arrow_solve, cholesky_solve
-from xsf_sitl.models import MODEL_FLEXIBLE_REFERENCE
-from xsf_sitl.simulation import Simulation
+from xsf_sitl.dynamics.flexible import assemble_flexible, workspace
+from xsf_sitl.dynamics.flexible_reference import assemble_flexible_reference
+from xsf_sitl.dynamics.linalg import block_arrow_solve, cholesky_solve
+from xsf_sitl.dynamics.models import MODEL_FLEXIBLE_REFERENCE
+from xsf_sitl.dynamics.simulation import Simulation
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle
 
 ASSEMBLY_TOL = 1e-12  # relative to each matrix's scale (see the module docstring)

@@ -217,7 +217,7 @@ def test_px4_arms_takes_off_holds_and_lands(tmp_path):
     vehicle_path = default_vehicle_path()
     params = px4_parameters(load_vehicle(vehicle_path))
     serve_log, px4_log = tmp_path / "serve.log", tmp_path / "px4.log"
-    serve_cmd = [sys.executable, "-m", "xsf_sitl.cli", "serve", "--vehicle", str(vehicle_path), "--model", MODEL,
+    serve_cmd = [sys.executable, "-m", "xsf_sitl", "serve", "--vehicle", str(vehicle_path), "--model", MODEL,
                  "--instance", str(INSTANCE), "--autopilot-timeout", "60"]
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PX4_", "XSF_PX4"))}
     env.update({f"PX4_PARAM_{name}": str(value) for name, value in params})

@@ -22,7 +22,7 @@ import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
 
-from xsf_sitl.recording import (
+from xsf_sitl.recording.recorder import (
     TIMELINE,
     RecordingError,
     Recorder,
@@ -31,9 +31,9 @@ from xsf_sitl.recording import (
     build_blueprint,
     default_exaggeration,
 )
-from xsf_sitl.sensors import SensorSuite
-from xsf_sitl.simulation import Simulation
-from xsf_sitl.structure import build_tables
+from xsf_sitl.sitl.sensors import SensorSuite
+from xsf_sitl.dynamics.simulation import Simulation
+from xsf_sitl.dynamics.structure import build_tables
 from xsf_sitl.vehicle import load_vehicle
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -406,8 +406,8 @@ def test_arguments_and_lifecycle(vehicle, tmp_path):
 RECORDING_SCRIPT = textwrap.dedent(
     """
     import signal, sys, time
-    from xsf_sitl.recording import Recorder
-    from xsf_sitl.simulation import Simulation
+    from xsf_sitl.recording.recorder import Recorder
+    from xsf_sitl.dynamics.simulation import Simulation
     from xsf_sitl.vehicle import default_vehicle_path, load_vehicle
 
     path, handlers = sys.argv[1], sys.argv[2] == "handlers"

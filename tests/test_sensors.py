@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from pygeomag import GeoMag
 
-from xsf_sitl.geodesy import (
+from xsf_sitl.wire.geodesy import (
     DEFAULT_HOME,
     WGS84_A_M,
     WGS84_E2,
@@ -31,9 +31,9 @@ from xsf_sitl.geodesy import (
     isa_temperature_k,
     ned_to_geodetic,
 )
-from xsf_sitl.rotation import quat_from_euler
-from xsf_sitl.sensors import DEFAULT_EPOCH_YEAR, GpsSample, SensorSuite
-from xsf_sitl.simulation import Simulation, State
+from xsf_sitl.dynamics.rotation import quat_from_euler
+from xsf_sitl.sitl.sensors import DEFAULT_EPOCH_YEAR, GpsSample, SensorSuite
+from xsf_sitl.dynamics.simulation import Simulation, State
 from xsf_sitl.vehicle import GRAVITY_M_S2, VehicleError, default_vehicle_path, load_vehicle
 
 DT = 0.004  # PX4's SITL IMU step (250 Hz)

@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 
 from firmware_bridge.mission_file import MissionItem
-from xsf_sitl.geodesy import DEFAULT_HOME
+from xsf_sitl.wire.geodesy import DEFAULT_HOME
 
 from .firmware_rig import (
     ANSWER_S,

@@ -19,11 +19,11 @@ import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from xsf_sitl.geodesy import DEFAULT_HOME, isa_pressure_pa  # noqa: E402
-from xsf_sitl.mavlink_units import FIELDS_BARO, FIELDS_MAG  # noqa: E402
-from xsf_sitl.sensors import SensorSuite  # noqa: E402
-from xsf_sitl.simulation import Simulation  # noqa: E402
-from xsf_sitl.sitl import SitlConfig, SitlVehicle  # noqa: E402
+from xsf_sitl.wire.geodesy import DEFAULT_HOME, isa_pressure_pa  # noqa: E402
+from xsf_sitl.wire.hil import FIELDS_BARO, FIELDS_MAG  # noqa: E402
+from xsf_sitl.sitl.sensors import SensorSuite  # noqa: E402
+from xsf_sitl.dynamics.simulation import Simulation  # noqa: E402
+from xsf_sitl.sitl.endpoint import SitlConfig, SitlVehicle  # noqa: E402
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle  # noqa: E402
 
 from .px4_autopilot import Px4LikeAutopilot, disarmed  # noqa: E402

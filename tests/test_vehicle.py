@@ -19,7 +19,7 @@ from typing import Callable
 import numpy as np
 import pytest
 
-from xsf_sitl.structure import build_tables
+from xsf_sitl.dynamics.structure import build_tables
 from xsf_sitl.vehicle import GRAVITY_M_S2, Vehicle, VehicleError, default_vehicle_path, load_vehicle
 
 VEHICLES = Path(__file__).resolve().parent.parent / "vehicles"

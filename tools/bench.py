@@ -1,8 +1,8 @@
-"""Benchmark of xsf-sitl (see xsf_sitl/bench.py): ``python tools/bench.py [--json] [--quick]``."""
+"""Benchmark of xsf-sitl (see xsf_sitl/commands/bench.py): ``python tools/bench.py [--json] [--quick]``."""
 
 import sys
 
-from xsf_sitl.bench import main
+from xsf_sitl.commands.bench import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -25,8 +25,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from xsf_sitl.recording import Recorder
-from xsf_sitl.simulation import Simulation
+from xsf_sitl.recording.recorder import Recorder
+from xsf_sitl.dynamics.simulation import Simulation
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle
 
 EXCHANGE_S = 0.004

@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from xsf_sitl.bench import hovering, step_split
+from xsf_sitl.commands.bench import hovering, step_split
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle
 
 CHUNK_S = 0.1

@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import Any, Sequence
 
 from .structure import ARM_DIRECTIONS, BLADE_DIRECTIONS, discretise, retained_frequencies_hz
-from .vehicle import Vehicle
+from ..vehicle import Vehicle
 
 
 def modes_report(vehicle: Vehicle, rotor_speeds: Sequence[float]) -> dict[str, Any]:

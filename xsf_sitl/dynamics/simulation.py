@@ -31,7 +31,7 @@ from .structure import (
     default_step_s,
     structural_stiffness,
 )
-from .vehicle import GRAVITY_M_S2, Vehicle
+from ..vehicle import GRAVITY_M_S2, Vehicle
 
 MODELS = ("flexible", "rigid")
 RIGID_STEP_S = 0.001  # no structural modes to resolve: the rigid model's step is set by the motor and the ground

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from .vehicle import VehicleError, default_vehicle_path, load_vehicle
+from ..vehicle import VehicleError, default_vehicle_path, load_vehicle
 
 
 def _floats(text: str, count: int, name: str) -> list[float]:
@@ -90,7 +90,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _cmd_modes(args: argparse.Namespace) -> int:
-    from .modes import modes_report, modes_table
+    from ..dynamics.modes import modes_report, modes_table
 
     vehicle = load_vehicle(args.vehicle)
     speeds = args.rotor_speed if args.rotor_speed else [0.0, vehicle.rotor.hover_speed_rad_s]
@@ -100,7 +100,7 @@ def _cmd_modes(args: argparse.Namespace) -> int:
 
 
 def _home(text: str):
-    from .geodesy import Home
+    from ..wire.geodesy import Home
 
     lat, lon, alt = _floats(text, 3, "--home")
     if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
@@ -111,11 +111,11 @@ def _home(text: str):
 def _cmd_serve(args: argparse.Namespace) -> int:
     import signal
 
-    from .geodesy import DEFAULT_HOME
-    from .sensors import SensorSuite
-    from .simulation import Simulation
-    from .sitl import SitlConfig, SitlVehicle
-    from .structure import default_step_s
+    from ..wire.geodesy import DEFAULT_HOME
+    from ..sitl.sensors import SensorSuite
+    from ..dynamics.simulation import Simulation
+    from ..sitl.endpoint import SitlConfig, SitlVehicle
+    from ..dynamics.structure import default_step_s
 
     vehicle = load_vehicle(args.vehicle)
     if not args.rate > 0:
@@ -149,7 +149,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     recorder = None
     options = _recording_options(args)
     if options is not None:
-        from .recording import Recorder
+        from ..recording.recorder import Recorder
 
         recorder = Recorder(sim, **options)
     observers = (recorder.log_state,) if recorder is not None else ()
@@ -322,6 +322,3 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("xsf-sitl: interrupted", file=sys.stderr)
         return 130
 
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -8,7 +8,7 @@
             recorder.log_state(state, actuators=[*motors, *swivels])
 
 The recorder is a pure reader: it takes the vehicle, the coordinate layout and the mode-shape tables of the
-:class:`~xsf_sitl.simulation.Simulation` when it is built, and then only the :class:`~xsf_sitl.simulation.State`
+:class:`~xsf_sitl.dynamics.simulation.Simulation` when it is built, and then only the :class:`~xsf_sitl.dynamics.simulation.State`
 values it is given; it never steps or changes the simulation.  Everything goes on the ``sim_time`` timeline
 (simulated seconds, not wall time), sent with ``send_columns`` in batches of ``batch_s`` simulated seconds (and on
 :meth:`Recorder.flush` / :meth:`Recorder.close`): the scalars at every state, the 3D scene decimated to
@@ -55,12 +55,12 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from .simulation import Simulation, State
-from .structure import ARM_DIRECTIONS, BLADE_DIRECTIONS, build_tables
-from .vehicle import GRAVITY_M_S2, Vehicle
+from ..dynamics.simulation import Simulation, State
+from ..dynamics.structure import ARM_DIRECTIONS, BLADE_DIRECTIONS, build_tables
+from ..vehicle import GRAVITY_M_S2, Vehicle
 
 if TYPE_CHECKING:
-    from .sensors import ImuSample
+    from ..sitl.sensors import ImuSample
 
 TIMELINE = "sim_time"
 LOCALHOST = "127.0.0.1"
@@ -504,7 +504,7 @@ class Recorder:
         """Buffer one state (call it every exchange), with the actuator commands that follow it and its IMU sample.
 
         ``actuators``: the six commands of ``Simulation.step``, motors 1..4 (0..1) then the swivels of rotors 1 and
-        3 (-1..1); ``imu``: a :class:`~xsf_sitl.sensors.ImuSample` (specific force and rate, body FRD).
+        3 (-1..1); ``imu``: a :class:`~xsf_sitl.sitl.sensors.ImuSample` (specific force and rate, body FRD).
         """
         if self._closed:
             raise RecordingError("log_state() on a closed Recorder")

@@ -26,10 +26,10 @@ from typing import Sequence
 import numpy as np
 from numba import njit
 
-from .linalg import block_arrow_solve
-from .models import assemble_model
-from .simulation import Simulation
-from .vehicle import Vehicle, default_vehicle_path, load_vehicle
+from ..dynamics.linalg import block_arrow_solve
+from ..dynamics.models import assemble_model
+from ..dynamics.simulation import Simulation
+from ..vehicle import Vehicle, default_vehicle_path, load_vehicle
 
 CHUNK_S = 0.1
 SPLIT_EVALUATIONS = 20000  # assemblies and solves timed per repeat of ``step_split``
@@ -167,8 +167,8 @@ def bench_lockstep(vehicle: Vehicle, model: str, transport: str, seconds: float,
     import multiprocessing
     import socket
 
-    from .sensors import SensorSuite
-    from .sitl import SitlConfig, SitlVehicle
+    from ..sitl.sensors import SensorSuite
+    from ..sitl.endpoint import SitlConfig, SitlVehicle
 
     frames = int(seconds * exchange_hz)
     port = 0
@@ -197,7 +197,7 @@ def bench_recording(vehicle: Vehicle, model: str, sim_seconds: float, repeats: i
     """What recording to a Rerun file costs (``recording.recording_overhead``): the recorder's own time against the
     rest of the run (issue budget: under 20 %), the same without its fixed open and close (``logging_percent``),
     that fixed time, and the whole-run slow-down (includes the machine's noise)."""
-    from .recording import recording_overhead
+    from ..recording.recorder import recording_overhead
 
     timing = recording_overhead(vehicle, model, duration_s=sim_seconds, repeats=repeats)
     return {"model": model, "sim_seconds": sim_seconds, "recorder_percent": timing.recorder_percent,

@@ -33,7 +33,7 @@ from typing import Callable
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-from .mavlink_units import (  # noqa: E402
+from ..wire.hil import (  # noqa: E402
     MAV_MODE_FLAG_SAFETY_ARMED,
     decode_actuators,
     hil_gps_fields,
@@ -41,7 +41,7 @@ from .mavlink_units import (  # noqa: E402
     hil_state_quaternion_fields,
 )
 from .sensors import SensorSuite  # noqa: E402
-from .simulation import Simulation, SimulationError, State  # noqa: E402
+from ..dynamics.simulation import Simulation, SimulationError, State  # noqa: E402
 
 TCP_BASE_PORT = 4560
 UDP_BASE_PORT = 14560

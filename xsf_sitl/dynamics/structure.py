@@ -32,7 +32,7 @@ from .beam import (
     modal_table,
     mode_shapes,
 )
-from .vehicle import GRAVITY_M_S2, Vehicle
+from ..vehicle import GRAVITY_M_S2, Vehicle
 
 ARM_DIRECTIONS = ("lateral", "vertical")
 BLADE_DIRECTIONS = ("lag", "flap")

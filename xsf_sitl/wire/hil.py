@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .vehicle import Actuators
+from ..vehicle import Actuators
 
 # HIL_SENSOR.fields_updated groups (each valid only with all its bits set; PX4's SensorSource)
 FIELDS_ACCEL = 0b111

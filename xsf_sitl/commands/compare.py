@@ -1,6 +1,6 @@
 """``xsf-sitl compare MISSION``: the paper's flexible-versus-rigid comparison (section 3, Figs. 5-7).
 
-The same mission is flown twice with :func:`~xsf_sitl.fly.fly_mission`, same firmware, same seed: first on the
+The same mission is flown twice with :func:`~xsf_sitl.commands.fly.fly_mission`, same firmware, same seed: first on the
 flexible model, then on the rigid (Newton-Euler) one.  From each run's true states (every exchange up to 0.5 s after
 touch-down, the rows of ``fly --csv``, the same in every run of a seed) it keeps
 
@@ -24,9 +24,9 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 
 from .fly import INTERRUPTED, FlySummary, fly_mission, mission_path
-from .geodesy import DEFAULT_HOME
-from .simulation import State
-from .vehicle import Vehicle
+from ..wire.geodesy import DEFAULT_HOME
+from ..dynamics.simulation import State
+from ..vehicle import Vehicle
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -286,9 +286,9 @@ def compare_mission(vehicle: Vehicle, mission_file: str | Path, seed: int = 0, s
                     log: Callable[[str], None] | None = None) -> Comparison:
     """Fly ``mission_file`` on the flexible then the rigid model (same firmware, same seed) and compare (Figs. 5-7).
 
-    ``record``: :class:`~xsf_sitl.recording.RecordingSession` sink options (e.g. ``{"path": "compare.rrd"}``): both
+    ``record``: :class:`~xsf_sitl.recording.recorder.RecordingSession` sink options (e.g. ``{"path": "compare.rrd"}``): both
     runs go into that one recording, under ``world/flexible`` and ``world/rigid``.  ``png``: write the figure there
-    (:func:`write_png`).  ``speed``, ``quiet``, ``log`` as for :func:`~xsf_sitl.fly.fly_mission`.
+    (:func:`write_png`).  ``speed``, ``quiet``, ``log`` as for :func:`~xsf_sitl.commands.fly.fly_mission`.
     """
     from firmware_bridge.mission_file import load_mission
 
@@ -297,7 +297,7 @@ def compare_mission(vehicle: Vehicle, mission_file: str | Path, seed: int = 0, s
         require_matplotlib()
     session = None
     if record is not None:
-        from .recording import RecordingSession
+        from ..recording.recorder import RecordingSession
 
         session = RecordingSession(**record, prefixes=[f"{PREFIX}/{m}" for m in MODELS],
                                    name=f"{vehicle.name} flexible vs rigid, {Path(mission_file).stem}")

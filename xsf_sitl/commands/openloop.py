@@ -10,9 +10,9 @@ from typing import Sequence
 
 import numpy as np
 
-from .simulation import Simulation
-from .trajectory import TrajectoryWriter
-from .vehicle import Vehicle
+from ..dynamics.simulation import Simulation
+from ..recording.trajectory import TrajectoryWriter
+from ..vehicle import Vehicle
 
 EXCHANGE_PERIOD_S = 0.004  # the SITL exchange period: commands are held this long, CSV rows at most this often
 
@@ -69,7 +69,7 @@ def run_open_loop(
     writer = TrajectoryWriter(csv_path) if csv_path else None
     recorder = None
     if record is not None:
-        from .recording import Recorder
+        from ..recording.recorder import Recorder
 
         recorder = Recorder(sim, **record)
     commands = [*motors, *swivels]

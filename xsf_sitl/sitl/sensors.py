@@ -67,7 +67,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from pygeomag import GeoMag, decimal_year_from_date
 
-from .geodesy import (
+from ..wire.geodesy import (
     CELSIUS_OFFSET_K,
     DEFAULT_HOME,
     Home,
@@ -76,11 +76,11 @@ from .geodesy import (
     isa_temperature_k,
     ned_to_geodetic,
 )
-from .rotation import cross3
-from .vehicle import GRAVITY_M_S2, Vehicle
+from ..dynamics.rotation import cross3
+from ..vehicle import GRAVITY_M_S2, Vehicle
 
 if TYPE_CHECKING:
-    from .simulation import State
+    from ..dynamics.simulation import State
 
 DEFAULT_EPOCH_YEAR = 2026.95  # a fixed date inside WMM-2025's life span (2025.0-2030.0), for reproducible runs
 COURSE_MIN_SPEED_M_S = 0.5  # below this ground speed a receiver's course over ground is meaningless

@@ -11,7 +11,7 @@ import math
 from pathlib import Path
 from typing import IO
 
-from .simulation import State
+from ..dynamics.simulation import State
 
 
 def _columns() -> list[str]:

@@ -23,7 +23,7 @@ from .flexible import R_SPEED, R_SPEED_DOT, R_SWIVEL, R_SWIVEL_RATE
 from .ground import ground_contact
 from .rotation import cross, quat_to_matrix
 from .structure import S_ARM_LENGTH, S_FIXED_BASE, S_GRAVITY, S_KD, S_KL, FlexibleTables, rotor_polar_inertia
-from .vehicle import Vehicle
+from ..vehicle import Vehicle
 
 
 class RigidTables(NamedTuple):

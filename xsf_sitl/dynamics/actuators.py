@@ -19,7 +19,7 @@ import math
 import numpy as np
 from .jit import kernel
 
-from .vehicle import Vehicle
+from ..vehicle import Vehicle
 
 # actuator parameter vector layout
 A_MAX_SPEED, A_TAU_MOTOR, A_SWIVEL_MAX, A_SWIVEL_RATE, A_TAU_SERVO = 0, 1, 2, 3, 4

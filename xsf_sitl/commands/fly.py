@@ -25,13 +25,13 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .geodesy import DEFAULT_HOME, Home, geodetic_to_ned
-from .sensors import SensorSuite
-from .simulation import Simulation, State
-from .sitl import SitlConfig, SitlVehicle
-from .structure import default_step_s
-from .trajectory import TrajectoryWriter
-from .vehicle import Vehicle
+from ..wire.geodesy import DEFAULT_HOME, Home, geodetic_to_ned
+from ..sitl.sensors import SensorSuite
+from ..dynamics.simulation import Simulation, State
+from ..sitl.endpoint import SitlConfig, SitlVehicle
+from ..dynamics.structure import default_step_s
+from ..recording.trajectory import TrajectoryWriter
+from ..vehicle import Vehicle
 
 MISSION_TIMEOUT_S = 600.0  # simulated seconds after which an unfinished mission is abandoned
 START_AT_S = 5.0  # simulated time at which the simulation holds while the mission is armed and started
@@ -241,7 +241,7 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
         observers.append(write)
     recorder = None
     if record is not None:
-        from .recording import Recorder
+        from ..recording.recorder import Recorder
 
         recorder = Recorder(sim, **record)
         observers.append(recorder.log_state)

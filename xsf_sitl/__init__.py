@@ -1,0 +1,1 @@
+"""xsf-sitl: a MAVLink SITL of the flexible XSF quadrotor."""
