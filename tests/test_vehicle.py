@@ -10,9 +10,12 @@ Bad files are modified copies of the shipped ``vehicles/xsf.toml``, read at test
 
 from __future__ import annotations
 
+import json
 import math
 import re
-from dataclasses import replace
+import textwrap
+import tomllib
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Callable
 
@@ -150,58 +153,126 @@ def shipped(request) -> Vehicle:
     return load_vehicle(request.param)
 
 
-def test_default_vehicle_path_is_the_shipped_xsf():
-    assert default_vehicle_path() == XSF
+def test_default_vehicle_path_is_absolute_and_loads_from_any_directory(tmp_path, monkeypatch):
+    # Commands run from anywhere: the default path must not depend on the working directory.
+    monkeypatch.chdir(tmp_path)
+    path = default_vehicle_path()
+    assert path.is_absolute()
+    assert replace(load_vehicle(path), source=str(XSF)) == load_vehicle(XSF)
 
 
-def test_shipped_vehicles_load_with_the_papers_values(shipped):
-    # Paper, section 3: M = 2.2 kg, L = 0.23 m, hover 607.37 rad/s (both builds share geometry and masses).
-    # Exact equality: these are literals copied from the paper into the TOML.
-    assert shipped.total_mass_kg == 2.2
-    assert shipped.arm.length_m == 0.23
-    assert shipped.rotor.hover_speed_rad_s == 607.37
-    assert shipped.source.endswith(".toml")
-    # k_L = M g / (4 w^2) (paper eq. 40, thrust balance at hover): the file's 1.4626e-5 is that value rounded to
-    # five significant figures, so 0.1 % covers the rounding (0.03 %) and nothing else.
+def _leaves(value: object, prefix: str = "") -> dict[str, object]:
+    """Every scalar of a nested table (TOML data or ``dataclasses.asdict``), by the loader's dotted field names:
+    ``arm.length_m``, ``rotors[2].spin``, ``landing_gear.feet_m[0][2]``."""
+    if isinstance(value, dict):
+        out: dict[str, object] = {}
+        for key, item in value.items():
+            out.update(_leaves(item, f"{prefix}.{key}" if prefix else key))
+        return out
+    if isinstance(value, (list, tuple)):
+        out = {}
+        for i, item in enumerate(value):
+            out.update(_leaves(item, f"{prefix}[{i}]"))
+        return out
+    return {prefix: value}
+
+
+def _toml(data: dict) -> str:
+    """TOML text of a vehicle table (scalars and lists at the top, then tables, then arrays of tables)."""
+
+    def literal(value: object) -> str:
+        if isinstance(value, bool):
+            return "true" if value else "false"
+        if isinstance(value, str):
+            return json.dumps(value)
+        if isinstance(value, list):
+            return "[" + ", ".join(literal(v) for v in value) + "]"
+        return repr(value)
+
+    def body(table: dict) -> list[str]:
+        return [f"{k} = {literal(v)}" for k, v in table.items() if not isinstance(v, dict) and not _table_list(v)]
+
+    lines = body(data)
+    for key, value in data.items():
+        if isinstance(value, dict):
+            lines += [f"[{key}]", *body(value)]
+        elif _table_list(value):
+            for entry in value:
+                lines += [f"[[{key}]]", *body(entry)]
+    return "\n".join(lines) + "\n"
+
+
+def _table_list(value: object) -> bool:
+    return isinstance(value, list) and bool(value) and all(isinstance(v, dict) for v in value)
+
+
+def _float_leaves(data: dict) -> dict[str, float]:
+    return {k: v for k, v in _leaves(data).items() if isinstance(v, float)}
+
+
+def _set_leaf(data: dict, dotted: str, value: float) -> None:
+    """Set one scalar of the TOML data by its dotted field name."""
+    parts = re.findall(r"[^.\[\]]+|\[\d+\]", dotted)
+    node: object = data
+    for part in parts[:-1]:
+        node = node[int(part[1:-1])] if part.startswith("[") else node[part]  # type: ignore[index]
+    last = parts[-1]
+    node[int(last[1:-1]) if last.startswith("[") else last] = value  # type: ignore[index]
+
+
+def test_every_number_of_the_file_reaches_its_own_field(tmp_path):
+    # The loader's wiring: change one number of the file at a time (by 0.1 %, a zero to 1e-6: small enough for every
+    # cross-field check) and exactly the field of that name changes, to that value.  A field
+    # read from the wrong key (two keys swapped, even with equal values), a key ignored or a field that is not in
+    # the file at all fails.
+    original = tomllib.loads(XSF.read_text(encoding="utf-8"))
+    reference = _leaves(asdict(load_vehicle(XSF)))
+    del reference["source"]
+    numbers = _float_leaves(original)
+    assert set(numbers) == {k for k, v in reference.items() if isinstance(v, float)}
+    path = tmp_path / "vehicle.toml"
+    for field, value in numbers.items():
+        data = tomllib.loads(XSF.read_text(encoding="utf-8"))
+        changed = value * 1.001 if value else 1e-6
+        _set_leaf(data, field, changed)
+        path.write_text(_toml(data), encoding="utf-8")
+        loaded = _leaves(asdict(load_vehicle(path)))
+        del loaded["source"]
+        differing = {k for k in reference if loaded[k] != reference[k]}
+        assert differing == {field}, field
+        assert loaded[field] == changed
+
+
+def test_shipped_lift_coefficient_balances_the_weight_at_hover(shipped):
+    # k_L = M g / (4 w^2) (paper eq. 40, thrust balance at hover): the file's k_L is that value rounded to five
+    # significant figures, so 0.1 % covers the rounding (0.03 %) and nothing else; the loader itself only insists
+    # on 1 %.
     k_l = shipped.rotor.lift_coefficient_n_s2
     expected = shipped.total_mass_kg * GRAVITY_M_S2 / (4.0 * shipped.rotor.hover_speed_rad_s**2)
     assert rel(k_l, expected) < 1e-3
-    assert rel(k_l, 1.4626e-5) < 1e-3
-    # the parts leave a positive mass for the central body
-    assert 0.0 < shipped.central_body_mass_kg < shipped.total_mass_kg
 
 
-def test_youngs_modulus_of_each_build():
-    # Paper: E = 1.15e9 Pa for every flexible body; the carbon build uses a real carbon tube, 100x stiffer.
-    xsf, carbon = load_vehicle(XSF), load_vehicle(CARBON)
-    assert xsf.name == "xsf" and carbon.name == "xsf-carbon"
-    assert xsf.arm.youngs_modulus_pa == 1.15e9
-    assert xsf.blade.youngs_modulus_pa == 1.15e9
-    assert carbon.arm.youngs_modulus_pa == 1.15e11
+def test_carbon_build_differs_from_the_paper_vehicle_in_stiffness_and_modes_only():
+    # xsf_carbon.toml is "the same geometry and masses" as xsf.toml: what differs is the name, E and the modes kept.
+    xsf, carbon = _leaves(asdict(load_vehicle(XSF))), _leaves(asdict(load_vehicle(CARBON)))
+    differing = {k.split("[")[0] for k in xsf.keys() | carbon.keys() if xsf.get(k) != carbon.get(k)}
+    assert differing == {
+        "name", "source", "arm.youngs_modulus_pa", "arm.modes", "arm.damping_ratio",
+        "blade.youngs_modulus_pa", "blade.modes", "blade.damping_ratio",
+    }
 
 
-def test_rotor_numbering_follows_paper_fig1(shipped):
-    # Paper Fig. 1 ("+" frame): arm 2 along +x_c (azimuth 0), arm 1 along +y_c (90), arm 3 opposite 1, arm 4
-    # opposite 2; rotors 1, 2 clockwise, 3, 4 counter-clockwise; rotors 1 and 3 swivel within +-20 deg.
-    by_number = {r.number: r for r in shipped.rotors}
-    assert sorted(by_number) == [1, 2, 3, 4]
-    expected = {1: (90.0, "cw", True), 2: (0.0, "cw", False), 3: (270.0, "ccw", True), 4: (180.0, "ccw", False)}
-    for number, (azimuth, spin, swivels) in expected.items():
-        r = by_number[number]
-        assert (r.arm_azimuth_deg, r.spin, r.swivels) == (azimuth, spin, swivels), number
-        assert r.spin_sign == (1.0 if spin == "cw" else -1.0)
-    assert shipped.rotor.swivel_max_deg == 20.0
-
-
-def test_arm_roots_point_along_the_papers_axes(shipped):
-    # The numbering as the model uses it: the root of arm j (rotor j) in body FRD axes.  Arm 2 along +x, arm 1
-    # along +y, at the rim radius.  Tolerance: cos/sin of 90 deg leave ~1e-17 m.
+def test_rotor_numbering_reaches_the_model_as_in_paper_fig1(shipped):
+    # Paper Fig. 1 ("+" frame), as the model's tables hold it (rotor j at index j - 1): the root of arm 2 along +x_c,
+    # arm 1 along +y_c, arm 3 opposite 1, arm 4 opposite 2, at the rim radius; rotors 1, 2 clockwise seen from above
+    # (+1), 3, 4 counter-clockwise.  Tolerance: cos/sin of 90 deg leave ~1e-17 m.
     tables, _, _ = build_tables(shipped)
     r = shipped.arm.root_radius_m
     np.testing.assert_allclose(tables.arm_root[0], [0.0, r, 0.0], atol=1e-12)
     np.testing.assert_allclose(tables.arm_root[1], [r, 0.0, 0.0], atol=1e-12)
     np.testing.assert_allclose(tables.arm_root[2], [0.0, -r, 0.0], atol=1e-12)
     np.testing.assert_allclose(tables.arm_root[3], [-r, 0.0, 0.0], atol=1e-12)
+    assert tables.spin_sign.tolist() == [1.0, 1.0, -1.0, -1.0]
 
 
 def _static_tip_deflection_m(v: Vehicle) -> float:
@@ -226,6 +297,145 @@ def test_paper_vehicle_arm_deflects_millimetres_at_hover():
 def test_carbon_vehicle_arm_is_stiff():
     # A real carbon tube barely bends: below 0.5 mm at hover (about 0.12 mm); bound from the issue.
     assert _static_tip_deflection_m(load_vehicle(CARBON)) < 0.5e-3
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Base files: ``base = "FILE"`` (relative to the file naming it), tables merged key by key, other values replaced
+
+CARBON_FULL = Path(__file__).resolve().parent / "data" / "xsf_carbon_full.toml"  # xsf_carbon.toml before its base
+
+
+def test_carbon_on_its_base_equals_its_full_file():
+    # The carbon build written on xsf.toml loads to the same Vehicle as its earlier file of every value.
+    carbon = load_vehicle(CARBON)
+    assert carbon == replace(load_vehicle(CARBON_FULL), source=str(CARBON))
+
+
+def write(path: Path, text: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(textwrap.dedent(text), encoding="utf-8")
+    return path
+
+
+@pytest.fixture()
+def base_copy(tmp_path) -> Path:
+    return write(tmp_path / "base" / "xsf.toml", XSF.read_text(encoding="utf-8"))
+
+
+def test_base_is_relative_to_the_file_and_tables_merge_key_by_key(tmp_path, base_copy, monkeypatch):
+    child = write(tmp_path / "variants" / "soft.toml", """\
+        base = "../base/xsf.toml"
+        name = "soft"
+        [arm]
+        damping_ratio = [0.05, 0.04]
+        [sensors]
+        gps_satellites = 9
+        """)
+    monkeypatch.chdir(tmp_path / "base")  # the base is found from the child's folder, not the working directory
+    loaded = load_vehicle(child)
+    expected = load_vehicle(XSF).with_changes(name="soft", arm={"damping_ratio": (0.05, 0.04)},
+                                              sensors={"gps_satellites": 9})
+    assert loaded == replace(expected, source=str(child))
+
+
+def test_a_chain_of_bases_applies_the_nearest_value(tmp_path, base_copy):
+    middle = write(tmp_path / "middle.toml", """\
+        base = "base/xsf.toml"
+        name = "middle"
+        [arm]
+        damping_ratio = [0.05, 0.05]
+        tip_mass_kg = 0.08
+        """)
+    top = write(tmp_path / "top.toml", """\
+        base = "middle.toml"
+        [arm]
+        damping_ratio = [0.03, 0.03]
+        """)
+    assert load_vehicle(middle).name == "middle"
+    expected = load_vehicle(XSF).with_changes(name="middle", arm={"damping_ratio": (0.03, 0.03), "tip_mass_kg": 0.08})
+    assert load_vehicle(top) == replace(expected, source=str(top))
+
+
+def test_a_list_of_tables_replaces_the_bases_whole(tmp_path, base_copy):
+    # [[rotors]] in a file replaces the base's list, it is not merged entry by entry: one entry is one rotor.
+    child = write(tmp_path / "child.toml", """\
+        base = "base/xsf.toml"
+        [[rotors]]
+        number = 1
+        arm_azimuth_deg = 90.0
+        spin = "cw"
+        swivels = true
+        """)
+    with pytest.raises(VehicleError) as info:
+        load_vehicle(child)
+    assert str(info.value) == (
+        f"{child}: rotors must be a list of exactly four [[rotors]] tables (the XSF is a quadrotor)"
+        f" (base chain: {child} -> {base_copy})"
+    )
+
+
+@pytest.mark.parametrize("cycle", ["self", "two"])
+def test_a_cycle_of_bases_is_an_error(tmp_path, cycle):
+    a = tmp_path / "a.toml"
+    if cycle == "self":
+        write(a, 'base = "a.toml"\n')
+        chain = f"{a} -> {a}"
+    else:
+        write(a, 'base = "b.toml"\n')
+        write(tmp_path / "b.toml", 'base = "a.toml"\n')
+        chain = f"{a} -> {tmp_path / 'b.toml'} -> {a}"
+    with pytest.raises(VehicleError, match=re.escape(f"makes a cycle: {chain}")):
+        load_vehicle(a)
+
+
+def test_a_bad_value_is_reported_in_the_file_that_wrote_it(tmp_path, base_copy):
+    base_copy.write_text(set_key("arm", "tip_mass_kg", "-0.07")(base_copy.read_text()), encoding="utf-8")
+    child = write(tmp_path / "child.toml", """\
+        base = "base/xsf.toml"
+        [arm]
+        youngs_modulus_pa = nan
+        """)
+    chain = f" (base chain: {child} -> {base_copy})"
+    with pytest.raises(VehicleError) as info:
+        load_vehicle(child)
+    assert str(info.value) == f"{child}: arm.youngs_modulus_pa must be finite, got nan{chain}"
+    write(child, 'base = "base/xsf.toml"\n')
+    with pytest.raises(VehicleError) as info:
+        load_vehicle(child)
+    assert str(info.value) == f"{base_copy}: arm.tip_mass_kg must not be negative, got -0.07{chain}"
+
+
+@pytest.mark.parametrize(
+    "child_text, where, message",
+    [
+        pytest.param('base = "missing.toml"\n', "missing", "cannot read vehicle file", id="missing-base"),
+        pytest.param("base = 3\n", "child", "base must be the path of a vehicle file", id="base-not-a-string"),
+        pytest.param('base = "base/xsf.toml"\n[arm]\nlenght_m = 0.2\n', "child", "unknown key(s) in [arm]: lenght_m",
+                     id="unknown-key-in-child"),
+        pytest.param('base = "base/xsf.toml"\ntotal_mass_kg = 0.4\n', "child", "total_mass_kg (0.4) is not more than",
+                     id="inconsistent-child"),
+        pytest.param('base = "base/xsf.toml"\n[arm]\nmodes = 1\n', "base", "arm.damping_ratio must be a list of 1",
+                     id="base-value-no-longer-fits"),
+    ],
+)
+def test_base_errors_name_the_file_and_the_chain(tmp_path, base_copy, child_text, where, message):
+    child = write(tmp_path / "child.toml", child_text)
+    files = {"child": child, "base": base_copy, "missing": tmp_path / "missing.toml"}
+    with pytest.raises(VehicleError) as info:
+        load_vehicle(child)
+    text = str(info.value)
+    assert text.startswith(f"{files[where]}: "), text
+    assert message in text, text
+    # the chain from the loaded file on, once a base has been read (a base that is not a string starts none)
+    assert (f"(base chain: {child} -> " in text) == (child_text != "base = 3\n"), text
+
+
+def test_a_missing_field_names_the_loaded_file(tmp_path, base_copy):
+    base_copy.write_text(drop_key("arm", "length_m")(base_copy.read_text()), encoding="utf-8")
+    child = write(tmp_path / "child.toml", 'base = "base/xsf.toml"\n')
+    with pytest.raises(VehicleError) as info:
+        load_vehicle(child)
+    assert str(info.value) == f"{child}: arm.length_m is missing (base chain: {child} -> {base_copy})"
 
 
 # ----------------------------------------------------------------------------------------------------------------

@@ -8,22 +8,38 @@ Frame and numbering conventions (see ``docs/model.md``): the central-body frame 
 z down).  Arm 2 lies along +x_c, arm 1 along +y_c, arm 3 along -y_c, arm 4 along -x_c ("+" frame, paper Fig. 1).
 Rotors 1 and 2 turn clockwise seen from above (positive about +z_c), rotors 3 and 4 counter-clockwise.  Rotors 1
 and 3 swivel about their arm axis.
+
+A vehicle file may name a base file, ``base = "xsf.toml"`` (a path relative to the file naming it), and give only
+what differs: its values replace the base's, tables merge key by key (recursively), any other value (a number, a
+string, a list, the list of ``[[rotors]]`` tables) replaces the base's whole.  A base may have a base of its own;
+a cycle is an error.  An error about a field names the file where its value was written, followed by the base
+chain, e.g. ``vehicles/xsf.toml: arm.length_m must be positive, got -0.23 (base chain: mine.toml -> xsf.toml)``.
 """
 
 from __future__ import annotations
 
 import difflib
 import math
+import os
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 GRAVITY_M_S2 = 9.80665
+BASE_KEY = "base"  # a vehicle file's base file, relative to it
 
 
 class VehicleError(ValueError):
-    """A vehicle file is unreadable, incomplete or physically inconsistent."""
+    """A vehicle file is unreadable, incomplete or physically inconsistent.
+
+    ``field``: the dotted path of the value at fault ("arm.length_m", "rotors[2].spin"); None when no value is
+    (a missing field, an unreadable file, a disagreement between several fields).
+    """
+
+    def __init__(self, message: str, field: str | None = None) -> None:
+        super().__init__(message)
+        self.field = field
 
 
 @dataclass(frozen=True)
@@ -278,24 +294,96 @@ class Vehicle:
 
 
 def load_vehicle(path: str | Path) -> Vehicle:
-    """Read and validate a TOML vehicle file; raise VehicleError naming the file and field on any problem."""
+    """Read and validate a TOML vehicle file and its bases; raise VehicleError naming the file and field on any
+    problem (the file where the faulty value was written, and the base chain when there is one)."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise VehicleError(f"{path}: cannot read vehicle file: {exc.strerror or exc}") from exc
-    except UnicodeDecodeError as exc:
-        raise VehicleError(f"{path}: not a UTF-8 text file (byte {exc.start}): not a vehicle file") from exc
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise VehicleError(f"{path}: not valid TOML: {exc}") from exc
+    data, origins, chain = _read_with_bases(path)
     try:
         vehicle = _vehicle_from_dict(data, str(path))
         _check_vehicle(vehicle)
     except VehicleError as exc:
-        raise VehicleError(f"{path}: {exc}") from None
+        where = path if exc.field is None else _origin(origins, exc.field, path)
+        raise VehicleError(f"{where}: {exc}{_chain_note(chain)}", exc.field) from None
     return vehicle
+
+
+
+def _read_toml(path: Path, chain: list[Path]) -> dict[str, Any]:
+    """The TOML table of one vehicle file; a VehicleError naming it (and the chain of files naming it as a base)."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        reason = f"cannot read vehicle file: {exc.strerror or exc}"
+    except UnicodeDecodeError as exc:
+        reason = f"not a UTF-8 text file (byte {exc.start}): not a vehicle file"
+    else:
+        try:
+            return tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            reason = f"not valid TOML: {exc}"
+    raise VehicleError(f"{path}: {reason}{_chain_note([*chain, path])}")
+
+
+def _read_with_bases(path: Path) -> tuple[dict[str, Any], dict[str, Path], list[Path]]:
+    """The merged table of ``path`` and its chain of bases, the file each value was written in (by dotted key
+    path: "arm.length_m", "rotors"), and the chain of files, ``path`` first."""
+    chain: list[Path] = []
+    layers: list[tuple[dict[str, Any], Path]] = []
+    current = path
+    while True:
+        data = _read_toml(current, chain)
+        chain.append(current)
+        layers.append((data, current))
+        if BASE_KEY not in data:
+            break
+        base = data.pop(BASE_KEY)
+        if not isinstance(base, str) or not base:
+            raise VehicleError(
+                f"{current}: {BASE_KEY} must be the path of a vehicle file (relative to this one), got {base!r}"
+                f"{_chain_note(chain)}",
+                BASE_KEY,
+            )
+        following = current.parent / base
+        seen = [os.path.realpath(p) for p in chain]
+        if os.path.realpath(following) in seen:
+            cycle = " -> ".join(map(str, [*chain, following]))
+            raise VehicleError(f"{current}: {BASE_KEY} = {base!r} makes a cycle: {cycle}", BASE_KEY)
+        current = following
+    merged: dict[str, Any] = {}
+    origins: dict[str, Path] = {}
+    for data, source in reversed(layers):  # the deepest base first; each file overrides the ones below it
+        _merge(merged, data, source, origins, "")
+    return merged, origins, chain
+
+
+def _merge(into: dict[str, Any], data: dict[str, Any], source: Path, origins: dict[str, Path], prefix: str) -> None:
+    """Override ``into`` with ``data`` in place: tables key by key (recursively), any other value whole (``data``
+    is a file's own table, read for this load only, so ``into`` may take its tables without copying them)."""
+    for key, value in data.items():
+        dotted = f"{prefix}.{key}" if prefix else str(key)
+        if isinstance(value, dict) and isinstance(into.get(key), dict):
+            _merge(into[key], value, source, origins, dotted)
+            continue
+        for stale in [k for k in origins if k.startswith(dotted + ".")]:
+            del origins[stale]
+        into[key] = value
+        origins[dotted] = source
+
+
+def _origin(origins: dict[str, Path], field: str, default: Path) -> Path:
+    """The file that wrote ``field`` or the table or list holding it ("rotors[2].spin": "rotors"); ``default`` if
+    none did."""
+    key = field
+    while key:
+        if key in origins:
+            return origins[key]
+        cut = max(key.rfind("."), key.rfind("["))
+        key = key[:cut] if cut > 0 else ""
+    return default
+
+
+def _chain_note(chain: list[Path]) -> str:
+    return f" (base chain: {' -> '.join(map(str, chain))})" if len(chain) > 1 else ""
 
 
 def default_vehicle_path() -> Path:
@@ -308,13 +396,18 @@ class _Section:
 
     def __init__(self, data: dict[str, Any], name: str) -> None:
         if not isinstance(data, dict):
-            raise VehicleError(f"[{name}] must be a table")
+            raise VehicleError(f"[{name}] must be a table", name)
         self.data = data
         self.name = name
         self.used: set[str] = set()
 
     def _path(self, key: str) -> str:
         return f"{self.name}.{key}" if self.name else key
+
+    def _error(self, key: str, text: str) -> VehicleError:
+        """``text`` about the value of ``key`` (``text`` may start with an index, "[2] must be ...")."""
+        separator = "" if text.startswith("[") else " "
+        return VehicleError(f"{self._path(key)}{separator}{text}", self._path(key))
 
     def _raw(self, key: str) -> Any:
         self.used.add(key)
@@ -327,46 +420,46 @@ class _Section:
     def number(self, key: str, *, positive: bool = False, non_negative: bool = False) -> float:
         value = self._raw(key)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise VehicleError(f"{self._path(key)} must be a number, got {value!r}")
+            raise self._error(key, f"must be a number, got {value!r}")
         value = float(value)
         if not math.isfinite(value):
-            raise VehicleError(f"{self._path(key)} must be finite, got {value!r}")
+            raise self._error(key, f"must be finite, got {value!r}")
         if positive and value <= 0.0:
-            raise VehicleError(f"{self._path(key)} must be positive, got {value!r}")
+            raise self._error(key, f"must be positive, got {value!r}")
         if non_negative and value < 0.0:
-            raise VehicleError(f"{self._path(key)} must not be negative, got {value!r}")
+            raise self._error(key, f"must not be negative, got {value!r}")
         return value
 
     def integer(self, key: str, *, minimum: int) -> int:
         value = self._raw(key)
         if isinstance(value, bool) or not isinstance(value, int):
-            raise VehicleError(f"{self._path(key)} must be an integer, got {value!r}")
+            raise self._error(key, f"must be an integer, got {value!r}")
         if value < minimum:
-            raise VehicleError(f"{self._path(key)} must be at least {minimum}, got {value!r}")
+            raise self._error(key, f"must be at least {minimum}, got {value!r}")
         return value
 
     def boolean(self, key: str) -> bool:
         value = self._raw(key)
         if not isinstance(value, bool):
-            raise VehicleError(f"{self._path(key)} must be true or false, got {value!r}")
+            raise self._error(key, f"must be true or false, got {value!r}")
         return value
 
     def string(self, key: str, choices: tuple[str, ...] | None = None) -> str:
         value = self._raw(key)
         if not isinstance(value, str):
-            raise VehicleError(f"{self._path(key)} must be a string, got {value!r}")
+            raise self._error(key, f"must be a string, got {value!r}")
         if choices is not None and value not in choices:
-            raise VehicleError(f"{self._path(key)} must be one of {', '.join(choices)}, got {value!r}")
+            raise self._error(key, f"must be one of {', '.join(choices)}, got {value!r}")
         return value
 
     def vector(self, key: str, length: int) -> tuple[float, ...]:
         value = self._raw(key)
         if not isinstance(value, list) or len(value) != length:
-            raise VehicleError(f"{self._path(key)} must be a list of {length} numbers, got {value!r}")
+            raise self._error(key, f"must be a list of {length} numbers, got {value!r}")
         out = []
         for i, item in enumerate(value):
             if isinstance(item, bool) or not isinstance(item, (int, float)) or not math.isfinite(float(item)):
-                raise VehicleError(f"{self._path(key)}[{i}] must be a finite number, got {item!r}")
+                raise self._error(key, f"[{i}] must be a finite number, got {item!r}")
             out.append(float(item))
         return tuple(out)
 
@@ -374,7 +467,7 @@ class _Section:
         value = self.vector(key, length)
         for i, ratio in enumerate(value):
             if not 0.0 <= ratio < 1.0:
-                raise VehicleError(f"{self._path(key)}[{i}] must be a damping ratio in [0, 1), got {ratio!r}")
+                raise self._error(key, f"[{i}] must be a damping ratio in [0, 1), got {ratio!r}")
         return value
 
     def channels(self, key: str, length: int, allow_none: bool) -> tuple[int, ...]:
@@ -386,7 +479,7 @@ class _Section:
             or len(value) != length
             or not all(isinstance(v, int) and not isinstance(v, bool) and low <= v <= 15 for v in value)
         ):
-            raise VehicleError(f"{self._path(key)} must be a list of {length} channel numbers {low}..15, got {value!r}")
+            raise self._error(key, f"must be a list of {length} channel numbers {low}..15, got {value!r}")
         return tuple(value)
 
     def table(self, key: str) -> "_Section":
@@ -396,7 +489,7 @@ class _Section:
         unknown = sorted(set(self.data) - self.used)
         if unknown:
             where = f"[{self.name}]" if self.name else "the top level"
-            raise VehicleError(f"unknown key(s) in {where}: {', '.join(unknown)}")
+            raise VehicleError(f"unknown key(s) in {where}: {', '.join(unknown)}", self._path(unknown[0]))
 
 
 def _vehicle_from_dict(data: dict[str, Any], source: str) -> Vehicle:
@@ -436,7 +529,7 @@ def _vehicle_from_dict(data: dict[str, Any], source: str) -> Vehicle:
         youngs_modulus_pa=s.number("youngs_modulus_pa", positive=True),
         modes=blade_modes,
         damping_ratio=s.ratios("damping_ratio", blade_modes),
-        # optional (vehicle files before it had as many lag modes as flap modes)
+        # optional: as many lag modes as flap modes when absent
         lag_modes=s.integer("lag_modes", minimum=0) if "lag_modes" in s.data else blade_modes,
     )
     s.finish()
@@ -459,7 +552,7 @@ def _vehicle_from_dict(data: dict[str, Any], source: str) -> Vehicle:
 
     placements = top._raw("rotors")
     if not isinstance(placements, list) or len(placements) != 4:
-        raise VehicleError("rotors must be a list of exactly four [[rotors]] tables (the XSF is a quadrotor)")
+        raise VehicleError("rotors must be a list of exactly four [[rotors]] tables (the XSF is a quadrotor)", "rotors")
     rotors = []
     for i, entry in enumerate(placements):
         s = _Section(entry, f"rotors[{i}]")
@@ -476,7 +569,7 @@ def _vehicle_from_dict(data: dict[str, Any], source: str) -> Vehicle:
     s = top.table("landing_gear")
     feet = s._raw("feet_m")
     if not isinstance(feet, list) or len(feet) < 3:
-        raise VehicleError("landing_gear.feet_m must list at least three [x, y, z] feet")
+        raise VehicleError("landing_gear.feet_m must list at least three [x, y, z] feet", "landing_gear.feet_m")
     feet_s = _Section({f"feet_m[{i}]": foot for i, foot in enumerate(feet)}, "landing_gear")
     gear = LandingGear(
         feet_m=tuple(feet_s.vector(f"feet_m[{i}]", 3) for i in range(len(feet))),  # type: ignore[misc]
@@ -537,7 +630,7 @@ def _vehicle_from_dict(data: dict[str, Any], source: str) -> Vehicle:
 
     notes = data.get("notes", {})
     if not isinstance(notes, dict):
-        raise VehicleError("[notes] must be a table of strings")
+        raise VehicleError("[notes] must be a table of strings", "notes")
     return Vehicle(
         name=name,
         source=source,
@@ -581,7 +674,7 @@ def _check_vehicle(v: Vehicle) -> None:
     if v.rotor.max_speed_rad_s <= hover:
         raise VehicleError("rotor.max_speed_rad_s must exceed rotor.hover_speed_rad_s")
     if v.rotor.swivel_max_deg > 90.0:
-        raise VehicleError("rotor.swivel_max_deg must not exceed 90")
+        raise VehicleError("rotor.swivel_max_deg must not exceed 90", "rotor.swivel_max_deg")
     if not 0.0 < v.blade.hub_radius_m + v.blade.length_m:
         raise VehicleError("blade geometry is empty")
     if v.blade.thickness_m > v.blade.chord_m:
@@ -593,7 +686,7 @@ def _check_vehicle(v: Vehicle) -> None:
         )
     lowest_foot = max(f[2] for f in v.landing_gear.feet_m)
     if lowest_foot <= 0.0:
-        raise VehicleError("landing_gear.feet_m must have at least one foot below the body (z > 0, FRD)")
+        raise VehicleError("landing_gear.feet_m must have at least one foot below the body (z > 0, FRD)", "landing_gear.feet_m")
     # Sensors: ranges that hold in flight, and a GPS that PX4's EKF accepts with its default parameters.
     used = [c for c in (*v.actuators.motor_channels, *v.actuators.swivel_channels) if c >= 0]
     if len(used) != len(set(used)):
@@ -613,9 +706,9 @@ def _check_vehicle(v: Vehicle) -> None:
             "the smallest full scale of MEMS gyros"
         )
     if sensors.gps_eph_m >= 3.0:
-        raise VehicleError(f"sensors.gps_eph_m ({sensors.gps_eph_m}) must be below 3 m (PX4's EKF2_REQ_EPH)")
+        raise VehicleError(f"sensors.gps_eph_m ({sensors.gps_eph_m}) must be below 3 m (PX4's EKF2_REQ_EPH)", "sensors.gps_eph_m")
     if sensors.gps_epv_m >= 5.0:
-        raise VehicleError(f"sensors.gps_epv_m ({sensors.gps_epv_m}) must be below 5 m (PX4's EKF2_REQ_EPV)")
+        raise VehicleError(f"sensors.gps_epv_m ({sensors.gps_epv_m}) must be below 5 m (PX4's EKF2_REQ_EPV)", "sensors.gps_epv_m")
     if sensors.gps_satellites < 6:
         raise VehicleError(
             f"sensors.gps_satellites ({sensors.gps_satellites}) must be at least 6 (PX4's EKF2_REQ_NSATS)"
