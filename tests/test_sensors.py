@@ -15,6 +15,7 @@ import itertools
 import math
 import re
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -32,6 +33,7 @@ from xsf_sitl.wire.geodesy import (
     ned_to_geodetic,
 )
 from xsf_sitl.dynamics.rotation import quat_from_euler
+from xsf_sitl.sitl import sensors as sensors_module
 from xsf_sitl.sitl.sensors import DEFAULT_EPOCH_YEAR, GpsSample, SensorSuite
 from xsf_sitl.dynamics.simulation import Simulation, State
 from xsf_sitl.vehicle import GRAVITY_M_S2, VehicleError, default_vehicle_path, load_vehicle
@@ -386,13 +388,25 @@ def test_mag_at_home_matches_the_igrf(xsf, year, total_nt, inclination_deg, decl
     assert math.degrees(math.atan2(east, north)) == pytest.approx(declination_deg, abs=0.1)
 
 
-def test_mag_epoch_defaults_to_a_fixed_date_or_today(xsf):
-    # A fixed default keeps runs reproducible; None takes today's date (UTC) and so, on purpose, fails once
-    # WMM-2025 has expired (2030.0): pygeomag refuses dates outside the model's life span.
-    assert SensorSuite(xsf).epoch_year == DEFAULT_EPOCH_YEAR
-    today = datetime.datetime.now(datetime.UTC)
-    year = today.year + (today.timetuple().tm_yday - 1) / (366 if today.year % 4 == 0 else 365)
-    assert SensorSuite(xsf, epoch_year=None).epoch_year == pytest.approx(year, abs=2.0 / 365)
+class _StoppedClock(datetime.datetime):
+    """The UTC clock stopped at 2027-07-02 12:00: 182 days after 1 January of a 365-day year, 2027.4986."""
+
+    @classmethod
+    def now(cls, tz: datetime.tzinfo | None = None) -> datetime.datetime:
+        return cls(2027, 7, 2, 12, 0, tzinfo=datetime.UTC)
+
+
+def test_mag_epoch_defaults_to_a_fixed_date_or_the_clocks(xsf, monkeypatch):
+    # None takes the date of the UTC clock, here stopped at a date inside WMM-2025's life span (2025.0-2030.0) so
+    # that the test checks the same thing in any year; the default, a fixed date, does not read the clock (runs
+    # are reproducible).  A day of tolerance: a conversion may count the hours of the date or not.
+    monkeypatch.setattr(sensors_module, "datetime", SimpleNamespace(datetime=_StoppedClock, UTC=datetime.UTC))
+    dated = SensorSuite(xsf, epoch_year=None)
+    assert dated.epoch_year == pytest.approx(2027 + 182 / 365, abs=1.0 / 365)
+    np.testing.assert_array_equal(
+        dated.earth_field_ned_tesla, SensorSuite(xsf, epoch_year=dated.epoch_year).earth_field_ned_tesla
+    )
+    assert SensorSuite(xsf).epoch_year == DEFAULT_EPOCH_YEAR != dated.epoch_year
 
 
 def test_mag_rotates_into_body_axes(xsf):
