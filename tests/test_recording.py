@@ -22,15 +22,10 @@ import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
 
-from xsf_sitl.recording.recorder import (
-    TIMELINE,
-    RecordingError,
-    Recorder,
-    RecordingSession,
-    SceneGeometry,
-    build_blueprint,
-    default_exaggeration,
-)
+from xsf_sitl.recording.blueprint import TIMELINE, build_blueprint
+from xsf_sitl.recording.recorder import Recorder, RecordingSession
+from xsf_sitl.recording.scene import SceneGeometry, default_exaggeration
+from xsf_sitl.recording.sinks import RecordingError, rerun_command
 from xsf_sitl.sitl.sensors import SensorSuite
 from xsf_sitl.dynamics.simulation import Simulation
 from xsf_sitl.dynamics.structure import build_tables
@@ -43,19 +38,8 @@ WAYPOINTS = [(0.0, 0.0, -2.0), (5.0, 0.0, -2.0), (5.0, 5.0, -3.0)]
 FLEX_STEPS = 125  # 0.5 s of the flexible model
 
 
-def rerun_cli() -> list[str]:
-    exe = shutil.which("rerun")
-    return [exe] if exe else [sys.executable, "-m", "rerun"]
-
-
 def verify(path: Path) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [*rerun_cli(), "rrd", "verify", str(path)],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        env={**os.environ, "RERUN_APP_ONLY": "true"},
-    )
+    return subprocess.run([*rerun_command(), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60)
 
 
 def read_rrd(path: Path) -> dict[str, list]:
@@ -467,16 +451,42 @@ def test_interrupted_run_leaves_a_verified_file(tmp_path, sig, handlers):
     assert times[-1] < last_printed + 0.1
 
 
+# ---------------------------------------------------------------------------------------------- any install
+def test_a_file_recorded_from_a_virtual_environment_not_activated_is_complete(tmp_path):
+    # venv/bin/python run directly (pipx, systemd, CI): neither the venv's bin nor any folder holding a ``rerun`` is
+    # on PATH.  The recorder finds the CLI of its own rerun-sdk and the file gets its footer.
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", "--without-pip", str(venv)], check=True)
+    python = venv / ("Scripts" if os.name == "nt" else "bin") / "python"
+    folders = os.environ.get("PATH", "").split(os.pathsep)
+    path = os.pathsep.join(f for f in folders if not shutil.which("rerun", path=f))
+    env = {**os.environ, "PATH": path, "PYTHONPATH": str(ROOT)}
+    env.pop("VIRTUAL_ENV", None)
+    record = tmp_path / "unactivated.rrd"
+    run = subprocess.run(
+        [str(python), "-m", "xsf_sitl", "simulate", "--model", "rigid", "--duration", "0.2", "--record", str(record)],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600,
+    )
+    assert run.returncode == 0, run.stderr
+    assert "footer not written" not in run.stderr, run.stderr
+    found = subprocess.run(
+        [str(python), "-c", "from xsf_sitl.recording.sinks import rerun_command; print(*rerun_command())"],
+        env=env, capture_output=True, text=True, timeout=60, check=True,
+    ).stdout.strip()
+    assert Path(found).parent.name == "rerun_cli", found  # the binary of the rerun-sdk wheel, not a PATH entry
+    result = verify(record)
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
 # ---------------------------------------------------------------------------------------------- live sinks
 def test_connect_to_a_running_server(vehicle, tmp_path):
     port, saved = free_port(), tmp_path / "server.rrd"
     server = subprocess.Popen(
-        [*rerun_cli(), "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port), "--save", str(saved)],
+        [*rerun_command(), "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port), "--save", str(saved)],
         stdin=subprocess.DEVNULL,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         start_new_session=True,
-        env={**os.environ, "RERUN_APP_ONLY": "true"},
     )
     try:
         deadline = time.monotonic() + 15.0

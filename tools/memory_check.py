@@ -1,4 +1,4 @@
-"""Resident memory over a long recorded run: does it stay bounded?  (Printed numbers, not a test; issue #6.)
+"""Resident memory over a long recorded run: does it stay bounded?  (Printed numbers, not a test.)
 
     python tools/memory_check.py [--model rigid|flexible] [--minutes 60] [--every 5] [--output FILE]
 
@@ -7,13 +7,11 @@ file in a temporary directory (or ``--output``), as ``fly --record`` does, and p
 size (from /proc/self/statm) every ``--every`` simulated minutes and the growth per simulated hour over the second
 half (the start-up, the compiled kernels and Rerun's buffers come first).  The file's size is printed beside it:
 that is the recording sink, which grows by design.  At the end: the time the recorder took to close (which adds the
-file's footer, see ``RecordingSession``), the final size, whether the file has its footer, and this process's peak
-RSS.
+file's footer: ``xsf_sitl/recording/footer.py``), the final size, whether the file has its footer, and this
+process's peak RSS.
 
-Measured (rerun-sdk 0.41, rigid, 60 simulated minutes, 331 000 chunks, 790 MB of file): with the footer built
-by Rerun's file sink, RSS 306 -> 643 MB from minute 5 to 60 (+398 MB per hour over the second half; ~1.1 kB of
-footer manifest per chunk, kept until the file is closed); with the recorder's footerless sink and the footer added
-at close, 288 -> 294 MB (+4 MB per hour), closing in 23 s (a ``rerun rrd filter`` child peaking at 640 MB).
+The figures of a 60-minute run, with the footer added at close and with the footer written by Rerun's file sink,
+are in ``docs/recording.md`` ("Rates and cost").
 """
 
 from __future__ import annotations

@@ -686,7 +686,9 @@ def _check_vehicle(v: Vehicle) -> None:
         )
     lowest_foot = max(f[2] for f in v.landing_gear.feet_m)
     if lowest_foot <= 0.0:
-        raise VehicleError("landing_gear.feet_m must have at least one foot below the body (z > 0, FRD)", "landing_gear.feet_m")
+        raise VehicleError(
+            "landing_gear.feet_m must have at least one foot below the body (z > 0, FRD)", "landing_gear.feet_m"
+        )
     # Sensors: ranges that hold in flight, and a GPS that PX4's EKF accepts with its default parameters.
     used = [c for c in (*v.actuators.motor_channels, *v.actuators.swivel_channels) if c >= 0]
     if len(used) != len(set(used)):
@@ -698,29 +700,38 @@ def _check_vehicle(v: Vehicle) -> None:
     if sensors.accel_range_m_s2 <= 2.0 * GRAVITY_M_S2:
         raise VehicleError(
             f"sensors.accel_range_m_s2 ({sensors.accel_range_m_s2}) must exceed 2 g ({2.0 * GRAVITY_M_S2} m/s^2): "
-            "the accelerometer would saturate in any manoeuvre"
+            "the accelerometer would saturate in any manoeuvre",
+            "sensors.accel_range_m_s2",
         )
     if sensors.gyro_range_rad_s < math.radians(250.0):
         raise VehicleError(
             f"sensors.gyro_range_rad_s ({sensors.gyro_range_rad_s}) must be at least 250 deg/s (4.363 rad/s), "
-            "the smallest full scale of MEMS gyros"
+            "the smallest full scale of MEMS gyros",
+            "sensors.gyro_range_rad_s",
         )
     if sensors.gps_eph_m >= 3.0:
-        raise VehicleError(f"sensors.gps_eph_m ({sensors.gps_eph_m}) must be below 3 m (PX4's EKF2_REQ_EPH)", "sensors.gps_eph_m")
+        raise VehicleError(
+            f"sensors.gps_eph_m ({sensors.gps_eph_m}) must be below 3 m (PX4's EKF2_REQ_EPH)", "sensors.gps_eph_m"
+        )
     if sensors.gps_epv_m >= 5.0:
-        raise VehicleError(f"sensors.gps_epv_m ({sensors.gps_epv_m}) must be below 5 m (PX4's EKF2_REQ_EPV)", "sensors.gps_epv_m")
+        raise VehicleError(
+            f"sensors.gps_epv_m ({sensors.gps_epv_m}) must be below 5 m (PX4's EKF2_REQ_EPV)", "sensors.gps_epv_m"
+        )
     if sensors.gps_satellites < 6:
         raise VehicleError(
-            f"sensors.gps_satellites ({sensors.gps_satellites}) must be at least 6 (PX4's EKF2_REQ_NSATS)"
+            f"sensors.gps_satellites ({sensors.gps_satellites}) must be at least 6 (PX4's EKF2_REQ_NSATS)",
+            "sensors.gps_satellites",
         )
     if sensors.gps_rate_hz < 2.0:
         raise VehicleError(
             f"sensors.gps_rate_hz ({sensors.gps_rate_hz}) must be at least 2 Hz: PX4's EKF expects a fix at least "
-            "every 0.5 s (GNSS_MAX_INTERVAL)"
+            "every 0.5 s (GNSS_MAX_INTERVAL)",
+            "sensors.gps_rate_hz",
         )
     if sensors.gps_delay_s > 0.3:
         raise VehicleError(
             f"sensors.gps_delay_s ({sensors.gps_delay_s}) must not exceed 0.3 s, the largest EKF2_GPS_DELAY PX4 "
-            "can compensate"
+            "can compensate",
+            "sensors.gps_delay_s",
         )
 

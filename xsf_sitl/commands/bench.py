@@ -197,7 +197,7 @@ def bench_recording(vehicle: Vehicle, model: str, sim_seconds: float, repeats: i
     """What recording to a Rerun file costs (``recording.recording_overhead``): the recorder's own time against the
     rest of the run (issue budget: under 20 %), the same without its fixed open and close (``logging_percent``),
     that fixed time, and the whole-run slow-down (includes the machine's noise)."""
-    from ..recording.recorder import recording_overhead
+    from ..recording.overhead import recording_overhead
 
     timing = recording_overhead(vehicle, model, duration_s=sim_seconds, repeats=repeats)
     return {"model": model, "sim_seconds": sim_seconds, "recorder_percent": timing.recorder_percent,

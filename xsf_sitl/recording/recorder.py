@@ -8,80 +8,52 @@
             recorder.log_state(state, actuators=[*motors, *swivels])
 
 The recorder is a pure reader: it takes the vehicle, the coordinate layout and the mode-shape tables of the
-:class:`~xsf_sitl.dynamics.simulation.Simulation` when it is built, and then only the :class:`~xsf_sitl.dynamics.simulation.State`
-values it is given; it never steps or changes the simulation.  Everything goes on the ``sim_time`` timeline
-(simulated seconds, not wall time), sent with ``send_columns`` in batches of ``batch_s`` simulated seconds (and on
-:meth:`Recorder.flush` / :meth:`Recorder.close`): the scalars at every state, the 3D scene decimated to
-``scene_rate_hz``.  The entity tree, units and frames are in ``docs/recording.md``.
+:class:`~xsf_sitl.dynamics.simulation.Simulation` when it is built, and then only the
+:class:`~xsf_sitl.dynamics.simulation.State` values it is given; it never steps or changes the simulation.
+Everything goes on the ``sim_time`` timeline (simulated seconds, not wall time), sent with ``send_columns`` in
+batches of ``batch_s`` simulated seconds (and on :meth:`Recorder.flush` / :meth:`Recorder.close`): the scalars at
+every state, the 3D scene (``scene.py``) decimated to ``scene_rate_hz``.  The entity tree, units and frames are in
+``docs/recording.md``.
 
-The 3D scene is the kinematic chain of ``flexible.py`` (linear beams, exact tip-section rotation), with every
-deflection and tip slope multiplied by the exaggeration factor k so that millimetres show:
-
-    arm j, body axes:   root_j + C_j (x, k v(x), k w(x)),   v, w = sum_n phi_n(x) q_n (lateral, vertical)
-    tip section:        t = (L, k v(L), k w(L)),   R_u = R_z(k v'(L)) R_y(-k w'(L))
-    rotor point:        t + R_u R_x(beta_j) (m0 + R_z(psi_j + pi b) (r, k lag(r), k flap(r))),   m0 = (0, 0, -mast)
-
-Sinks (any combination): an ``.rrd`` file, a native viewer spawned for the run, a running viewer reached by URL,
-and a gRPC server with a headless web viewer, both bound to 127.0.0.1 only.  A file is complete (it has its footer
-and passes ``rerun rrd verify``) once :meth:`Recorder.close` has run: at the end of a ``with`` block (also on an
-exception or Ctrl-C), from a SIGTERM handler that closes or raises, or at interpreter exit (``atexit``).
-
-The file is written without a footer while recording, and the footer is added when it is closed: Rerun's file sink
-would keep one row of its footer's chunk manifest in memory per chunk until the end (about 1.1 kB per chunk here:
-the 23 ``send_columns`` of a rigid run's batch make 331 000 chunks per simulated hour, +340-400 MB of resident
-memory per hour; rerun-io/rerun#12623).  See :class:`RecordingSession`.
+Sinks (``sinks.py``, any combination): an ``.rrd`` file, a native viewer spawned for the run, a running viewer
+reached by URL, and a gRPC server with a headless web viewer, both bound to 127.0.0.1 only.  A file is complete
+(it has its footer, ``footer.py``, and passes ``rerun rrd verify``) once :meth:`RecordingSession.close` has run:
+at the end of a ``with`` block (also on an exception or Ctrl-C), from a SIGTERM handler that closes or raises, or
+at interpreter exit (``atexit``).
 """
 
 from __future__ import annotations
 
 import atexit
-import contextlib
 import math
-import os
-import shutil
-import signal
-import socket
-import stat
-import subprocess
-import sys
-import tempfile
-import time
 import warnings
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Iterator, NamedTuple, Sequence
-from urllib.parse import quote
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 import rerun as rr
-import rerun.blueprint as rrb
 
 from ..dynamics.simulation import Simulation, State
-from ..dynamics.structure import ARM_DIRECTIONS, BLADE_DIRECTIONS, build_tables
-from ..vehicle import GRAVITY_M_S2, Vehicle
+from ..dynamics.structure import ARM_DIRECTIONS, BLADE_DIRECTIONS
+from .blueprint import TIMELINE, build_blueprint
+from .footer import NO_FOOTER_WARNING, add_footer, dropping_stderr_lines
+from .scene import default_exaggeration, scene_strips
+from .sinks import SERVE_GRPC_PORT, SERVE_WEB_PORT, VIEWER_PORT, RecordingError, open_sinks, stop_process
 
 if TYPE_CHECKING:
+    import subprocess
+
     from ..sitl.sensors import ImuSample
 
-TIMELINE = "sim_time"
-LOCALHOST = "127.0.0.1"
-VIEWER_PORT = 9876  # the native viewer's usual port: a viewer already listening there is reused
-SERVE_GRPC_PORT = 9877  # gRPC server of --serve-web (not 9876, so that it can run next to a native viewer)
-SERVE_WEB_PORT = 9090  # HTTP port of the web viewer
-START_TIMEOUT_S = 15.0  # for a spawned viewer or web viewer to start listening
-POLL_S = 0.05
-STOP_TIMEOUT_S = 5.0  # for a started web viewer to exit on SIGTERM before it is killed
 FLUSH_TIMEOUT_S = 5.0  # a sink that cannot take the data by then (an unreachable viewer) is given up
-_NO_FOOTER_WARNING = b"write_footer=false"  # Rerun's warning on opening a footerless file sink (the footer follows)
-DISPLAY_FRACTION = 0.25  # default exaggeration: the hover arm-tip deflection is drawn at ~1/4 of the arm length
 ROW_CAPACITY = 1024  # states buffered at most between two sends
 # Simulated seconds per send.  Each send is one chunk per entity (about 30): with a live viewer, a quarter second of
-# latency; to a file alone, 2 s, which costs 4 times less time per simulated second (measured: log_state 17 % ->
-# 5 % of a flexible run at 11 x real time) and makes 8 times fewer chunks (a smaller file and a faster close).
+# latency; to a file alone, 2 s, which costs 4 times less time per simulated second than 0.25 s (log_state: 5 % of
+# a flexible run at 11 x real time, against 17 %) and makes 8 times fewer chunks (a smaller file, a faster close).
 LIVE_BATCH_S = 0.25
 FILE_BATCH_S = 2.0
 ACTUATOR_NAMES = ("motor1", "motor2", "motor3", "motor4", "swivel1", "swivel3")
 _TIME_EPS_S = 1e-9
-_DISPLAY_VARIABLES = ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET")
 _ROTOR_COLORS = np.array([[230, 60, 50], [60, 170, 70], [50, 110, 230], [240, 160, 30]], dtype=np.uint8)
 
 # columns of the per-state buffer; the modal coordinates follow from _MODAL on
@@ -96,143 +68,6 @@ _SCALARS = rr.Scalars.descriptor_scalars()
 Series = tuple[str, list[str], Callable[[np.ndarray], np.ndarray]]  # entity under series/, names, rows -> values
 
 
-class RecordingError(RuntimeError):
-    """A sink cannot be opened (viewer or web viewer not starting, port taken) or the recorder is closed."""
-
-
-class OverheadTiming(NamedTuple):
-    """Wall seconds of the same run without and with a recorder (file sink): see :func:`recording_overhead`.
-
-    ``recorder_s`` is the part of ``recorded_s`` spent inside the recorder (construction, ``log_state``, close),
-    ``open_close_s`` the construction and close alone (a fixed cost: close adds the file's footer, about 0.1 s).
-    """
-
-    plain_s: float
-    recorded_s: float
-    recorder_s: float
-    open_close_s: float
-
-    @property
-    def overhead_percent(self) -> float:
-        """Slow-down of the recorded run against the plain one (includes the machine's run-to-run noise)."""
-        return 100.0 * (self.recorded_s / self.plain_s - 1.0)
-
-    @property
-    def recorder_percent(self) -> float:
-        """Time in the recorder against the rest of the same recorded run (insensitive to run-to-run noise)."""
-        return 100.0 * self.recorder_s / (self.recorded_s - self.recorder_s)
-
-    @property
-    def logging_percent(self) -> float:
-        """The same for ``log_state`` alone: the recorder's cost per simulated second, without the fixed cost."""
-        return 100.0 * (self.recorder_s - self.open_close_s) / (self.recorded_s - self.recorder_s)
-
-
-def default_exaggeration(vehicle: Vehicle) -> float:
-    """Deflection scale factor that draws the hover arm-tip deflection at about a quarter of the arm length.
-
-    The hover deflection is that of a cantilever (EI, length L, weight rho A g per length) under the net tip load
-    M g / 4 - m_tip g: d = F L^3 / (3 EI) - rho A g L^4 / (8 EI) (11.5 mm for the paper's XSF).  The factor
-    DISPLAY_FRACTION L / |d| is rounded to 1, 2 or 5 times a power of ten, and is at least 1: 5 for the paper's
-    vehicle (58 mm drawn for 11.5 mm), 500 for the carbon-fibre one.
-    """
-    arm = vehicle.arm
-    ei, length = arm.bending_stiffness_nm2, arm.length_m
-    tip_load = GRAVITY_M_S2 * (vehicle.total_mass_kg / 4.0 - vehicle.mass_at_arm_tip_kg)
-    deflection = abs(
-        tip_load * length**3 / (3.0 * ei) - arm.mass_per_length_kg_m * GRAVITY_M_S2 * length**4 / (8.0 * ei)
-    )
-    if deflection == 0.0:
-        return 1.0
-    raw = DISPLAY_FRACTION * length / deflection
-    if raw <= 1.0:
-        return 1.0
-    decade = 10.0 ** math.floor(math.log10(raw))
-    return min((c * decade for c in (1.0, 2.0, 5.0, 10.0)), key=lambda c: abs(math.log(raw / c)))
-
-
-class SceneGeometry:
-    """The deflected arms and blades of a vehicle in body axes, rebuilt from modal coordinates.
-
-    Built from the simulation's vehicle, layout and mode-shape tables (``sim.discretisation``): the arms are
-    sampled at the root, the quadrature points and the tip, the blades at the rotor axis, the blade root, the
-    quadrature points and the tip.  ``exaggeration`` multiplies every deflection and tip slope.
-    """
-
-    def __init__(self, sim: Simulation, exaggeration: float) -> None:
-        vehicle, layout, disc = sim.vehicle, sim.layout, sim.discretisation
-        tables, _, _ = build_tables(vehicle)
-        self.frames = tables.arm_frame  # (4, 3, 3) columns: arm axes in body axes
-        self.roots = tables.arm_root  # (4, 3)
-        self.mast_m = vehicle.rotor.mast_height_m
-        self.exaggeration = float(exaggeration)
-        self.arm_modes, self.per_rotor = layout.arm_modes, layout.per_rotor
-        self.blade_lag_modes, self.blade_modes = layout.blade_lag_modes, layout.blade_modes
-        arm, blade = vehicle.arm, vehicle.blade
-        if disc.arm_table is not None:
-            t = disc.arm_table
-            self.arm_x = np.concatenate([[0.0], t.x, [arm.length_m]])
-            phi = np.column_stack([np.zeros(t.n_modes), t.phi, t.phi_tip])
-            self.arm_phi, self.arm_dphi_tip = phi[: self.arm_modes], t.dphi_tip[: self.arm_modes]
-        else:
-            self.arm_x = np.array([0.0, arm.length_m])
-            self.arm_phi, self.arm_dphi_tip = np.zeros((0, 2)), np.zeros(0)
-        if disc.blade_table is not None:
-            t = disc.blade_table
-            span = np.concatenate([[0.0], t.x, [blade.length_m]])  # from the blade root
-            self.blade_r = np.concatenate([[0.0], blade.hub_radius_m + span])  # from the rotor axis
-            self.blade_phi = np.column_stack([np.zeros((t.n_modes, 2)), t.phi, t.phi_tip])[: self.blade_modes]
-        else:
-            self.blade_r = np.array([0.0, blade.hub_radius_m, blade.hub_radius_m + blade.length_m])
-            self.blade_phi = np.zeros((0, 3))
-
-    def strips(
-        self, modal_coords: np.ndarray, azimuth_rad: np.ndarray, swivel_rad: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Arm and blade polylines for F frames, body axes (m).
-
-        ``modal_coords`` (F, n_flexible), ``azimuth_rad`` and ``swivel_rad`` (F, 4).  Returns the arms (F, 4, Na + 1,
-        3), root to tip then up the mast to the rotor centre, and the blades (F, 8, Nb, 3) in the order 1a, 1b, 2a,
-        ..., 4b, from the rotor centre through the blade root to the tip.
-        """
-        frames = modal_coords.shape[0]
-        nam, nbl, nbm = self.arm_modes, self.blade_lag_modes, self.blade_modes
-        q = self.exaggeration * modal_coords.reshape(frames, 4, self.per_rotor)
-        lateral = q[..., :nam] @ self.arm_phi  # (F, 4, Na)
-        vertical = q[..., nam : 2 * nam] @ self.arm_phi
-        arm = np.stack([np.broadcast_to(self.arm_x, lateral.shape), lateral, vertical], axis=-1)
-        tip = arm[..., -1, :]  # (F, 4, 3), arm axes
-        section = _rot_z(q[..., :nam] @ self.arm_dphi_tip) @ _rot_y(-(q[..., nam : 2 * nam] @ self.arm_dphi_tip))
-        carrier = section @ _rot_x(swivel_rad)  # rotor frame (before the azimuth) -> arm axes: R_u R_x(beta)
-        centre = tip - self.mast_m * carrier[..., :, 2]
-        start = 2 * nam + (nbl + nbm) * np.arange(2)
-        lag = np.stack([q[..., s : s + nbl] @ self.blade_phi[:nbl] for s in start], axis=2)  # (F, 4, 2, Nb)
-        flap = np.stack([q[..., s + nbl : s + nbl + nbm] @ self.blade_phi for s in start], axis=2)
-        psi = azimuth_rad[..., None, None] + np.array([0.0, math.pi])[:, None]  # (F, 4, 2, 1)
-        c, s = np.cos(psi), np.sin(psi)
-        rotor = np.stack([c * self.blade_r - s * lag, s * self.blade_r + c * lag, flap - self.mast_m], axis=-1)
-        blades = tip[:, :, None, None, :] + np.einsum("fjab,fjkpb->fjkpa", carrier, rotor)
-        arms = np.concatenate([arm, centre[:, :, None, :]], axis=2)
-        arms_body = np.einsum("jab,fjpb->fjpa", self.frames, arms) + self.roots[:, None, :]
-        blades_body = np.einsum("jab,fjkpb->fjkpa", self.frames, blades) + self.roots[:, None, None, :]
-        return arms_body, blades_body.reshape(frames, 8, -1, 3)
-
-
-def _rot_x(angle: np.ndarray) -> np.ndarray:
-    c, s, one, zero = np.cos(angle), np.sin(angle), np.ones_like(angle), np.zeros_like(angle)
-    return np.stack([one, zero, zero, zero, c, -s, zero, s, c], axis=-1).reshape(*angle.shape, 3, 3)
-
-
-def _rot_y(angle: np.ndarray) -> np.ndarray:
-    c, s, one, zero = np.cos(angle), np.sin(angle), np.ones_like(angle), np.zeros_like(angle)
-    return np.stack([c, zero, s, zero, one, zero, -s, zero, c], axis=-1).reshape(*angle.shape, 3, 3)
-
-
-def _rot_z(angle: np.ndarray) -> np.ndarray:
-    c, s, one, zero = np.cos(angle), np.sin(angle), np.ones_like(angle), np.zeros_like(angle)
-    return np.stack([c, -s, zero, s, c, zero, zero, zero, one], axis=-1).reshape(*angle.shape, 3, 3)
-
-
 class RecordingSession:
     """One Rerun recording stream and the sinks it sends to; a context manager (closes on exit).
 
@@ -245,16 +80,8 @@ class RecordingSession:
     127.0.0.1:``viewer_port``; ``connect`` a running viewer's gRPC URL; ``serve_web`` a gRPC server on
     127.0.0.1:``grpc_port`` and a web viewer on 127.0.0.1:``web_port`` (:attr:`web_url`).  ``prefixes``: the runs'
     entity paths, for the default blueprint (:func:`build_blueprint`); ``name``: the recording's name in the viewer.
-
-    Memory: the file sink is opened with ``write_footer=False`` and :meth:`close` adds the footer afterwards
-    (:func:`_add_footer`: ``rerun rrd filter`` in a child process streams the file into a copy with its footer,
-    which replaces it), so that resident memory stays flat however long the run.  A sink that writes the footer
-    itself keeps each chunk's manifest row (chunk id, byte span, and a start, end, row count and static flag for
-    every index column: 25 static components, ``sim_time`` and 4 temporal components here) in memory until the file
-    is closed (``RrdManifestBuilder`` in ``re_log_encoding``, rerun-io/rerun#12623).  Measured with
-    ``tools/memory_check.py`` (rerun-sdk 0.41, rigid hover, 60 simulated minutes, 331 000 chunks, 790 MB of file):
-    footer by the sink, RSS 306 -> 643 MB from minute 5 to 60; footer at close, 288 -> 294 MB, but closing takes
-    23 s instead of under 1 s, with the child peaking at 640 MB (it holds the manifest while it rewrites the file).
+    The file is written without its footer, which :meth:`close` adds (:func:`~xsf_sitl.recording.footer.add_footer`),
+    so that resident memory stays flat however long the run.
     """
 
     def __init__(
@@ -279,8 +106,10 @@ class RecordingSession:
         self._path = None if path is None else Path(path)
         self.recording = rr.RecordingStream(application_id)
         try:
-            sinks = self._open_sinks(path, spawn, connect, serve_web, viewer_port, grpc_port, web_port)
-            with _dropping_stderr_lines(_NO_FOOTER_WARNING):  # the footer is added by close()
+            sinks, self._web_process, self.web_url = open_sinks(
+                path, spawn, connect, serve_web, viewer_port, grpc_port, web_port
+            )
+            with dropping_stderr_lines(NO_FOOTER_WARNING):  # the footer is added by close()
                 self.recording.set_sinks(*sinks, default_blueprint=build_blueprint(prefixes))
         except BaseException:
             self._stop_web_viewer()
@@ -289,42 +118,10 @@ class RecordingSession:
             self.recording.send_recording_name(name)
         atexit.register(self.close)
 
-    def _open_sinks(
-        self,
-        path: str | Path | None,
-        spawn: bool,
-        connect: str | None,
-        serve_web: bool,
-        viewer_port: int,
-        grpc_port: int,
-        web_port: int,
-    ) -> list:
-        sinks: list = []
-        if path is not None:
-            open(path, "wb").close()  # a plain OSError (missing directory, permission) rather than Rerun's
-            sinks.append(rr.FileSink(str(path), write_footer=False))  # close() adds the footer: see the class
-        if spawn:
-            sinks.append(_grpc_sink(_start_viewer(viewer_port)))
-        if connect is not None:
-            sinks.append(_grpc_sink(connect))
-        if serve_web:
-            for port in (grpc_port, web_port):
-                if _listening(port):
-                    raise RecordingError(f"port {LOCALHOST}:{port} is already in use")
-            server = rr.GrpcServerSink(bind_ip=LOCALHOST, port=grpc_port)
-            sinks.append(server)
-            self._web_process = _start_process(
-                ["--serve-web", "--bind", LOCALHOST, "--web-viewer-port", str(web_port), server.uri],
-                web_port,
-                "the Rerun web viewer",
-            )
-            self.web_url = f"http://{LOCALHOST}:{web_port}/?url={quote(server.uri, safe='')}"
-        return sinks
-
     def _stop_web_viewer(self) -> None:
         proc, self._web_process = self._web_process, None
         if proc is not None:
-            _stop_process(proc)
+            stop_process(proc)
 
     def close(self) -> None:
         """Flush (an unreachable viewer is given up with a warning; the file still gets its footer), disconnect
@@ -341,13 +138,14 @@ class RecordingSession:
             self.recording.disconnect()  # the file sink has written and closed the file when this returns
             self._stop_web_viewer()
             if self._path is not None:
-                _add_footer(self._path)
+                add_footer(self._path)
 
     def __enter__(self) -> RecordingSession:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
 
 
 class Recorder:
@@ -401,7 +199,7 @@ class Recorder:
         self.prefix = prefix
         self.exaggeration = float(exaggeration)
         self.scene_rate_hz = float(scene_rate_hz)
-        self._geometry = SceneGeometry(sim, self.exaggeration)
+        self._strips = scene_strips(sim, self.exaggeration)
         self._batch_s = float(batch_s)
         self._scene_period_s = 1.0 / self.scene_rate_hz
         self._next_scene_s = -math.inf
@@ -618,7 +416,7 @@ class Recorder:
             indexes=index,
             columns=rr.Transform3D.columns(translation=position, quaternion=rows[:, _XYZW]),
         )
-        arms, blades = self._geometry.strips(rows[:, _MODAL:], rows[:, _AZIMUTH], rows[:, _SWIVEL])
+        arms, blades = self._strips(rows[:, _MODAL:], rows[:, _AZIMUTH], rows[:, _SWIVEL])
         rec.send_columns(
             f"{p}/vehicle/arms",
             indexes=index,
@@ -727,262 +525,3 @@ def _info_text(sim: Simulation, recorder: Recorder) -> str:
         ]
     )
 
-
-# ---------------------------------------------------------------------------------------------- blueprint
-def build_blueprint(prefixes: Sequence[str] = ("world",)) -> rrb.Blueprint:
-    """3D view of the runs at ``prefixes`` (their trails shown from the start up to the time cursor) beside tabs of
-    time-series plots.
-
-    The 3D view's origin is the first path component of the first prefix (where the NED view coordinates are):
-    runs shown together should share it, e.g. "world/flexible" and "world/rigid".
-    """
-    prefixes = [p.strip("/") for p in prefixes]
-    trail_range = rrb.VisibleTimeRanges(
-        timeline=TIMELINE, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative()
-    )
-
-    def plot(title: str, entity: str) -> rrb.TimeSeriesView:
-        return rrb.TimeSeriesView(name=title, origin="/", contents=[f"+ /{p}/series/{entity}/**" for p in prefixes])
-
-    scene = rrb.Spatial3DView(
-        name="XSF",
-        origin=f"/{prefixes[0].split('/')[0]}",
-        contents=[f"+ /{p}/**" for p in prefixes] + [f"- /{p}/series/**" for p in prefixes],
-        overrides={f"/{p}/trail": trail_range for p in prefixes},
-    )
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            scene,
-            rrb.Vertical(
-                rrb.Tabs(
-                    plot("Position NED [m]", "position_m"),
-                    plot("Velocity NED [m/s]", "velocity_m_s"),
-                    plot("Attitude [deg]", "attitude_deg"),
-                ),
-                rrb.Tabs(
-                    plot("Rotor speed [rad/s]", "rotor_speed_rad_s"),
-                    plot("Thrust [N]", "rotor_thrust_n"),
-                    plot("Swivel [deg]", "swivel_deg"),
-                ),
-                rrb.Tabs(
-                    plot("Arm tips [mm]", "arm_tip_deflection_mm"),
-                    plot("Blade tips [mm]", "blade_tip_deflection_mm"),
-                    plot("Modal coordinates [mm]", "modal_coords_mm"),
-                ),
-                rrb.Tabs(
-                    plot("Actuators", "actuators"),
-                    plot("IMU specific force [m/s^2]", "imu/accel_m_s2"),
-                    plot("IMU rate [rad/s]", "imu/gyro_rad_s"),
-                    rrb.TextDocumentView(name="Info", origin=f"/{prefixes[0]}/info"),
-                ),
-            ),
-            column_shares=[3, 2],
-        )
-    )
-
-
-# ---------------------------------------------------------------------------------------------- the file
-def _add_footer(path: Path) -> None:
-    """Give the complete but footerless ``.rrd`` at ``path`` its footer (the manifest of its chunks).
-
-    ``rerun rrd filter`` (nothing filtered out) streams the file into a sibling file with the same messages and a
-    footer, which then replaces it; resident memory of this process is not involved (the child's is, briefly: the
-    manifest of the file's chunks).  On any failure the footerless file is kept as it is, with a warning: it holds
-    all the data, and the viewer and ``RrdReader`` read it.  Only a regular file is rewritten (a symlink's target).
-    """
-    target = Path(os.path.realpath(path))
-    try:
-        if not stat.S_ISREG(target.stat().st_mode):
-            return
-    except OSError:
-        return
-    partial = target.with_name(f".{target.name}.{os.getpid()}.footer.rrd")
-    try:
-        result = subprocess.run(
-            [*_rerun_command(), "rrd", "filter", str(target), "--output", str(partial)],
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE,
-            env={**os.environ, "RERUN_APP_ONLY": "true"},
-            check=False,
-        )
-        if result.returncode != 0 or not partial.is_file():
-            message = result.stderr.decode(errors="replace").strip().splitlines()[-1:] or ["no output"]
-            raise OSError(f"rerun rrd filter exited with code {result.returncode}: {message[0]}")
-        shutil.copymode(target, partial)
-        os.replace(partial, target)
-    except OSError as exc:
-        warnings.warn(f"Rerun recording {path}: footer not written ({exc}); the file is complete without it",
-                      RuntimeWarning, stacklevel=3)
-    finally:
-        partial.unlink(missing_ok=True)
-
-
-@contextlib.contextmanager
-def _dropping_stderr_lines(marker: bytes) -> Iterator[None]:
-    """What is written to file descriptor 2 inside the block (Rust's log lines) is written back after it, but for
-    the lines that contain ``marker``.  A plain block where descriptor 2 cannot be duplicated."""
-    try:
-        sys.stderr.flush()
-        saved: int | None = os.dup(2)
-    except (AttributeError, OSError, ValueError):
-        saved = None
-    if saved is None:
-        yield
-        return
-    with tempfile.TemporaryFile() as capture:
-        os.dup2(capture.fileno(), 2)
-        try:
-            yield
-        finally:
-            try:
-                sys.stderr.flush()
-            except (AttributeError, OSError, ValueError):
-                pass
-            os.dup2(saved, 2)
-            os.close(saved)
-            capture.seek(0)
-            kept = [line for line in capture.read().splitlines(keepends=True) if marker not in line]
-            if kept:
-                os.write(2, b"".join(kept))
-
-
-# ---------------------------------------------------------------------------------------------- processes
-def _grpc_sink(url: str) -> rr.GrpcSink:
-    try:
-        return rr.GrpcSink(url)
-    except RuntimeError as exc:  # a malformed URL
-        raise ValueError(f"Rerun viewer URL {url!r}: {exc}") from None
-
-
-def _listening(port: int) -> bool:
-    try:
-        with socket.create_connection((LOCALHOST, port), timeout=0.2):
-            return True
-    except OSError:
-        return False
-
-
-def _rerun_command() -> list[str]:
-    exe = shutil.which("rerun")
-    return [exe] if exe else [sys.executable, "-m", "rerun"]
-
-
-def _start_process(args: list[str], port: int, what: str, hint: str = "") -> subprocess.Popen:
-    """Start the Rerun CLI with ``args`` in its own session and wait until it listens on 127.0.0.1:``port``."""
-    proc = subprocess.Popen(
-        [*_rerun_command(), *args],
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
-        env={**os.environ, "RERUN_APP_ONLY": "true"},
-    )
-    deadline = time.monotonic() + START_TIMEOUT_S
-    while not _listening(port):
-        code = proc.poll()
-        if code is not None:
-            raise RecordingError(f"{what} exited (code {code}) before listening on {LOCALHOST}:{port}{hint}")
-        if time.monotonic() > deadline:
-            _stop_process(proc)
-            raise RecordingError(f"{what} did not listen on {LOCALHOST}:{port} within {START_TIMEOUT_S:g} s")
-        time.sleep(POLL_S)
-    return proc
-
-
-def _start_viewer(port: int) -> str:
-    """URL of a native viewer on 127.0.0.1:``port``, started (detached: it outlives the run) unless one is there.
-
-    On Linux the viewer needs X11 or Wayland; without either it would open its port and then die, so it is not
-    started at all.
-    """
-    if not _listening(port):
-        if sys.platform.startswith("linux") and not any(map(os.environ.get, _DISPLAY_VARIABLES)):
-            raise RecordingError(
-                "the native Rerun viewer needs a display (DISPLAY or WAYLAND_DISPLAY is not set): "
-                "record to a file, serve the web viewer, or connect to a viewer elsewhere"
-            )
-        _start_process(
-            ["--port", str(port), "--bind", LOCALHOST, "--expect-data-soon"],
-            port,
-            "the Rerun viewer",
-            hint=" (the native viewer needs a display: record to a file or serve the web viewer instead)",
-        )
-    return f"rerun+http://{LOCALHOST}:{port}/proxy"
-
-
-def _stop_process(proc: subprocess.Popen) -> None:
-    """Terminate a process started by ``_start_process`` and everything in its process group, and reap it.
-
-    The ``rerun`` command may be a Python wrapper around the real binary: on POSIX the whole group is signalled and
-    waited for (SIGKILL after STOP_TIMEOUT_S), so that its ports are closed when this returns.
-    """
-    if os.name != "posix":
-        proc.terminate()
-        try:
-            proc.wait(timeout=STOP_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        return
-    deadline = time.monotonic() + STOP_TIMEOUT_S
-    try:
-        os.killpg(proc.pid, signal.SIGTERM)
-        while time.monotonic() < deadline:
-            proc.poll()  # reap the group leader, so that only live processes keep the group
-            os.killpg(proc.pid, 0)  # ProcessLookupError once every process of the group has exited
-            time.sleep(POLL_S)
-        os.killpg(proc.pid, signal.SIGKILL)
-    except ProcessLookupError:
-        pass
-    proc.wait()
-
-
-# ---------------------------------------------------------------------------------------------- overhead
-def recording_overhead(
-    vehicle: Vehicle,
-    model: str = "flexible",
-    duration_s: float = 2.0,
-    exchange_s: float = 0.004,
-    throttle: float = 0.6,
-    repeats: int = 3,
-) -> OverheadTiming:
-    """Wall time of ``duration_s`` of an open-loop run (lift-off at ``throttle``), without and with a Recorder.
-
-    The recorded run logs every ``exchange_s`` state with its actuator commands to an ``.rrd`` file in a temporary
-    directory; its time includes building and closing the recorder.  Each run starts after one warm-up step; the
-    two are alternated ``repeats`` times and the fastest of each kept (the least disturbed by other load).
-    """
-    motors, swivels = [throttle] * 4, [0.0, 0.0]
-    steps = max(1, round(duration_s / exchange_s))
-
-    def plain() -> float:
-        sim = Simulation(vehicle, model)
-        sim.step(motors, swivels, exchange_s)
-        start = time.perf_counter()
-        for _ in range(steps):
-            sim.step(motors, swivels, exchange_s)
-        return time.perf_counter() - start
-
-    def recorded(directory: str) -> tuple[float, float, float]:
-        sim = Simulation(vehicle, model)
-        sim.step(motors, swivels, exchange_s)
-        start = time.perf_counter()
-        recorder = Recorder(sim, Path(directory) / "overhead.rrd")
-        fixed = time.perf_counter() - start
-        inside = fixed
-        for _ in range(steps):
-            state = sim.step(motors, swivels, exchange_s)
-            before = time.perf_counter()
-            recorder.log_state(state, actuators=motors + swivels)
-            inside += time.perf_counter() - before
-        before = time.perf_counter()
-        recorder.close()
-        end = time.perf_counter()
-        return end - start, inside + end - before, fixed + end - before
-
-    with tempfile.TemporaryDirectory() as directory:
-        runs = [(plain(), recorded(directory)) for _ in range(max(1, repeats))]
-    best = min((r for _, r in runs), key=lambda r: r[0])
-    return OverheadTiming(plain_s=min(p for p, _ in runs), recorded_s=best[0], recorder_s=best[1],
-                          open_close_s=best[2])
