@@ -331,11 +331,12 @@ def test_base_is_relative_to_the_file_and_tables_merge_key_by_key(tmp_path, base
         [sensors]
         gps_satellites = 9
         """)
-    monkeypatch.chdir(tmp_path / "base")  # the base is found from the child's folder, not the working directory
-    loaded = load_vehicle(child)
+    monkeypatch.chdir(tmp_path)  # where ../base/xsf.toml is nothing: the base is found from the child's folder
+    relative = Path("variants") / "soft.toml"
+    loaded = load_vehicle(relative)
     expected = load_vehicle(XSF).with_changes(name="soft", arm={"damping_ratio": (0.05, 0.04)},
                                               sensors={"gps_satellites": 9})
-    assert loaded == replace(expected, source=str(child))
+    assert loaded == replace(expected, source=str(relative))
 
 
 def test_a_chain_of_bases_applies_the_nearest_value(tmp_path, base_copy):

@@ -13,7 +13,8 @@ A vehicle file may name a base file, ``base = "xsf.toml"`` (a path relative to t
 what differs: its values replace the base's, tables merge key by key (recursively), any other value (a number, a
 string, a list, the list of ``[[rotors]]`` tables) replaces the base's whole.  A base may have a base of its own;
 a cycle is an error.  An error about a field names the file where its value was written, followed by the base
-chain, e.g. ``vehicles/xsf.toml: arm.length_m must be positive, got -0.23 (base chain: mine.toml -> xsf.toml)``.
+chain, e.g. ``vehicles/xsf.toml: arm.length_m must be positive, got -0.23 (base chain: mine.toml ->
+vehicles/xsf.toml)``.
 """
 
 from __future__ import annotations
