@@ -30,27 +30,15 @@ from enum import Enum
 import numpy as np
 
 from xsf_sitl.wire.geodesy import Home, geodetic_to_ned, ned_to_geodetic
+from xsf_sitl.wire.mavlink import (PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_MAIN_MODE_POSCTL, PX4_CUSTOM_SUB_MODE_AUTO_LAND,
+                                   PX4_CUSTOM_SUB_MODE_AUTO_LOITER, PX4_CUSTOM_SUB_MODE_AUTO_MISSION, PX4_CUSTOM_SUB_MODE_AUTO_READY,
+                                   PX4_CUSTOM_SUB_MODE_AUTO_RTL, PX4_CUSTOM_SUB_MODE_AUTO_TAKEOFF, mavlink,
+                                   px4_custom_mode)
 
-from .mission import (
-    DO_CHANGE_SPEED,
-    NAV_DELAY,
-    NAV_LAND,
-    NAV_LOITER_TIME,
-    NAV_RETURN_TO_LAUNCH,
-    NAV_TAKEOFF,
-    NAV_WAYPOINT,
-    MissionStore,
-)
+from .mission import MissionStore
 from .params import Params
 
-# MAV_RESULT
-ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
-# MAV_LANDED_STATE
-LANDED_UNDEFINED, ON_GROUND, IN_AIR, TAKING_OFF, LANDING = 0, 1, 2, 3, 4
-# MAV_SEVERITY
-SEVERITY_CRITICAL, SEVERITY_WARNING, SEVERITY_NOTICE, SEVERITY_INFO = 2, 4, 5, 6
-
-PX4_MAIN_POSCTL, PX4_MAIN_AUTO = 3, 4
+M = mavlink
 RTL_MIN_ALT_M = 3.0
 LIFTOFF_ALT_M = 0.3  # on the ground -> in the air above this estimated height
 DESCENT_SEEN_M_S = 0.3  # a landing's descent has started once v_down exceeded this
@@ -64,16 +52,15 @@ LANDED_TIME_S = 1.0  # ground contact for this long more: landed
 class FlightMode(Enum):
     """The built-in firmware's modes with their PX4 (main, sub) encoding."""
 
-    HOLD = (PX4_MAIN_AUTO, 3)
-    TAKEOFF = (PX4_MAIN_AUTO, 2)
-    MISSION = (PX4_MAIN_AUTO, 4)
-    RTL = (PX4_MAIN_AUTO, 5)
-    LAND = (PX4_MAIN_AUTO, 6)
+    HOLD = (PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_SUB_MODE_AUTO_LOITER)
+    TAKEOFF = (PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_SUB_MODE_AUTO_TAKEOFF)
+    MISSION = (PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_SUB_MODE_AUTO_MISSION)
+    RTL = (PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_SUB_MODE_AUTO_RTL)
+    LAND = (PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_SUB_MODE_AUTO_LAND)
 
     @property
     def custom_mode(self) -> int:
-        main, sub = self.value
-        return main << 16 | sub << 24
+        return px4_custom_mode(*self.value)
 
     @property
     def label(self) -> str:
@@ -83,13 +70,13 @@ class FlightMode(Enum):
 
 def mode_from_px4(main: int, sub: int) -> FlightMode | None:
     """The mode a DO_SET_MODE (custom main/sub) asks for; POSCTL and AUTO.READY are taken as hold."""
-    if main == PX4_MAIN_POSCTL:
+    if main == PX4_CUSTOM_MAIN_MODE_POSCTL:
         return FlightMode.HOLD
-    if main == PX4_MAIN_AUTO:
+    if main == PX4_CUSTOM_MAIN_MODE_AUTO:
         for mode in FlightMode:
             if mode.value == (main, sub):
                 return mode
-        if sub == 1:  # AUTO.READY
+        if sub == PX4_CUSTOM_SUB_MODE_AUTO_READY:
             return FlightMode.HOLD
     return None
 
@@ -156,7 +143,7 @@ class Commander:
         self.mission = MissionStore()
         self.armed = False
         self.mode = FlightMode.HOLD
-        self.landed_state = ON_GROUND
+        self.landed_state = M.MAV_LANDED_STATE_ON_GROUND
         self.events: list[tuple[str, object]] = []
         self._estimate: Estimate | None = None
         self._hold_point = np.zeros(3)
@@ -189,7 +176,7 @@ class Commander:
         if mode != self.mode:
             self.mode = mode
             self.events.append(("mode", mode))
-            self._say(SEVERITY_INFO, f"mode {mode.label}")
+            self._say(M.MAV_SEVERITY_INFO, f"mode {mode.label}")
 
     @property
     def _position(self) -> np.ndarray:
@@ -200,7 +187,7 @@ class Commander:
         self._hold_yaw = self._estimate.yaw if self._estimate is not None else 0.0
 
     def _airborne(self) -> bool:
-        return self.armed and self.landed_state in (IN_AIR, TAKING_OFF, LANDING)
+        return self.armed and self.landed_state in (M.MAV_LANDED_STATE_IN_AIR, M.MAV_LANDED_STATE_TAKEOFF, M.MAV_LANDED_STATE_LANDING)
 
     def item_ned(self, item) -> np.ndarray:
         """A mission item's position, NED from home (lat/lon 0 or NaN on take-off/land: here)."""
@@ -215,56 +202,56 @@ class Commander:
     def arm(self, arm: bool, force: bool = False) -> int:
         if arm:
             if self.armed:
-                return ACCEPTED
+                return M.MAV_RESULT_ACCEPTED
             if self._estimate is None or not self._estimate.position_valid:
-                self._say(SEVERITY_CRITICAL, "arming denied: no position estimate")
-                return DENIED
-            if self.landed_state != ON_GROUND and not force:
-                return DENIED
+                self._say(M.MAV_SEVERITY_CRITICAL, "arming denied: no position estimate")
+                return M.MAV_RESULT_DENIED
+            if self.landed_state != M.MAV_LANDED_STATE_ON_GROUND and not force:
+                return M.MAV_RESULT_DENIED
             self.armed = True
             self._hold_here()
             if self.mode not in (FlightMode.MISSION, FlightMode.TAKEOFF):
                 self._set_mode(FlightMode.HOLD)
-            self._say(SEVERITY_INFO, "armed")
-            return ACCEPTED
+            self._say(M.MAV_SEVERITY_INFO, "armed")
+            return M.MAV_RESULT_ACCEPTED
         if not self.armed:
-            return ACCEPTED
-        if self.landed_state != ON_GROUND and not force:
-            self._say(SEVERITY_WARNING, "disarming denied: in the air")
-            return DENIED
+            return M.MAV_RESULT_ACCEPTED
+        if self.landed_state != M.MAV_LANDED_STATE_ON_GROUND and not force:
+            self._say(M.MAV_SEVERITY_WARNING, "disarming denied: in the air")
+            return M.MAV_RESULT_DENIED
         self._disarm("disarmed")
-        return ACCEPTED
+        return M.MAV_RESULT_ACCEPTED
 
     def _disarm(self, why: str) -> None:
         self.armed = False
-        self.landed_state = ON_GROUND
-        self._say(SEVERITY_INFO, why)
+        self.landed_state = M.MAV_LANDED_STATE_ON_GROUND
+        self._say(M.MAV_SEVERITY_INFO, why)
 
     def takeoff(self, altitude_m: float | None = None) -> int:
         if not self.armed:
-            return DENIED
+            return M.MAV_RESULT_DENIED
         if altitude_m is None or not math.isfinite(altitude_m):
             altitude_m = self.params["MIS_TAKEOFF_ALT"]
         if altitude_m <= 0.0:
-            return DENIED
+            return M.MAV_RESULT_DENIED
         self._takeoff_alt = altitude_m
         self._hold_here()
         self._set_mode(FlightMode.TAKEOFF)
-        return ACCEPTED
+        return M.MAV_RESULT_ACCEPTED
 
     def land(self) -> int:
         if not self.armed:
-            return DENIED
+            return M.MAV_RESULT_DENIED
         self._hold_here()
         self._set_mode(FlightMode.LAND)
-        return ACCEPTED
+        return M.MAV_RESULT_ACCEPTED
 
     def return_to_launch(self) -> int:
         if not self.armed:
-            return DENIED
+            return M.MAV_RESULT_DENIED
         self._rtl_phase = "climb"
         self._set_mode(FlightMode.RTL)
-        return ACCEPTED
+        return M.MAV_RESULT_ACCEPTED
 
     def set_mode(self, mode: FlightMode) -> int:
         if mode == FlightMode.MISSION:
@@ -277,22 +264,22 @@ class Commander:
             return self.return_to_launch()
         self._hold_here()
         self._set_mode(mode)
-        return ACCEPTED
+        return M.MAV_RESULT_ACCEPTED
 
     def start_mission(self) -> int:
         if not self.mission.items:
-            self._say(SEVERITY_WARNING, "no mission")
-            return DENIED
+            self._say(M.MAV_SEVERITY_WARNING, "no mission")
+            return M.MAV_RESULT_DENIED
         self._mission_revision = -1  # restart the executor on the current item
         self._mission_finished = False
         self._set_mode(FlightMode.MISSION)
-        return ACCEPTED
+        return M.MAV_RESULT_ACCEPTED
 
     def change_speed(self, speed_m_s: float) -> int:
         if not math.isfinite(speed_m_s) or speed_m_s <= 0.0:
-            return DENIED
+            return M.MAV_RESULT_DENIED
         self._cruise = min(speed_m_s, 10.0)
-        return ACCEPTED
+        return M.MAV_RESULT_ACCEPTED
 
     def gcs_heartbeat(self) -> None:
         """A ground station's heartbeat arrived.  Link loss is judged on the wall clock: ground stations send
@@ -343,7 +330,7 @@ class Commander:
             return self._land_setpoint(est)
         if self.mode == FlightMode.RTL:
             return self._rtl_setpoint(est)
-        if self.landed_state == ON_GROUND:
+        if self.landed_state == M.MAV_LANDED_STATE_ON_GROUND:
             return Setpoint("idle")
         return Setpoint("position", self._hold_point.copy(), yaw_rad=self._hold_yaw)
 
@@ -355,16 +342,16 @@ class Commander:
         if not descending:
             self._contact_since, self._descent_seen, self.ground_contact = None, False, False
             if not self.armed:
-                self.landed_state = ON_GROUND
-            elif self.landed_state == ON_GROUND and altitude > LIFTOFF_ALT_M:
-                self.landed_state = IN_AIR
-            elif self.landed_state == TAKING_OFF and altitude > 0.5 * self._takeoff_alt:
-                self.landed_state = IN_AIR
+                self.landed_state = M.MAV_LANDED_STATE_ON_GROUND
+            elif self.landed_state == M.MAV_LANDED_STATE_ON_GROUND and altitude > LIFTOFF_ALT_M:
+                self.landed_state = M.MAV_LANDED_STATE_IN_AIR
+            elif self.landed_state == M.MAV_LANDED_STATE_TAKEOFF and altitude > 0.5 * self._takeoff_alt:
+                self.landed_state = M.MAV_LANDED_STATE_IN_AIR
             return
-        if self.landed_state == IN_AIR:
-            self.landed_state = LANDING
+        if self.landed_state == M.MAV_LANDED_STATE_IN_AIR:
+            self.landed_state = M.MAV_LANDED_STATE_LANDING
         self._descent_seen |= v_down > DESCENT_SEEN_M_S
-        contact = ((self._descent_seen or self.landed_state == ON_GROUND) and abs(v_down) < CONTACT_SPEED_M_S
+        contact = ((self._descent_seen or self.landed_state == M.MAV_LANDED_STATE_ON_GROUND) and abs(v_down) < CONTACT_SPEED_M_S
                    and thrust_share < CONTACT_THRUST_SHARE and altitude < CONTACT_MAX_ALT_M)
         if not contact:
             self._contact_since, self.ground_contact = None, False
@@ -375,7 +362,7 @@ class Commander:
             self.ground_contact = True
             self._touchdown_yaw = est.yaw
         if in_contact >= CONTACT_TIME_S + LANDED_TIME_S:
-            self.landed_state = ON_GROUND
+            self.landed_state = M.MAV_LANDED_STATE_ON_GROUND
             if self.mode == FlightMode.MISSION:
                 self._finish_mission()
             self._set_mode(FlightMode.HOLD)
@@ -385,7 +372,7 @@ class Commander:
     def _landing_in_mission(self) -> bool:
         items = self.mission.items
         return (self.mode == FlightMode.MISSION and 0 <= self.mission.current < len(items)
-                and items[self.mission.current].command == NAV_LAND)
+                and items[self.mission.current].command == M.MAV_CMD_NAV_LAND)
 
     def _failsafes(self, est: Estimate) -> None:
         if not self._airborne():
@@ -395,25 +382,25 @@ class Commander:
         if not est.gps_ok:
             self._gps_lost_since = self._gps_lost_since if self._gps_lost_since is not None else now
             if now - self._gps_lost_since > self.params["COM_POS_FS_DELAY"] and self.mode != FlightMode.LAND:
-                self._say(SEVERITY_CRITICAL, "GPS lost: landing")
+                self._say(M.MAV_SEVERITY_CRITICAL, "GPS lost: landing")
                 self.land()
         else:
             self._gps_lost_since = None
         if self._gcs_seen is not None and time.monotonic() - self._gcs_seen > self.params["COM_DL_LOSS_T"]:
             action = int(self.params["NAV_DLL_ACT"])
             if action and self.mode not in (FlightMode.LAND, FlightMode.RTL) and not self._landing_in_mission():
-                self._say(SEVERITY_CRITICAL, "ground-station link lost: " + ("returning" if action == 2 else "landing"))
+                self._say(M.MAV_SEVERITY_CRITICAL, "ground-station link lost: " + ("returning" if action == 2 else "landing"))
                 self.return_to_launch() if action == 2 else self.land()
             self._gcs_seen = None  # act once per loss
 
     # ------------------------------------------------------------------------------------------- setpoints
     def _takeoff_setpoint(self, est: Estimate) -> Setpoint:
-        if self.landed_state == ON_GROUND:
-            self.landed_state = TAKING_OFF
+        if self.landed_state == M.MAV_LANDED_STATE_ON_GROUND:
+            self.landed_state = M.MAV_LANDED_STATE_TAKEOFF
         target = self._hold_point.copy()
         target[2] = -self._takeoff_alt
         if abs(float(est.position_ned[2]) - target[2]) < 0.15:
-            self.landed_state = IN_AIR
+            self.landed_state = M.MAV_LANDED_STATE_IN_AIR
             self._hold_point = target
             self._set_mode(FlightMode.HOLD)
         return Setpoint("position", target, yaw_rad=self._hold_yaw)
@@ -425,7 +412,7 @@ class Commander:
             return Setpoint("touchdown", yaw_rad=self._touchdown_yaw)
         offset = float(np.linalg.norm(est.position_ned[:2] - self._hold_point[:2]))
         settled = offset < 0.5 and float(np.linalg.norm(est.velocity_ned[:2])) < 0.4
-        descend = settled or -float(est.position_ned[2]) < 1.0 or self.landed_state == LANDING and offset < 1.0
+        descend = settled or -float(est.position_ned[2]) < 1.0 or self.landed_state == M.MAV_LANDED_STATE_LANDING and offset < 1.0
         return Setpoint("position", self._hold_point.copy(), yaw_rad=self._hold_yaw, descend=descend)
 
     def _rtl_setpoint(self, est: Estimate) -> Setpoint:
@@ -473,32 +460,32 @@ class Commander:
             self._loiter_until = None
         while not self._mission_finished and 0 <= store.current < len(store.items):
             item = store.items[store.current]
-            if item.command == DO_CHANGE_SPEED:
+            if item.command == M.MAV_CMD_DO_CHANGE_SPEED:
                 if item.param2 > 0:
                     self._cruise = min(float(item.param2), 10.0)
                 self._advance(est)
                 continue
-            if item.command == NAV_TAKEOFF:
-                if self.landed_state == ON_GROUND:
-                    self.landed_state = TAKING_OFF
+            if item.command == M.MAV_CMD_NAV_TAKEOFF:
+                if self.landed_state == M.MAV_LANDED_STATE_ON_GROUND:
+                    self.landed_state = M.MAV_LANDED_STATE_TAKEOFF
                     self._takeoff_alt = item.z
                 target = self._leg_start.copy()
                 target[2] = -item.z
                 if abs(float(est.position_ned[2]) - target[2]) < 0.2:
-                    self.landed_state = IN_AIR
+                    self.landed_state = M.MAV_LANDED_STATE_IN_AIR
                     self._advance(est)
                     continue
                 return Setpoint("position", target, yaw_rad=self._hold_yaw)
-            if item.command == NAV_LAND:
+            if item.command == M.MAV_CMD_NAV_LAND:
                 target = self.item_ned(item)
                 if np.linalg.norm(est.position_ned[:2] - target[:2]) > self.params["NAV_ACC_RAD"] and \
-                        self.landed_state != LANDING:
+                        self.landed_state != M.MAV_LANDED_STATE_LANDING:
                     target[2] = self._leg_start[2]
                     return self._follow_leg(est, self._leg_start, target, None)
-                self.landed_state = LANDING if self.landed_state == IN_AIR else self.landed_state
+                self.landed_state = M.MAV_LANDED_STATE_LANDING if self.landed_state == M.MAV_LANDED_STATE_IN_AIR else self.landed_state
                 self._hold_point = target
                 return self._land_setpoint(est)
-            if item.command == NAV_DELAY:
+            if item.command == M.MAV_CMD_NAV_DELAY:
                 if self._loiter_until is None:
                     self._loiter_until = now + item.param1
                     self._hold_here()
@@ -507,12 +494,12 @@ class Commander:
                 self._loiter_until = None
                 self._advance(est)
                 continue
-            if item.command == NAV_RETURN_TO_LAUNCH:
+            if item.command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
                 return self._rtl_setpoint(est) if self._rtl_phase else self._start_rtl_in_mission(est)
             target = self.item_ned(item)  # NAV_WAYPOINT, NAV_LOITER_TIME
-            yaw = item.param4 if item.command == NAV_WAYPOINT else None
+            yaw = item.param4 if item.command == M.MAV_CMD_NAV_WAYPOINT else None
             if np.linalg.norm(est.position_ned - target) < self.params["NAV_ACC_RAD"]:
-                if item.command == NAV_LOITER_TIME:
+                if item.command == M.MAV_CMD_NAV_LOITER_TIME:
                     if self._loiter_until is None:
                         self._loiter_until = now + max(0.0, item.param1)
                     if now < self._loiter_until:

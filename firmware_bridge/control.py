@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from xsf_sitl.dynamics.rotation import cross3, rotation_matrix
+from xsf_sitl.wire.rotation import cross3, rotation_matrix
 from xsf_sitl.vehicle import GRAVITY_M_S2
 
 from .airframe import Airframe

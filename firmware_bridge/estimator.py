@@ -21,7 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from xsf_sitl.wire.geodesy import Home, geodetic_to_ned, isa_pressure_altitude_m
-from xsf_sitl.dynamics.rotation import cross3, rotation_matrix
+from xsf_sitl.wire.hil import FIELDS_BARO, FIELDS_MAG, HPA_TO_PA
+from xsf_sitl.wire.rotation import cross3, rotation_matrix
 from xsf_sitl.vehicle import GRAVITY_M_S2
 
 from .commander import Estimate
@@ -46,10 +47,10 @@ class ImuReading:
 
 def read_sensor(msg) -> ImuReading:
     """HIL_SENSOR -> SI (magnetometer kept in gauss: only its direction is used)."""
-    mag = np.array([msg.xmag, msg.ymag, msg.zmag]) if msg.fields_updated & 0x1C0 == 0x1C0 else None
+    mag = np.array([msg.xmag, msg.ymag, msg.zmag]) if msg.fields_updated & FIELDS_MAG == FIELDS_MAG else None
     baro = None
-    if msg.fields_updated & 0x1A00 == 0x1A00:
-        baro = isa_pressure_altitude_m(msg.abs_pressure * 100.0)
+    if msg.fields_updated & FIELDS_BARO == FIELDS_BARO:
+        baro = isa_pressure_altitude_m(msg.abs_pressure * HPA_TO_PA)
     return ImuReading(np.array([msg.xacc, msg.yacc, msg.zacc]), np.array([msg.xgyro, msg.ygyro, msg.zgyro]), mag, baro)
 
 

@@ -9,6 +9,12 @@ as PX4, the simulator cannot tell it from PX4.
 
 (UDP: the firmware binds the port, as PX4 with ``simulator_mavlink -u``; TCP: it connects to the simulator.)
 
+Readiness: as soon as its HIL socket is bound (UDP) or connected (TCP) and its ground-station socket is bound, it
+prints one line on stdout, flushed: ``firmware: ready hil=udp:HOST:PORT gcs=HOST:PORT`` (``hil=tcp:...``: the
+simulator it connected to).  Port 0 in ``--hil udp:HOST:0`` or ``--gcs-port 0`` (the default) binds an
+ephemeral port; the line gives the real one.  The process imports no compiled kernels: it is ready well within
+a second of its start.
+
 MAVLink 2 signing on the ground-station endpoint: ``--signing-key FILE`` (the 32-byte key, raw or as 64 hex digits)
 or the environment variable ``XSF_SIGNING_KEY`` (64 hex digits; the flag wins).  SIGINT or SIGTERM ends the run; the
 last lines are the ground-station counters (``gcs.GroundStationLink.summary``) and why it ended.
@@ -20,26 +26,26 @@ import argparse
 import os
 import signal
 import sys
+import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
-import numpy as np
-
 from xsf_sitl.wire.geodesy import Home
-from xsf_sitl.dynamics.rotation import rotation_matrix
+from xsf_sitl.wire.hil import EXCHANGE_PERIOD_S
 from xsf_sitl.vehicle import Vehicle, VehicleError, default_vehicle_path, load_vehicle
 
 from .airframe import airframe_from_vehicle
 from .commander import Commander
 from .control import FlightController
 from .estimator import StateEstimator, ground_truth, read_sensor
-from .gcs import GroundStationLink
+from .gcs import GroundStationLink, bind_socket
 from .hil_link import HilLink, HilLinkClosed
 from .params import ParamError, Params
 
 DEFAULT_GCS_OUTPUTS = (("127.0.0.1", 14550), ("127.0.0.1", 14540))
 SIGNING_KEY_ENV = "XSF_SIGNING_KEY"
 SIGNING_KEY_BYTES = 32
+READY = "firmware: ready"  # the start of the line saying both sockets are up: "firmware: ready hil=udp:H:P gcs=H:P"
 IDLE_POLL_S = 0.05  # while the simulator holds (no sensor frame), the ground-station link is still served
 
 
@@ -56,7 +62,8 @@ class BuiltinFirmware:
         self.estimator = StateEstimator()
         self.controller = FlightController(airframe_from_vehicle(vehicle), self.params)
         self.commander: Commander | None = None
-        self._gcs_args = dict(outputs=gcs_outputs, bind=gcs_bind, port=gcs_port, signing_key=signing_key, log=log)
+        self._gcs_socket = bind_socket(gcs_bind, gcs_port)  # bound now: the ready line reports it
+        self._gcs_args = dict(outputs=gcs_outputs, signing_key=signing_key, log=log, sock=self._gcs_socket)
         self.gcs: GroundStationLink | None = None
         self._stop = False
         self._last_time: float | None = None
@@ -80,7 +87,7 @@ class BuiltinFirmware:
     def step(self, frame) -> None:
         """One control cycle for one sensor frame."""
         t = frame.time_usec * 1e-6
-        dt = 0.004 if self._last_time is None else min(max(t - self._last_time, 1e-4), 0.05)
+        dt = EXCHANGE_PERIOD_S if self._last_time is None else min(max(t - self._last_time, 1e-4), 0.05)
         self._last_time = t
         self.estimator.update(t, read_sensor(frame.sensor), frame.gps)
         self._ensure_commander()
@@ -100,12 +107,16 @@ class BuiltinFirmware:
 
     def run(self, connect_timeout_s: float = 60.0) -> str:
         """Serve until the simulator goes away or ``stop()``; returns why it ended."""
-        rotation_matrix(np.array([1.0, 0.0, 0.0, 0.0]))  # load the compiled helper now, not at the first frame
         self.log(f"firmware: waiting for the simulator ({self.hil.transport} {self.hil.host}:{self.hil.port})")
+        deadline = time.monotonic() + connect_timeout_s
         try:
-            self.hil.connect(connect_timeout_s, stop=lambda: self._stop)
+            hil_host, hil_port = self.hil.open(connect_timeout_s, stop=lambda: self._stop)
+            gcs_host, gcs_port = self._gcs_socket.getsockname()[:2]
+            self.log(f"{READY} hil={self.hil.transport}:{hil_host}:{hil_port} gcs={gcs_host}:{gcs_port}")
+            self.hil.handshake(max(deadline - time.monotonic(), 0.0), stop=lambda: self._stop)
         except HilLinkClosed:
             self.hil.close()
+            self._gcs_socket.close()
             raise
         self.log(f"firmware: connected to the simulator ({self.hil.transport} {self.hil.host}:{self.hil.port})")
         try:
@@ -122,6 +133,8 @@ class BuiltinFirmware:
             self.hil.close()
             if self.gcs is not None:
                 self.gcs.close()
+            else:
+                self._gcs_socket.close()
         return "stopped"
 
 

@@ -52,7 +52,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-import os
 import socket
 import struct
 import time
@@ -60,28 +59,19 @@ from collections import Counter, OrderedDict, deque
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+from xsf_sitl.wire.hil import int16
+from xsf_sitl.wire.mavlink import FORCE_ARM_DISARM, PX4_CUSTOM_MAIN_MODE_AUTO, mavlink
+from xsf_sitl.wire.mission_file import GLOBAL_FRAMES, RELATIVE_ALT_FRAMES, MissionItem
+from xsf_sitl.wire.rotation import euler_from_quat
 
-from .commander import (  # noqa: E402
-    ACCEPTED,
-    DENIED,
-    PX4_MAIN_AUTO,
-    SEVERITY_WARNING,
-    UNSUPPORTED,
-    Commander,
-    FlightMode,
-    VehicleStatus,
-    mode_from_px4,
-)
-from .mission import MAX_ITEMS, MISSION_ACCEPTED, NAV_WAYPOINT  # noqa: E402
-from .mission_file import GLOBAL_FRAMES, MissionItem  # noqa: E402
-from .params import INTEGER, ParamError, Params  # noqa: E402
+from .commander import Commander, FlightMode, VehicleStatus, mode_from_px4
+from .mission import MAX_ITEMS
+from .params import INTEGER, ParamError, Params
 
 Address = tuple[str, int]
 DEFAULT_OUTPUTS: tuple[Address, ...] = (("127.0.0.1", 14550), ("127.0.0.1", 14540))
 
-M = mavlink2
+M = mavlink
 DEFAULT_INTERVALS_S: dict[int, float | None] = {
     M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
     M.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
@@ -104,8 +94,6 @@ MAX_MESSAGES_PER_POLL = 256  # handled per poll; the rest wait in the backlog, i
 MAX_BACKLOG = 4096  # messages parsed and waiting; beyond it they are dropped ("overload")
 PARAMS_PER_POLL = 8  # a PARAM_REQUEST_LIST is answered over a few polls, and one more while it runs restarts it
 UNSIGNED_ALLOWED = frozenset({M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_RADIO_STATUS})
-FORCE_ARM_DISARM = 21196
-RELATIVE_FRAMES = frozenset({M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
 INTEGER_PARAM_TYPES = frozenset(range(M.MAV_PARAM_TYPE_UINT8, M.MAV_PARAM_TYPE_INT64 + 1))
 SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
            | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_PREARM_CHECK)
@@ -196,7 +184,7 @@ class _UdpFanout:
                 self.stats["send_errors"] += 1
 
 
-class _Parser(mavlink2.MAVLink):
+class _Parser(M.MAVLink):
     """pymavlink's parser with a signature check that verifies the signature before it touches the stream's
     timestamp (pymavlink records the timestamp first: a forged frame could set it far ahead)."""
 
@@ -218,12 +206,26 @@ class _Parser(mavlink2.MAVLink):
         return True
 
 
+def bind_socket(bind: str = "127.0.0.1", port: int = 0) -> socket.socket:
+    """The ground-station endpoint's non-blocking UDP socket, bound (port 0: an ephemeral one)."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.bind((bind, port))
+        sock.setblocking(False)
+    except OSError:
+        sock.close()
+        raise
+    return sock
+
+
 class GroundStationLink:
     """The firmware's MAVLink endpoint for ground stations and SDKs; see the module docstring."""
 
     def __init__(self, commander: Commander, params: Params, outputs: Iterable[Address] = DEFAULT_OUTPUTS,
                  bind: str = "127.0.0.1", port: int = 0, system_id: int = 1, component_id: int = 1,
-                 signing_key: bytes | None = None, log: Callable[[str], None] = print) -> None:
+                 signing_key: bytes | None = None, log: Callable[[str], None] = print,
+                 sock: socket.socket | None = None) -> None:
+        """``sock``: a UDP socket already bound (``bind_socket``) to serve on instead of binding (``bind``, ``port``)."""
         if signing_key is not None and len(signing_key) != 32:
             raise ValueError(f"a MAVLink 2 signing key has 32 bytes, got {len(signing_key)}")
         self.commander = commander
@@ -231,16 +233,14 @@ class GroundStationLink:
         self.system_id, self.component_id = system_id, component_id
         self.log = log
         self.stats: Counter[str] = Counter()
-        self._sock: socket.socket | None = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock: socket.socket | None = sock if sock is not None else bind_socket(bind, port)
         try:
-            self._sock.bind((bind, port))
-            self._sock.setblocking(False)
             self._out = _UdpFanout(self._sock, outputs, self.stats)
         except OSError:
             self._sock.close()
             raise
         self.address: Address = self._sock.getsockname()
-        self.mav = mavlink2.MAVLink(self._out, system_id, component_id)
+        self.mav = M.MAVLink(self._out, system_id, component_id)
         if signing_key is not None:
             signing = self.mav.signing
             signing.secret_key = bytes(signing_key)
@@ -248,7 +248,7 @@ class GroundStationLink:
             signing.allow_unsigned_callback = lambda _mav, msg_id: msg_id in UNSIGNED_ALLOWED
             signing.timestamp = _signing_timestamp()
         self._streams = {msg_id: _Stream(interval) for msg_id, interval in DEFAULT_INTERVALS_S.items()}
-        self._builders: dict[int, Callable[[], mavlink2.MAVLink_message]] = {
+        self._builders: dict[int, Callable[[], M.MAVLink_message]] = {
             M.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
             M.MAVLINK_MSG_ID_SYS_STATUS: self._sys_status,
             M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._extended_sys_state,
@@ -261,7 +261,7 @@ class GroundStationLink:
             M.MAVLINK_MSG_ID_MISSION_CURRENT: self._mission_current,
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
         }
-        self._handlers: dict[str, Callable[[mavlink2.MAVLink_message], None]] = {
+        self._handlers: dict[str, Callable[[M.MAVLink_message], None]] = {
             "HEARTBEAT": self._on_heartbeat,
             "COMMAND_LONG": self._on_command_long,
             "COMMAND_INT": self._on_command_int,
@@ -292,7 +292,7 @@ class GroundStationLink:
             M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_request_capabilities,
         }
         self._upload: _Upload | None = None
-        self._backlog: deque[tuple[mavlink2.MAVLink_message, Address]] = deque()
+        self._backlog: deque[tuple[M.MAVLink_message, Address]] = deque()
         self._param_queue: deque[str] = deque()  # PARAM_VALUEs of a PARAM_REQUEST_LIST still to send
         self._requested: list[int] = []  # messages asked for by the command being answered, sent after its ACK
         self._status_cache: VehicleStatus | None = None
@@ -384,7 +384,7 @@ class GroundStationLink:
         self._backlog.extend((msg, address) for msg in messages[:room])
         self.stats["overload"] += max(len(messages) - room, 0)
 
-    def _dispatch(self, msg: mavlink2.MAVLink_message, address: Address) -> None:
+    def _dispatch(self, msg: M.MAVLink_message, address: Address) -> None:
         kind = msg.get_type()
         if kind == "BAD_DATA":
             if "signature" not in str(msg.reason):
@@ -393,7 +393,7 @@ class GroundStationLink:
                 signed = msg.data[:1] == b"\xfd" and len(msg.data) > 2 and msg.data[2] & M.MAVLINK_IFLAG_SIGNED
                 self.stats["bad_signature" if signed else "unsigned"] += 1
             return
-        if isinstance(msg, mavlink2.MAVLink_unknown):
+        if isinstance(msg, M.MAVLink_unknown):
             self.stats["unknown_id"] += 1
             return
         if (msg.get_srcSystem(), msg.get_srcComponent()) == (self.system_id, self.component_id):
@@ -419,7 +419,7 @@ class GroundStationLink:
             self.log(f"gcs: error handling {kind}: {exc!r}")
 
     # ---------------------------------------------------------------------------------------------- send
-    def _send(self, msg: mavlink2.MAVLink_message) -> None:
+    def _send(self, msg: M.MAVLink_message) -> None:
         self.mav.send(msg)
         self.stats["sent"] += 1
 
@@ -492,17 +492,17 @@ class GroundStationLink:
     def _time_boot_ms(self) -> int:
         return int(max(self._now, 0.0) * 1000.0) & 0xFFFFFFFF
 
-    def _heartbeat(self) -> mavlink2.MAVLink_message:
+    def _heartbeat(self) -> M.MAVLink_message:
         mode = self.commander.mode
         base_mode = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        if mode.value[0] == PX4_MAIN_AUTO:  # what PX4 reports in its auto modes
+        if mode.value[0] == PX4_CUSTOM_MAIN_MODE_AUTO:  # what PX4 reports in its auto modes
             base_mode |= AUTO_MODE_FLAGS
         if self.commander.armed:
             base_mode |= M.MAV_MODE_FLAG_SAFETY_ARMED
         state = M.MAV_STATE_ACTIVE if self.commander.armed else M.MAV_STATE_STANDBY
         return self.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base_mode, mode.custom_mode, state)
 
-    def _sys_status(self) -> mavlink2.MAVLink_message:
+    def _sys_status(self) -> M.MAVLink_message:
         status = self._status()
         health = SENSORS if status.gps_ok else SENSORS & ~(M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_PREARM_CHECK)
         # no battery model: voltage UINT16_MAX, current and remaining -1 (unknown); input errors as the module says
@@ -513,37 +513,37 @@ class GroundStationLink:
         return self.mav.sys_status_encode(SENSORS, SENSORS, health, 0, UINT16_MAX, -1, -1, rate,
                                           *(min(n, UINT16_MAX) for n in counts))
 
-    def _extended_sys_state(self) -> mavlink2.MAVLink_message:
+    def _extended_sys_state(self) -> M.MAVLink_message:
         return self.mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, self._status().landed_state)
 
-    def _attitude(self) -> mavlink2.MAVLink_message:
+    def _attitude(self) -> M.MAVLink_message:
         status = self._status()
-        roll, pitch, yaw = _euler(status.attitude_wxyz)
+        roll, pitch, yaw = euler_from_quat(status.attitude_wxyz)
         p, q, r = (float(v) for v in status.rates_frd)
         return self.mav.attitude_encode(self._time_boot_ms(), roll, pitch, yaw, p, q, r)
 
-    def _attitude_quaternion(self) -> mavlink2.MAVLink_message:
+    def _attitude_quaternion(self) -> M.MAVLink_message:
         status = self._status()
         w, x, y, z = (float(v) for v in status.attitude_wxyz)
         p, q, r = (float(v) for v in status.rates_frd)
         return self.mav.attitude_quaternion_encode(self._time_boot_ms(), w, x, y, z, p, q, r)
 
-    def _global_position_int(self) -> mavlink2.MAVLink_message:
+    def _global_position_int(self) -> M.MAVLink_message:
         status = self._status()
         vn, ve, vd = (float(v) for v in status.velocity_ned)
-        heading = math.degrees(_euler(status.attitude_wxyz)[2]) % 360.0
+        heading = math.degrees(euler_from_quat(status.attitude_wxyz)[2]) % 360.0
         return self.mav.global_position_int_encode(
             self._time_boot_ms(), _e7(status.latitude_deg), _e7(status.longitude_deg),
             _int32(status.altitude_amsl_m * 1000.0), _int32(status.relative_altitude_m * 1000.0),
-            _int16(vn * 100.0), _int16(ve * 100.0), _int16(vd * 100.0), round(heading * 100.0) % 36000)
+            int16(vn * 100.0), int16(ve * 100.0), int16(vd * 100.0), round(heading * 100.0) % 36000)
 
-    def _local_position_ned(self) -> mavlink2.MAVLink_message:
+    def _local_position_ned(self) -> M.MAVLink_message:
         status = self._status()
         x, y, z = (float(v) for v in status.position_ned)
         vx, vy, vz = (float(v) for v in status.velocity_ned)
         return self.mav.local_position_ned_encode(self._time_boot_ms(), x, y, z, vx, vy, vz)
 
-    def _gps_raw_int(self) -> mavlink2.MAVLink_message:
+    def _gps_raw_int(self) -> M.MAVLink_message:
         status = self._status()
         vn, ve = float(status.velocity_ned[0]), float(status.velocity_ned[1])
         speed = math.hypot(vn, ve)
@@ -555,7 +555,7 @@ class GroundStationLink:
             _int32(status.altitude_amsl_m * 1000.0), UINT16_MAX, UINT16_MAX, min(int(speed * 100.0), UINT16_MAX - 1),
             course, UINT8_MAX)
 
-    def _home_position(self) -> mavlink2.MAVLink_message:
+    def _home_position(self) -> M.MAVLink_message:
         home = self.commander.home
         return self.mav.home_position_encode(
             _e7(home.latitude_deg), _e7(home.longitude_deg), _int32(home.altitude_m * 1000.0),
@@ -572,36 +572,36 @@ class GroundStationLink:
             state = M.MISSION_STATE_ACTIVE if in_mission else M.MISSION_STATE_NOT_STARTED
         return status.mission_current, status.mission_count, state, 1 if in_mission else 2
 
-    def _mission_current(self) -> mavlink2.MAVLink_message:
+    def _mission_current(self) -> M.MAVLink_message:
         fields = self._mission_current_fields()
         self._mission_current_sent = fields
         return self.mav.mission_current_encode(*(fields if MISSION_CURRENT_EXTENDED else fields[:1]))
 
-    def _autopilot_version(self) -> mavlink2.MAVLink_message:
+    def _autopilot_version(self) -> M.MAVLink_message:
         major, minor, patch = FIRMWARE_VERSION
         version = major << 24 | minor << 16 | patch << 8 | M.FIRMWARE_VERSION_TYPE_DEV
         return self.mav.autopilot_version_encode(CAPABILITIES, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
                                                  0, 0, self.system_id)
 
     # ---------------------------------------------------------------------------------------------- commands
-    def _on_heartbeat(self, msg: mavlink2.MAVLink_message) -> None:
+    def _on_heartbeat(self, msg: M.MAVLink_message) -> None:
         if msg.type == M.MAV_TYPE_GCS:
             self.commander.gcs_heartbeat()
 
-    def _on_command_long(self, msg: mavlink2.MAVLink_message) -> None:
+    def _on_command_long(self, msg: M.MAVLink_message) -> None:
         params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
         self._run_command(msg, msg.command, params, None)
 
-    def _on_command_int(self, msg: mavlink2.MAVLink_message) -> None:
+    def _on_command_int(self, msg: M.MAVLink_message) -> None:
         params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
         self._run_command(msg, msg.command, params, msg.frame)
 
-    def _run_command(self, msg: mavlink2.MAVLink_message, command: int, params: Sequence[float],
+    def _run_command(self, msg: M.MAVLink_message, command: int, params: Sequence[float],
                      frame: int | None) -> None:
         handler = self._commands.get(command)
         if handler is None:
             self.stats["unsupported_command"] += 1
-            result = UNSUPPORTED
+            result = M.MAV_RESULT_UNSUPPORTED
         else:
             result = handler(params, frame)
         self._send(self.mav.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
@@ -611,42 +611,42 @@ class GroundStationLink:
 
     def _cmd_arm_disarm(self, p: Sequence[float], frame: int | None) -> int:
         if p[0] not in (0.0, 1.0):  # NaN included
-            return DENIED
+            return M.MAV_RESULT_DENIED
         return self.commander.arm(p[0] == 1.0, force=p[1] == FORCE_ARM_DISARM)
 
     def _cmd_takeoff(self, p: Sequence[float], frame: int | None) -> int:
         altitude = p[6]
         if not math.isfinite(altitude):
             return self.commander.takeoff(None)
-        if frame not in RELATIVE_FRAMES:  # COMMAND_LONG and global frames: AMSL, as PX4 (QGroundControl sends AMSL)
+        if frame not in RELATIVE_ALT_FRAMES:  # COMMAND_LONG and global frames: AMSL, as PX4 (QGroundControl sends AMSL)
             altitude -= self.commander.home.altitude_m
         return self.commander.takeoff(altitude)
 
     def _cmd_set_mode(self, p: Sequence[float], frame: int | None) -> int:
         if not _finite(p[0], p[1], p[2]):
-            return DENIED
+            return M.MAV_RESULT_DENIED
         if not int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            return UNSUPPORTED
+            return M.MAV_RESULT_UNSUPPORTED
         mode = mode_from_px4(int(p[1]), int(p[2]))
-        return UNSUPPORTED if mode is None else self.commander.set_mode(mode)
+        return M.MAV_RESULT_UNSUPPORTED if mode is None else self.commander.set_mode(mode)
 
     def _cmd_mission_start(self, p: Sequence[float], frame: int | None) -> int:
         mission = self.commander.mission
         if math.isfinite(p[0]) and p[0] >= 0 and mission.items and not mission.set_current(int(p[0])):
-            return DENIED
+            return M.MAV_RESULT_DENIED
         return self.commander.start_mission()
 
     def _cmd_set_mission_current(self, p: Sequence[float], frame: int | None) -> int:
         if not _finite(p[0]):
-            return DENIED
-        return ACCEPTED if self.commander.mission.set_current(int(p[0])) else DENIED
+            return M.MAV_RESULT_DENIED
+        return M.MAV_RESULT_ACCEPTED if self.commander.mission.set_current(int(p[0])) else M.MAV_RESULT_DENIED
 
     def _cmd_set_message_interval(self, p: Sequence[float], frame: int | None) -> int:
         if not _finite(p[0], p[1]):
-            return DENIED
+            return M.MAV_RESULT_DENIED
         stream = self._streams.get(int(p[0]))
         if stream is None:
-            return UNSUPPORTED
+            return M.MAV_RESULT_UNSUPPORTED
         if p[1] == -1:
             stream.interval_s = None
         elif p[1] == 0:
@@ -654,26 +654,27 @@ class GroundStationLink:
         elif p[1] > 0:
             stream.interval_s = p[1] * 1e-6
         else:
-            return DENIED
-        return ACCEPTED
+            return M.MAV_RESULT_DENIED
+        return M.MAV_RESULT_ACCEPTED
 
     def _cmd_request_message(self, p: Sequence[float], frame: int | None) -> int:
         if not _finite(p[0]):
-            return DENIED
+            return M.MAV_RESULT_DENIED
         if int(p[0]) not in self._builders:
-            return UNSUPPORTED
+            return M.MAV_RESULT_UNSUPPORTED
         self._requested.append(int(p[0]))
-        return ACCEPTED
+        return M.MAV_RESULT_ACCEPTED
 
     def _cmd_request_capabilities(self, p: Sequence[float], frame: int | None) -> int:
         self._requested.append(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
-        return ACCEPTED
+        return M.MAV_RESULT_ACCEPTED
 
     # ---------------------------------------------------------------------------------------------- mission
-    def _mission_ack(self, system: int, component: int, result: int, mission_type: int = 0) -> None:
+    def _mission_ack(self, system: int, component: int, result: int,
+                     mission_type: int = M.MAV_MISSION_TYPE_MISSION) -> None:
         self._send(self.mav.mission_ack_encode(system, component, result, mission_type))
 
-    def _other_mission_type(self, msg: mavlink2.MAVLink_message) -> bool:
+    def _other_mission_type(self, msg: M.MAVLink_message) -> bool:
         """True (and answered UNSUPPORTED) for fence and rally transfers."""
         if msg.mission_type == M.MAV_MISSION_TYPE_MISSION:
             return False
@@ -685,7 +686,7 @@ class GroundStationLink:
         upload.requested_at = time.monotonic()
         self._send(self.mav.mission_request_int_encode(upload.system, upload.component, upload.next_seq))
 
-    def _on_mission_count(self, msg: mavlink2.MAVLink_message) -> None:
+    def _on_mission_count(self, msg: M.MAVLink_message) -> None:
         if self._other_mission_type(msg):
             return
         system, component = msg.get_srcSystem(), msg.get_srcComponent()
@@ -699,7 +700,7 @@ class GroundStationLink:
             self._upload = _Upload(system, component, msg.count)
             self._request_item(self._upload)
 
-    def _on_mission_item(self, msg: mavlink2.MAVLink_message) -> None:
+    def _on_mission_item(self, msg: M.MAVLink_message) -> None:
         upload = self._upload
         if upload is None or (msg.get_srcSystem(), msg.get_srcComponent()) != (upload.system, upload.component) \
                 or msg.mission_type != M.MAV_MISSION_TYPE_MISSION:
@@ -710,7 +711,7 @@ class GroundStationLink:
             self._request_item(upload)
             return
         item = _item_from_message(msg, len(upload.items))
-        if msg.seq == 0 and item.frame == M.MAV_FRAME_GLOBAL and item.command == NAV_WAYPOINT:
+        if msg.seq == 0 and item.frame == M.MAV_FRAME_GLOBAL and item.command == M.MAV_CMD_NAV_WAYPOINT:
             self.stats["home_line_dropped"] += 1
         else:
             upload.items.append(item)
@@ -722,13 +723,13 @@ class GroundStationLink:
         self._upload = None
         result, index = self.commander.mission.replace(upload.items)
         self._mission_ack(upload.system, upload.component, result)
-        if result == MISSION_ACCEPTED:
+        if result == M.MAV_MISSION_ACCEPTED:
             self.log(f"gcs: mission of {len(upload.items)} items accepted")
         else:
             name = M.enums["MAV_MISSION_RESULT"][result].name
             text = f"mission rejected: {name}" + (f" at item {index}" if index is not None else "")
             self.log(f"gcs: {text}")
-            self._statustext(SEVERITY_WARNING, text)
+            self._statustext(M.MAV_SEVERITY_WARNING, text)
 
     def _check_upload(self, wall_s: float) -> None:
         upload = self._upload
@@ -739,19 +740,19 @@ class GroundStationLink:
             self.stats["mission_upload_cancelled"] += 1
             self._mission_ack(upload.system, upload.component, M.MAV_MISSION_OPERATION_CANCELLED)
             self.log(f"gcs: mission upload abandoned: item {upload.next_seq} never came")
-            self._statustext(SEVERITY_WARNING, "mission upload timed out")
+            self._statustext(M.MAV_SEVERITY_WARNING, "mission upload timed out")
             return
         upload.retries += 1
         self.stats["mission_item_rerequested"] += 1
         self._request_item(upload)
 
-    def _on_mission_request_list(self, msg: mavlink2.MAVLink_message) -> None:
+    def _on_mission_request_list(self, msg: M.MAVLink_message) -> None:
         if self._other_mission_type(msg):
             return
         self._send(self.mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(),
                                                  len(self.commander.mission.items)))
 
-    def _on_mission_request(self, msg: mavlink2.MAVLink_message) -> None:
+    def _on_mission_request(self, msg: M.MAVLink_message) -> None:
         if self._other_mission_type(msg):
             return
         mission = self.commander.mission
@@ -769,21 +770,21 @@ class GroundStationLink:
         else:
             self._send(self.mav.mission_item_encode(*head, item.x, item.y, item.z))
 
-    def _on_mission_ack(self, msg: mavlink2.MAVLink_message) -> None:
+    def _on_mission_ack(self, msg: M.MAVLink_message) -> None:
         upload = self._upload
         if upload is not None and (msg.get_srcSystem(), msg.get_srcComponent()) == (upload.system, upload.component):
             self._upload = None  # the ground station gave up its upload
             self.log(f"gcs: mission upload ended by the ground station (result {msg.type})")
 
-    def _on_mission_clear_all(self, msg: mavlink2.MAVLink_message) -> None:
+    def _on_mission_clear_all(self, msg: M.MAVLink_message) -> None:
         if self._other_mission_type(msg):
             return
         self.commander.mission.clear()
         self._mission_ack(msg.get_srcSystem(), msg.get_srcComponent(), M.MAV_MISSION_ACCEPTED)
 
-    def _on_mission_set_current(self, msg: mavlink2.MAVLink_message) -> None:
+    def _on_mission_set_current(self, msg: M.MAVLink_message) -> None:
         if not self.commander.mission.set_current(msg.seq):
-            self._statustext(SEVERITY_WARNING, f"no mission item {msg.seq}")
+            self._statustext(M.MAV_SEVERITY_WARNING, f"no mission item {msg.seq}")
         self._send_message(M.MAVLINK_MSG_ID_MISSION_CURRENT)
 
     # ---------------------------------------------------------------------------------------------- parameters
@@ -794,14 +795,14 @@ class GroundStationLink:
             value, kind = struct.unpack("<f", struct.pack("<i", int(value)))[0], M.MAV_PARAM_TYPE_INT32
         self._send(self.mav.param_value_encode(name.encode("ascii"), value, kind, len(names), names.index(name)))
 
-    def _on_param_request_list(self, msg: mavlink2.MAVLink_message) -> None:
+    def _on_param_request_list(self, msg: M.MAVLink_message) -> None:
         self._param_queue = deque(self.params.names())
 
     def _send_param_queue(self) -> None:
         for _ in range(min(PARAMS_PER_POLL, len(self._param_queue))):
             self._param_value(self._param_queue.popleft())
 
-    def _on_param_request_read(self, msg: mavlink2.MAVLink_message) -> None:
+    def _on_param_request_read(self, msg: M.MAVLink_message) -> None:
         names = self.params.names()
         if msg.param_index >= 0:
             name = names[msg.param_index] if msg.param_index < len(names) else None
@@ -812,13 +813,13 @@ class GroundStationLink:
             return
         self._param_value(name)
 
-    def _on_param_set(self, msg: mavlink2.MAVLink_message) -> None:
+    def _on_param_set(self, msg: M.MAVLink_message) -> None:
         name = msg.param_id
         try:
             self.params.set(name, _param_from_wire(msg.param_value, msg.param_type))
         except ParamError as exc:
             self.stats["param_rejected"] += 1
-            self._statustext(SEVERITY_WARNING, str(exc))
+            self._statustext(M.MAV_SEVERITY_WARNING, str(exc))
             if name not in self.params.names():
                 return
         self._param_value(name)
@@ -839,24 +840,11 @@ def _int32(value: float) -> int:
     return round(min(max(value, -INT32_MAX), INT32_MAX)) if math.isfinite(value) else 0
 
 
-def _int16(value: float) -> int:
-    return round(min(max(value, -32767.0), 32767.0)) if math.isfinite(value) else 0
-
-
 def _e7(degrees: float) -> int:
     return _int32(degrees * 1e7)
 
 
-def _euler(wxyz: Iterable[float]) -> tuple[float, float, float]:
-    """(roll, pitch, yaw) in radians, ZYX order, of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = (float(v) for v in wxyz)
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(min(max(2.0 * (w * y - z * x), -1.0), 1.0))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
-def _item_from_message(msg: mavlink2.MAVLink_message, seq: int) -> MissionItem:
+def _item_from_message(msg: M.MAVLink_message, seq: int) -> MissionItem:
     """A received MISSION_ITEM_INT (x/y: degrees * 1e7 in global frames) or MISSION_ITEM as stored item ``seq``."""
     scale = 1e7 if msg.get_type() == "MISSION_ITEM_INT" and msg.frame in GLOBAL_FRAMES else 1.0
     return MissionItem(seq, msg.frame, msg.command, msg.current, msg.autocontinue, msg.param1, msg.param2,

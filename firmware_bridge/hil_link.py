@@ -3,31 +3,25 @@
 - TCP: the autopilot is the client and retries until the simulator accepts (PX4: "Waiting for simulator to
   accept connection on TCP port 4560").  UDP: the autopilot binds the port, waits for the first datagram and
   answers its sender.
-- On connecting it sends one HEARTBEAT (autopilot PX4) and COMMAND_LONG SET_MESSAGE_INTERVAL (511) asking for
+- On connecting it sends one HEARTBEAT (autopilot PX4) and COMMAND_LONG SET_MESSAGE_INTERVAL asking for
   HIL_STATE_QUATERNION every 5000 us; it needs no heartbeat back.
 - It answers each HIL_SENSOR with id 0 with one HIL_ACTUATOR_CONTROLS: controls all zero while disarmed, mode
-  with 128 (safety armed) when armed, flags 1 (lockstep).
+  CUSTOM_MODE_ENABLED with SAFETY_ARMED when armed, flags LOCKSTEP.
 
 Used by the built-in firmware and by the tests' PX4-like autopilot.
 """
 
 from __future__ import annotations
 
-import os
 import select
 import socket
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+from xsf_sitl.wire.hil import STATE_INTERVAL_US, wait_readable
+from xsf_sitl.wire.mavlink import mavlink, mode_flags
 
-from xsf_sitl.sitl.endpoint import wait_readable  # noqa: E402
-
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-MAV_MODE_FLAG_SAFETY_ARMED = 128
-LOCKSTEP_FLAG = 1
 CONNECT_POLL_S = 0.05  # while connecting, how often ``stop`` is asked
 
 
@@ -58,7 +52,7 @@ class HilLink:
             raise ValueError(f"transport must be tcp or udp, got {transport!r}")
         self.transport, self.host, self.port = transport, host, port
         self.lockstep = lockstep
-        self.mav = mavlink2.MAVLink(None, system_id, component_id)
+        self.mav = mavlink.MAVLink(None, system_id, component_id)
         self.mav.robust_parsing = True
         self.sock: socket.socket | None = None
         self.peer: tuple[str, int] | None = None
@@ -68,17 +62,17 @@ class HilLink:
 
     # ---------------------------------------------------------------------------------------------- connect
     def connect(self, timeout_s: float = 30.0, stop: Callable[[], bool] = lambda: False) -> None:
-        """TCP: connect, retrying; UDP: bind and wait for the simulator's first datagram.
+        """``open`` then ``handshake``, within ``timeout_s`` together."""
+        deadline = time.monotonic() + timeout_s
+        self.open(timeout_s, stop)
+        self.handshake(max(deadline - time.monotonic(), 0.0), stop)
+
+    def open(self, timeout_s: float = 30.0, stop: Callable[[], bool] = lambda: False) -> tuple[str, int]:
+        """TCP: connect to the simulator, retrying; UDP: bind (port 0: an ephemeral one).  Returns the address the
+        link is at: the simulator's (TCP) or the bound one (UDP), with the real port.
 
         Raises HilLinkClosed after ``timeout_s``, or as soon as ``stop()`` is true (checked every 50 ms)."""
-        deadline = time.monotonic() + timeout_s
-
-        def give_up(what: str) -> None:
-            if stop():
-                raise HilLinkClosed(f"stopped while waiting for {what}")
-            if time.monotonic() > deadline:
-                raise HilLinkClosed(f"no {what}")
-
+        give_up = self._give_up(timeout_s, stop)
         if self.transport == "tcp":
             while True:
                 sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
@@ -91,17 +85,47 @@ class HilLink:
                     time.sleep(CONNECT_POLL_S)
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             self.sock = sock
+            host, port = sock.getpeername()[:2]
         else:
             sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            sock.bind((self.host, self.port))
+            try:
+                sock.bind((self.host, self.port))
+            except OSError:
+                sock.close()
+                raise
             self.sock = sock
-            while not select.select([sock], [], [], CONNECT_POLL_S)[0]:
+            host, port = sock.getsockname()[:2]
+        self.port = port
+        return host, port
+
+    def handshake(self, timeout_s: float = 30.0, stop: Callable[[], bool] = lambda: False) -> None:
+        """UDP: wait for the simulator's first datagram (its sender is the peer); then, on either transport, send
+        the HEARTBEAT and the SET_MESSAGE_INTERVAL request.  Raises HilLinkClosed as ``open`` does."""
+        assert self.sock is not None, "open() first"
+        give_up = self._give_up(timeout_s, stop)
+        if self.transport == "udp":
+            while not select.select([self.sock], [], [], CONNECT_POLL_S)[0]:
                 give_up(f"datagram from a simulator on UDP {self.host}:{self.port}")
-            data, self.peer = sock.recvfrom(65536)
+            data, self.peer = self.sock.recvfrom(65536)
             self._queue(data)
-        self._send(self.mav.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, 0, 0, 0))
-        self._send(self.mav.command_long_encode(0, 0, 511, 0, 115, 5000, 0, 0, 0, 0, 0))
+        self._send(self.mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 0))
+        self._send(self.mav.command_long_encode(0, 0, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                                mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION, STATE_INTERVAL_US,
+                                                0, 0, 0, 0, 0))
+
+    @staticmethod
+    def _give_up(timeout_s: float, stop: Callable[[], bool]) -> Callable[[str], None]:
+        """A check that raises HilLinkClosed once ``stop()`` is true or ``timeout_s`` has passed."""
+        deadline = time.monotonic() + timeout_s
+
+        def give_up(what: str) -> None:
+            if stop():
+                raise HilLinkClosed(f"stopped while waiting for {what}")
+            if time.monotonic() > deadline:
+                raise HilLinkClosed(f"no {what}")
+
+        return give_up
 
     def close(self) -> None:
         if self.sock is not None:
@@ -177,10 +201,11 @@ class HilLink:
             self._read(min(remaining, 0.1))
 
     def send_actuators(self, time_usec: int, controls: Sequence[float], armed: bool) -> None:
-        """HIL_ACTUATOR_CONTROLS as PX4 sends it: zeros unless armed, mode 1 (+128 armed), flags 1 in lockstep."""
+        """HIL_ACTUATOR_CONTROLS as PX4 sends it: zeros unless armed, mode CUSTOM_MODE_ENABLED (+ SAFETY_ARMED when
+        armed), flags LOCKSTEP in lockstep."""
         values = [float(c) for c in controls] + [0.0] * (16 - len(controls))
         if not armed:
             values = [0.0] * 16
-        mode = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
-        flags = LOCKSTEP_FLAG if self.lockstep else 0
+        mode = mode_flags(armed)
+        flags = mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP if self.lockstep else 0
         self._send(self.mav.hil_actuator_controls_encode(int(time_usec), values[:16], mode, flags))

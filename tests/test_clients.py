@@ -35,7 +35,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
-from firmware_bridge.mission_file import GLOBAL_FRAMES, MissionItem, load_mission  # noqa: E402
+from xsf_sitl.wire.mission_file import GLOBAL_FRAMES, MissionItem, load_mission  # noqa: E402
 from xsf_sitl.wire.geodesy import DEFAULT_HOME, geodetic_to_ned  # noqa: E402
 
 if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # mavutil was imported before MAVLINK20 was set

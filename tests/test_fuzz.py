@@ -49,7 +49,7 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from firmware_bridge.gcs import MAX_BACKLOG, MAX_MESSAGES_PER_POLL, PARAMS_PER_POLL  # noqa: E402
 from firmware_bridge.hil_link import SensorFrame  # noqa: E402
-from firmware_bridge.mission_file import MissionItem  # noqa: E402
+from xsf_sitl.wire.mission_file import MissionItem  # noqa: E402
 from firmware_bridge.params import SPECS  # noqa: E402
 from xsf_sitl.wire.geodesy import DEFAULT_HOME  # noqa: E402
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle  # noqa: E402

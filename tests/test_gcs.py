@@ -26,7 +26,7 @@ from pymavlink import mavutil  # noqa: E402
 from firmware_bridge import mission as store  # noqa: E402
 from firmware_bridge.commander import Commander, Estimate, Setpoint  # noqa: E402
 from firmware_bridge.gcs import GroundStationLink  # noqa: E402
-from firmware_bridge.mission_file import GLOBAL_FRAMES, MissionItem  # noqa: E402
+from xsf_sitl.wire.mission_file import GLOBAL_FRAMES, MissionItem  # noqa: E402
 from firmware_bridge.params import INTEGER, SPECS, Params  # noqa: E402
 from xsf_sitl.wire.geodesy import DEFAULT_HOME  # noqa: E402
 

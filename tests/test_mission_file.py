@@ -13,7 +13,7 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavwp  # noqa: E402
 
-from firmware_bridge.mission_file import (Mission, MissionFileError, MissionItem, home_item,  # noqa: E402
+from xsf_sitl.wire.mission_file import (Mission, MissionFileError, MissionItem, home_item,  # noqa: E402
                                           load_mission, save_plan, save_waypoints)
 from xsf_sitl.wire.geodesy import DEFAULT_HOME, Home, geodetic_to_ned  # noqa: E402
 

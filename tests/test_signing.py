@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from firmware_bridge.mission_file import MissionItem
+from xsf_sitl.wire.mission_file import MissionItem
 from xsf_sitl.wire.geodesy import DEFAULT_HOME
 
 from .firmware_rig import (

@@ -24,7 +24,7 @@ import pytest
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
-from firmware_bridge.mission_file import Mission, MissionItem, load_mission  # noqa: E402
+from xsf_sitl.wire.mission_file import Mission, MissionItem, load_mission  # noqa: E402
 from firmware_bridge.uploader import UploadError, UploadTimeout, main, to_wire, upload_mission  # noqa: E402
 
 mavlink = mavutil.mavlink

@@ -290,7 +290,7 @@ def compare_mission(vehicle: Vehicle, mission_file: str | Path, seed: int = 0, s
     runs go into that one recording, under ``world/flexible`` and ``world/rigid``.  ``png``: write the figure there
     (:func:`write_png`).  ``speed``, ``quiet``, ``log`` as for :func:`~xsf_sitl.commands.fly.fly_mission`.
     """
-    from firmware_bridge.mission_file import load_mission
+    from xsf_sitl.wire.mission_file import load_mission
 
     path_ned = mission_path(load_mission(mission_file), DEFAULT_HOME)  # a bad file stops here, before any flight
     if png is not None:

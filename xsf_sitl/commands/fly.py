@@ -211,7 +211,7 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
     ``trajectory_observers`` are called with the same true states as the CSV rows (every exchange, up to 0.5 s
     after touch-down: the same states in every run of a seed); ``compare`` collects its data with one.
     ``gcs_outputs``: where the firmware streams telemetry (``start_firmware``)."""
-    from firmware_bridge.mission_file import load_mission
+    from xsf_sitl.wire.mission_file import load_mission
     from firmware_bridge.uploader import upload_mission
 
     log = log or (lambda line: print(line, file=sys.stderr, flush=True))

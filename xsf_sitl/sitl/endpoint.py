@@ -16,13 +16,12 @@ On the wire it behaves as Gazebo Classic's mavlink_interface and jMAVSim do towa
   (or waits for a new connection with ``reconnect``).
 
 Flow: the endpoint reads the simulation's State, turns it into sensor samples (``sensors.py``) and MAVLink units
-(``mavlink_units.py``), and writes actuator commands back.  Observers (a recorder) get each state; they only read.
+(``wire/hil.py``), and writes actuator commands back.  Observers (a recorder) get each state; they only read.
 """
 
 from __future__ import annotations
 
 import math
-import os
 import select
 import socket
 import time
@@ -30,49 +29,20 @@ from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from typing import Callable
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
-
-from ..wire.hil import (  # noqa: E402
-    MAV_MODE_FLAG_SAFETY_ARMED,
-    decode_actuators,
-    hil_gps_fields,
-    hil_sensor_fields,
-    hil_state_quaternion_fields,
-)
-from .sensors import SensorSuite  # noqa: E402
-from ..dynamics.simulation import Simulation, SimulationError, State  # noqa: E402
+from ..wire.hil import decode_actuators, hil_gps_fields, hil_sensor_fields, hil_state_quaternion_fields, wait_readable
+from ..wire.mavlink import mavlink as mavlink2
+from .sensors import SensorSuite
+from ..dynamics.simulation import Simulation, SimulationError, State
 
 TCP_BASE_PORT = 4560
 UDP_BASE_PORT = 14560
 MAG_RATE_HZ = 100.0
 BARO_RATE_HZ = 50.0
-MSG_ID_HIL_STATE_QUATERNION = 115
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
 SIM_SYSTEM_ID, SIM_COMPONENT_ID = 1, 200  # as Gazebo's plugin
 UTC_START = datetime(2026, 12, 1, 12, 0, 0, tzinfo=timezone.utc)  # GPS clock at sim time 0: fixed, deterministic
 WAIT_REPORT_S = 2.0  # period of the "waiting for autopilot" line
 LOCKSTEP_TIMEOUT_S = 0.5  # a lockstep step goes on without its actuator message after this long (wall clock)
 POLL_S = 0.05  # longest blocking wait, so a stop request is seen promptly
-SPIN_S = 0.0005  # a lockstep wait polls this long before it blocks (``wait_readable``)
-
-
-def wait_readable(sock: socket.socket, timeout: float) -> bool:
-    """True when ``sock`` has data within ``timeout`` s.  A positive timeout first polls for up to ``SPIN_S``.
-
-    An autopilot's lockstep answer usually comes within tens of microseconds; blocking for it costs a sleep and a
-    wake-up, which on a virtual machine is longer than the answer and leaves the caches cold for the next step.
-    Measured with the benchmark's autopilot over UDP on the 2-core development machine: the flexible model's lockstep
-    went from 3.6-3.8x to 5.6-6.1x real time, the rigid model's from 9-14x to 13-16x.  The poll is bounded, so a slow
-    autopilot (PX4) costs at most 0.5 ms of one core per exchange.  The firmware_bridge's HIL link waits the same way
-    for the simulator's sensor frames.
-    """
-    if timeout > 0.0:
-        end = time.perf_counter() + min(timeout, SPIN_S)
-        while time.perf_counter() < end:
-            if select.select([sock], [], [], 0.0)[0]:
-                return True
-    return bool(select.select([sock], [], [], timeout)[0])
 
 
 class LinkClosed(Exception):
@@ -323,7 +293,7 @@ class SitlVehicle:
         return got_actuators
 
     def _apply_actuators(self, msg) -> None:
-        armed = bool(msg.mode & MAV_MODE_FLAG_SAFETY_ARMED)
+        armed = bool(msg.mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
         motors, swivels, issues = decode_actuators(msg.controls, self.sim.vehicle.actuators)
         if issues.non_finite:
             self._note(self.stats.dropped, "non-finite actuator value", "treated as 0")
@@ -337,7 +307,8 @@ class SitlVehicle:
         if msg.target_system not in (0, SIM_SYSTEM_ID):
             self._note(self.stats.dropped, "command for another system", f"target system {msg.target_system}")
             return
-        if msg.command == MAV_CMD_SET_MESSAGE_INTERVAL and msg.param1 == MSG_ID_HIL_STATE_QUATERNION:
+        if (msg.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL
+                and msg.param1 == mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION):
             self._next["state"] = 0.0  # the new interval counts from now, whatever the old one was
             interval = msg.param2
             if math.isfinite(interval) and interval > 0:

@@ -67,6 +67,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from pygeomag import GeoMag, decimal_year_from_date
 
+from ..wire.rotation import cross3
 from ..wire.geodesy import (
     CELSIUS_OFFSET_K,
     DEFAULT_HOME,
@@ -76,7 +77,6 @@ from ..wire.geodesy import (
     isa_temperature_k,
     ned_to_geodetic,
 )
-from ..dynamics.rotation import cross3
 from ..vehicle import GRAVITY_M_S2, Vehicle
 
 if TYPE_CHECKING:

@@ -9,11 +9,18 @@ HIL_STATE_QUATERNION's accelerations as m/s^2 x 1000 (as Gazebo sends them).
 from __future__ import annotations
 
 import math
+import select
+import socket
+import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..vehicle import Actuators
+
+EXCHANGE_PERIOD_S = 0.004  # the HIL exchange period (250 Hz): one HIL_SENSOR, one HIL_ACTUATOR_CONTROLS
+STATE_INTERVAL_US = 5000  # the HIL_STATE_QUATERNION interval PX4 asks for with SET_MESSAGE_INTERVAL
+SPIN_S = 0.0005  # ``wait_readable`` polls this long before it blocks
 
 # HIL_SENSOR.fields_updated groups (each valid only with all its bits set; PX4's SensorSource)
 FIELDS_ACCEL = 0b111
@@ -24,19 +31,35 @@ FIELDS_DIFF_PRESSURE = 0b10000000000
 
 TESLA_TO_GAUSS = 1e4
 PA_TO_HPA = 1e-2
+HPA_TO_PA = 1e2
 COG_UNKNOWN = 65535
 
 # PX4 packs the id-0 IMU into int16 FIFOs: +-16 g and +-2000 deg/s; beyond that the conversion is undefined
 PX4_ACCEL_LIMIT_M_S2 = 16.0 * 9.80665
 PX4_GYRO_LIMIT_RAD_S = math.radians(2000.0)
 
-MAV_MODE_FLAG_SAFETY_ARMED = 128
-HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP = 1
 
 
-def _int16(value: float) -> int:
-    """MAVLink int16 fields saturate instead of overflowing (a hard landing exceeds 32.767 m/s^2 x 1000)."""
-    return max(-32768, min(32767, int(round(value))))
+def int16(value: float) -> int:
+    """A float as a MAVLink int16 field: rounded and saturated instead of overflowing (a hard landing exceeds
+    32.767 m/s^2 x 1000), 0 if not finite."""
+    return max(-32768, min(32767, int(round(value)))) if math.isfinite(value) else 0
+
+
+def wait_readable(sock: socket.socket, timeout: float) -> bool:
+    """True when ``sock`` has data within ``timeout`` s.  A positive timeout first polls for up to ``SPIN_S``.
+
+    A lockstep answer usually comes within tens of microseconds; blocking for it costs a sleep and a wake-up,
+    which on a virtual machine is longer than the answer and leaves the caches cold for the next step.  The poll
+    is bounded, so a slow peer costs at most ``SPIN_S`` of one core per exchange.  Both sides of the HIL link
+    wait this way: the simulator for actuator messages, the firmware for sensor frames.
+    """
+    if timeout > 0.0:
+        end = time.perf_counter() + min(timeout, SPIN_S)
+        while time.perf_counter() < end:
+            if select.select([sock], [], [], 0.0)[0]:
+                return True
+    return bool(select.select([sock], [], [], timeout)[0])
 
 
 def hil_sensor_fields(imu, baro, mag, time_usec: int) -> dict:
@@ -91,9 +114,9 @@ def hil_gps_fields(gps, time_utc_usec: int) -> dict:
         eph=min(65534, int(round(gps.eph_m * 100.0))),
         epv=min(65534, int(round(gps.epv_m * 100.0))),
         vel=min(65534, int(round(ground * 100.0))),
-        vn=_int16(vn * 100.0),
-        ve=_int16(ve * 100.0),
-        vd=_int16(vd * 100.0),
+        vn=int16(vn * 100.0),
+        ve=int16(ve * 100.0),
+        vd=int16(vd * 100.0),
         cog=cog,
         satellites_visible=int(gps.satellites_visible),
         id=0,
@@ -107,7 +130,7 @@ def hil_state_quaternion_fields(state, latitude_deg: float, longitude_deg: float
     vn, ve, vd = (float(v) for v in state.velocity_ned_m_s)
     speed = min(65535, int(round(100.0 * math.sqrt(vn * vn + ve * ve + vd * vd))))
     p, q, r = (float(v) for v in state.angular_velocity_frd_rad_s)
-    acc = [_int16(1000.0 * float(a)) for a in specific_force_frd_m_s2]
+    acc = [int16(1000.0 * float(a)) for a in specific_force_frd_m_s2]
     return dict(
         time_usec=int(time_usec),
         attitude_quaternion=[float(v) for v in state.attitude_wxyz],
@@ -117,9 +140,9 @@ def hil_state_quaternion_fields(state, latitude_deg: float, longitude_deg: float
         lat=int(round(latitude_deg * 1e7)),
         lon=int(round(longitude_deg * 1e7)),
         alt=int(round(altitude_m * 1e3)),
-        vx=_int16(vn * 100.0),
-        vy=_int16(ve * 100.0),
-        vz=_int16(vd * 100.0),
+        vx=int16(vn * 100.0),
+        vy=int16(ve * 100.0),
+        vz=int16(vd * 100.0),
         ind_airspeed=speed,
         true_airspeed=speed,
         xacc=acc[0],

@@ -29,25 +29,27 @@ import os
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
-from pymavlink.dialects.v20 import common as mavlink2
+from .mavlink import mavlink
 
 WPL_HEADERS = ("QGC WPL 110", "QGC WPL 100")
 WPL_FIELDS = ("seq", "current", "frame", "command", "param1", "param2", "param3", "param4", "x", "y", "z",
               "autocontinue")
 _WPL_INT_FIELDS = {"seq": 65535, "current": 1, "frame": 255, "command": 65535, "autocontinue": 1}
 
-MAV_CMD_NAV_WAYPOINT = 16
-MAV_CMD_NAV_FIRST, MAV_CMD_NAV_LAST = 16, 95
-MAV_FRAME_GLOBAL = 0
+# MAVLink's NAV command range (NAV_WAYPOINT .. NAV_LAST): items that carry a position
+NAV_COMMANDS_FIRST, NAV_COMMANDS_LAST = mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LAST
 # QGroundControl's AltitudeMode of each global frame (GLOBAL, GLOBAL_RELATIVE_ALT, GLOBAL_TERRAIN_ALT and their
 # _INT twins): 2 AMSL, 1 relative to home, 4 terrain frame.
-_QGC_ALTITUDE_MODE = {0: 2, 5: 2, 3: 1, 6: 1, 10: 4, 11: 4}
+_QGC_ALTITUDE_MODE = {
+    mavlink.MAV_FRAME_GLOBAL: 2, mavlink.MAV_FRAME_GLOBAL_INT: 2,
+    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT: 1, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: 1,
+    mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT: 4, mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: 4,
+}
 GLOBAL_FRAMES = frozenset(_QGC_ALTITUDE_MODE)
-QGC_FIRMWARE_PX4 = 12
-QGC_VEHICLE_MULTIROTOR = 2
+# frames with altitudes relative to home: GLOBAL_RELATIVE_ALT and its _INT twin alike
+RELATIVE_ALT_FRAMES = frozenset({mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
 QGC_DEFAULT_CRUISE_SPEED_M_S = 15.0
 QGC_DEFAULT_HOVER_SPEED_M_S = 5.0
-MAV_CMD_DO_CHANGE_SPEED = 178
 
 
 class MissionFileError(ValueError):
@@ -103,19 +105,19 @@ class Mission:
 
 def home_item(latitude_deg: float, longitude_deg: float, altitude_m: float) -> MissionItem:
     """The home line QGroundControl writes: item 0, frame GLOBAL (altitude AMSL), current, NAV_WAYPOINT."""
-    return MissionItem(0, MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, 1, 1, 0.0, 0.0, 0.0, 0.0,
+    return MissionItem(0, mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_CMD_NAV_WAYPOINT, 1, 1, 0.0, 0.0, 0.0, 0.0,
                        latitude_deg, longitude_deg, altitude_m)
 
 
 def command_name(command: int) -> str:
     """MAVLink's name of a MAV_CMD number, or ``MAV_CMD <number>`` for one MAVLink does not define."""
-    entry = mavlink2.enums["MAV_CMD"].get(command)
+    entry = mavlink.enums["MAV_CMD"].get(command)
     return entry.name if entry is not None and not entry.name.endswith("_ENUM_END") else f"MAV_CMD {command}"
 
 
 def _check_nav_position(item: MissionItem) -> str | None:
     """The reason an item cannot be sent, or None."""
-    if MAV_CMD_NAV_FIRST <= item.command <= MAV_CMD_NAV_LAST and (math.isnan(item.x) or math.isnan(item.y)):
+    if NAV_COMMANDS_FIRST <= item.command <= NAV_COMMANDS_LAST and (math.isnan(item.x) or math.isnan(item.y)):
         return f"NaN latitude/longitude (x/y) on NAV command {item.command} ({command_name(item.command)})"
     return None
 
@@ -286,7 +288,7 @@ def save_plan(mission: Mission, path: str | os.PathLike[str], *, hover_speed_m_s
         raise MissionFileError(f"{path}: a .plan file needs a home position (plannedHomePosition); "
                                f"the mission has none")
     if hover_speed_m_s is None:
-        speeds = [i.param2 for i in mission.items if i.command == MAV_CMD_DO_CHANGE_SPEED and i.param2 > 0]
+        speeds = [i.param2 for i in mission.items if i.command == mavlink.MAV_CMD_DO_CHANGE_SPEED and i.param2 > 0]
         hover_speed_m_s = speeds[0] if speeds else QGC_DEFAULT_HOVER_SPEED_M_S
     items = []
     for jump_id, item in enumerate(mission.items, start=1):
@@ -307,7 +309,7 @@ def save_plan(mission: Mission, path: str | os.PathLike[str], *, hover_speed_m_s
         "rallyPoints": {"points": [], "version": 2},
         "mission": {
             "cruiseSpeed": _json_number(cruise_speed_m_s), "hoverSpeed": _json_number(hover_speed_m_s),
-            "firmwareType": QGC_FIRMWARE_PX4, "vehicleType": QGC_VEHICLE_MULTIROTOR,
+            "firmwareType": mavlink.MAV_AUTOPILOT_PX4, "vehicleType": mavlink.MAV_TYPE_QUADROTOR,
             "globalPlanAltitudeMode": 1, "version": 2,
             "plannedHomePosition": [_json_number(home.x), _json_number(home.y), _json_number(home.z)],
             "items": items,

@@ -1,0 +1,41 @@
+"""MAVLink's names, for both sides: pymavlink's common dialect (MAVLink 2) and PX4's custom modes.
+
+Every MAVLink number in the project is written by its name: ``mavlink.MAV_CMD_NAV_WAYPOINT``,
+``mavlink.MAV_MODE_FLAG_SAFETY_ARMED``, ``mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION``.  PX4's custom modes are
+not MAVLink enums; their values are PX4's ``px4_custom_mode.h`` (HEARTBEAT custom_mode = main << 16 | sub << 24).
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+FORCE_ARM_DISARM = 21196  # COMPONENT_ARM_DISARM param2: arm or disarm whatever the checks say (MAVLink)
+
+# px4_custom_mode.h: main modes and the AUTO sub-modes
+PX4_CUSTOM_MAIN_MODE_POSCTL = 3
+PX4_CUSTOM_MAIN_MODE_AUTO = 4
+PX4_CUSTOM_SUB_MODE_AUTO_READY = 1
+PX4_CUSTOM_SUB_MODE_AUTO_TAKEOFF = 2
+PX4_CUSTOM_SUB_MODE_AUTO_LOITER = 3
+PX4_CUSTOM_SUB_MODE_AUTO_MISSION = 4
+PX4_CUSTOM_SUB_MODE_AUTO_RTL = 5
+PX4_CUSTOM_SUB_MODE_AUTO_LAND = 6
+
+
+def px4_custom_mode(main: int, sub: int = 0) -> int:
+    """HEARTBEAT custom_mode of a PX4 (main, sub) mode."""
+    return main << 16 | sub << 24
+
+
+def mode_flags(armed: bool) -> int:
+    """The base_mode / DO_SET_MODE param1 flags of a PX4 custom mode: custom mode enabled, safety armed if armed."""
+    return mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+
+
+def enum_name(enum: str, value: int) -> str:
+    """The MAVLink name of ``value`` in ``enum`` ("MAV_RESULT_DENIED"), or "ENUM value" if it has none."""
+    entry = mavlink.enums[enum].get(value)
+    return entry.name if entry is not None else f"{enum} {value}"
