@@ -26,6 +26,9 @@ from typing import Callable, Sequence
 import numpy as np
 
 from ..wire.geodesy import DEFAULT_HOME, Home, geodetic_to_ned
+from ..wire.ground_station import FlightWatch, GroundStation, WatchEnd
+from ..wire.mavlink import PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_SUB_MODE_AUTO_MISSION, enum_name, mavlink
+from ..wire.mission_file import RELATIVE_ALT_FRAMES, Mission, load_mission
 from ..sitl.sensors import SensorSuite
 from ..dynamics.simulation import Simulation, State
 from ..sitl.endpoint import SitlConfig, SitlVehicle
@@ -34,6 +37,7 @@ from ..recording.trajectory import TrajectoryWriter
 from ..vehicle import Vehicle
 
 MISSION_TIMEOUT_S = 600.0  # simulated seconds after which an unfinished mission is abandoned
+ARM_TRIES = 20  # COMMAND_LONGs 0.5 s apart before arming or the mode change is given up
 START_AT_S = 5.0  # simulated time at which the simulation holds while the mission is armed and started
 
 
@@ -108,16 +112,20 @@ def _distance_to_path(p: np.ndarray, path: np.ndarray) -> float:
     return best
 
 
-def mission_path(mission, home: Home) -> np.ndarray:
+PATH_COMMANDS = frozenset({mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_TIME, mavlink.MAV_CMD_NAV_LAND,
+                           mavlink.MAV_CMD_NAV_TAKEOFF})  # the items that put a point on the planned path
+
+
+def mission_path(mission: Mission, home: Home) -> np.ndarray:
     """The planned path: home, then every positioned item (take-off straight up), NED from home."""
     points = [np.zeros(3)]
     for item in mission.items_for_upload():
-        if item.command in (16, 19, 21, 22) and item.frame in (3, 6):
-            if item.command == 22 or not (math.isfinite(item.x) and item.x != 0.0):
+        if item.command in PATH_COMMANDS and item.frame in RELATIVE_ALT_FRAMES:
+            if item.command == mavlink.MAV_CMD_NAV_TAKEOFF or not (math.isfinite(item.x) and item.x != 0.0):
                 ned = points[-1].copy()
             else:
                 ned = geodetic_to_ned(item.x, item.y, home.altitude_m, home)
-            ned[2] = -item.z if item.command != 21 else 0.0
+            ned[2] = -item.z if item.command != mavlink.MAV_CMD_NAV_LAND else 0.0
             points.append(ned)
     return np.array(points)
 
@@ -211,8 +219,6 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
     ``trajectory_observers`` are called with the same true states as the CSV rows (every exchange, up to 0.5 s
     after touch-down: the same states in every run of a seed); ``compare`` collects its data with one.
     ``gcs_outputs``: where the firmware streams telemetry (``start_firmware``)."""
-    from xsf_sitl.wire.mission_file import load_mission
-    from firmware_bridge.uploader import upload_mission
 
     log = log or (lambda line: print(line, file=sys.stderr, flush=True))
     mission = load_mission(mission_path_file)
@@ -253,12 +259,15 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
 
     def mission_thread() -> None:
         try:
-            upload_mission(f"udpout:127.0.0.1:{gcs_port}", mission, timeout_s=60.0, verify=True, log=lambda line: None)
-            gate.holding.wait(120.0)
-            _arm_and_start(gcs_port)
-            gate.release()
-            outcome["reason"] = _watch(gcs_port, endpoint, flight, progress)
-            outcome["completed"] = outcome["reason"] == "landed and disarmed"
+            with GroundStation(f"udpout:127.0.0.1:{gcs_port}") as station:
+                station.upload_mission(mission, timeout_s=60.0, verify=True, log=lambda line: None)
+                gate.holding.wait(120.0)
+                _arm_and_start(station)
+                gate.release()
+                watched = _watch(station, endpoint, progress, flight)
+            outcome["completed"] = watched.end is WatchEnd.LANDED_AND_DISARMED
+            outcome["reason"] = (f"mission not finished after {MISSION_TIMEOUT_S:.0f} s simulated"
+                                 if watched.end is WatchEnd.GIVEN_UP else watched.end.value)
         except Exception as exc:  # reported in the summary
             outcome["reason"] = f"{type(exc).__name__}: {exc}"
         finally:
@@ -329,58 +338,22 @@ def _wait_until_bound(port: int, firmware: subprocess.Popen, timeout_s: float = 
     raise RuntimeError("the built-in firmware did not start within a minute")
 
 
-def _arm_and_start(gcs_port: int) -> None:
-    """ARM (400) then DO_SET_MODE AUTO.MISSION (176: 1, 4, 4), each until its COMMAND_ACK says ACCEPTED.
+def _arm_and_start(station: GroundStation) -> None:
+    """ARM, then DO_SET_MODE AUTO.MISSION, each until its COMMAND_ACK says ACCEPTED.
 
     Sent while the simulation holds: the firmware answers commands at once, but sends no heartbeat stream then
-    (its streams run on simulated time), so this does not wait for one as the uploader does."""
-    os.environ.setdefault("MAVLINK20", "1")
-    from pymavlink import mavutil
-
-    link = mavutil.mavlink_connection(f"udpout:127.0.0.1:{gcs_port}", source_system=255, source_component=190)
-    try:
-        for command, params in ((400, (1, 0, 0, 0, 0, 0, 0)), (176, (1, 4, 4, 0, 0, 0, 0))):
-            for _ in range(20):
-                link.mav.command_long_send(1, 1, command, 0, *params)
-                ack = link.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.5)
-                if ack is not None and ack.command == command:
-                    if ack.result != 0:
-                        raise RuntimeError(f"the firmware refused command {command}: MAV_RESULT {ack.result}")
-                    break
-            else:
-                raise RuntimeError(f"no COMMAND_ACK for command {command}")
-    finally:
-        link.close()
+    (its streams run on simulated time), so this does not wait for the mode in a heartbeat as the uploader does."""
+    station.arm(tries=ARM_TRIES)
+    result = station.set_px4_mode(PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_SUB_MODE_AUTO_MISSION, tries=ARM_TRIES)
+    if result != mavlink.MAV_RESULT_ACCEPTED:
+        raise RuntimeError(f"the firmware refused AUTO.MISSION: {enum_name('MAV_RESULT', result)}")
 
 
-def _watch(gcs_port: int, endpoint: SitlVehicle, flight: FlightLog, progress: Progress) -> str:
-    """Follow the flight over MAVLink until the vehicle has flown and is disarmed on the ground."""
-    os.environ.setdefault("MAVLINK20", "1")
-    from pymavlink import mavutil
+def _watch(station: GroundStation, endpoint: SitlVehicle, progress: Progress, flight: FlightLog) -> FlightWatch:
+    """Follow the flight over MAVLink until the vehicle has flown (the true state left the ground) and is disarmed,
+    or MISSION_TIMEOUT_S of simulated time have passed."""
+    def on_current(seq: int) -> None:
+        progress.item = str(seq)
 
-    link = mavutil.mavlink_connection(f"udpout:127.0.0.1:{gcs_port}", source_system=255, source_component=190)
-    try:
-        armed_seen = False
-        deadline_wall = time.monotonic() + 3600.0
-        link.mav.heartbeat_send(6, 8, 0, 0, 0)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID: the link-loss failsafe sees us
-        next_beat = time.monotonic() + 1.0
-        while time.monotonic() < deadline_wall:
-            if endpoint.sim.time_s > MISSION_TIMEOUT_S:
-                return f"mission not finished after {MISSION_TIMEOUT_S:.0f} s simulated"
-            if time.monotonic() > next_beat:
-                link.mav.heartbeat_send(6, 8, 0, 0, 0)
-                next_beat = time.monotonic() + 1.0
-            msg = link.recv_match(type=["HEARTBEAT", "MISSION_CURRENT", "STATUSTEXT"], blocking=True, timeout=0.5)
-            if msg is None:
-                continue
-            kind = msg.get_type()
-            if kind == "MISSION_CURRENT":
-                progress.item = str(msg.seq)
-            elif kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
-                armed = bool(msg.base_mode & 128)
-                armed_seen |= armed
-                if armed_seen and not armed and flight.takeoff_s is not None:
-                    return "landed and disarmed"
-        return "wall-clock limit reached"
-    finally:
-        link.close()
+    return station.watch(flown=lambda: flight.takeoff_s is not None,
+                         give_up=lambda: endpoint.sim.time_s > MISSION_TIMEOUT_S, on_current=on_current)

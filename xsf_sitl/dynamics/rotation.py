@@ -76,3 +76,15 @@ def euler_from_quat(q: np.ndarray) -> tuple[float, float, float]:
     pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
     yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     return roll, pitch, yaw
+
+
+def cross3(a, b) -> np.ndarray:
+    """a x b for two 3-vectors, ~30x faster than np.cross at this size (outside compiled kernels)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def rotation_matrix(q) -> np.ndarray:
+    """Rotation matrix (body -> NED) of a unit quaternion (w, x, y, z), outside compiled kernels."""
+    out = np.empty((3, 3))
+    quat_to_matrix(np.asarray(q, dtype=float), out)
+    return out
