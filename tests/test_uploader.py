@@ -25,7 +25,8 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
 from xsf_sitl.wire.mission_file import Mission, MissionItem, load_mission  # noqa: E402
-from firmware_bridge.uploader import UploadError, UploadTimeout, main, to_wire, upload_mission  # noqa: E402
+from xsf_sitl.commands.upload import main  # noqa: E402
+from xsf_sitl.wire.ground_station import UploadError, UploadTimeout, to_wire, upload_mission  # noqa: E402
 
 mavlink = mavutil.mavlink
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
@@ -358,7 +359,7 @@ def test_start_waits_until_px4_offers_the_mission_mode() -> None:
 
 
 def test_start_fails_when_the_mode_never_comes(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr("firmware_bridge.uploader.MODE_TIMEOUT_S", 2.0)
+    monkeypatch.setattr("xsf_sitl.wire.ground_station.MODE_TIMEOUT_S", 2.0)
     with vehicle(mission_mode_after_s=1e9) as (fake, url):
         with pytest.raises(UploadTimeout, match="did not enter it within 2 s .HEARTBEAT custom_mode 0x00000000"):
             upload_mission(url, load_mission(MISSIONS / "hover.plan"), timeout_s=5.0, log=quiet,

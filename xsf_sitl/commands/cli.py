@@ -210,7 +210,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _cmd_upload(args: argparse.Namespace) -> int:
-    from firmware_bridge.uploader import main as upload_main
+    from .upload import main as upload_main
 
     return upload_main(args.rest, prog="xsf-sitl upload")
 

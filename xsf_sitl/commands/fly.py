@@ -342,7 +342,7 @@ def _arm_and_start(station: GroundStation) -> None:
     """ARM, then DO_SET_MODE AUTO.MISSION, each until its COMMAND_ACK says ACCEPTED.
 
     Sent while the simulation holds: the firmware answers commands at once, but sends no heartbeat stream then
-    (its streams run on simulated time), so this does not wait for the mode in a heartbeat as the uploader does."""
+    (its streams run on simulated time), so this does not wait for the mode in a heartbeat as ``GroundStation.arm_and_start`` does."""
     station.arm(tries=ARM_TRIES)
     result = station.set_px4_mode(PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_SUB_MODE_AUTO_MISSION, tries=ARM_TRIES)
     if result != mavlink.MAV_RESULT_ACCEPTED:
