@@ -27,7 +27,7 @@ from xsf_sitl.dynamics.simulation import Simulation  # noqa: E402
 from xsf_sitl.sitl.endpoint import SitlConfig, SitlSummary, SitlVehicle  # noqa: E402
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle  # noqa: E402
 
-from .test_gcs import command, wait  # noqa: E402  (the ground-station helpers, shared)
+from .helpers import command, wait  # noqa: E402
 
 if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # mavutil was imported before MAVLINK20 was set
     mavutil.set_dialect(mavutil.current_dialect)

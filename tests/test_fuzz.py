@@ -56,7 +56,7 @@ from xsf_sitl.vehicle import default_vehicle_path, load_vehicle  # noqa: E402
 
 from .firmware_rig import ANSWER_S, FirmwareRig, station, sys_status  # noqa: E402
 from .px4_autopilot import Px4LikeAutopilot  # noqa: E402
-from .test_gcs import Vehicle, collect, command, listener, port_of, same_item, wait  # noqa: E402
+from .helpers import Vehicle, collect, command, listener, port_of, same_item, until, wait  # noqa: E402
 from .test_sitl import Served  # noqa: E402
 
 M = mavlink2
@@ -248,15 +248,6 @@ def record(target: str, cases: int) -> None:
     """One example with ``cases`` datagrams (or mission items) sent to ``target``."""
     EXAMPLES_RUN[target] += 1
     TRIED[target] += cases
-
-
-def until(condition: Callable[[], bool], timeout_s: float, period_s: float = 0.01) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(period_s)
-    return True
 
 
 # ------------------------------------------------------------------------------------------------ ground station

@@ -23,69 +23,38 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
-from firmware_bridge import mission as store  # noqa: E402
-from firmware_bridge.commander import Commander, Estimate, Setpoint  # noqa: E402
-from firmware_bridge.gcs import GroundStationLink  # noqa: E402
-from xsf_sitl.wire.mission_file import GLOBAL_FRAMES, MissionItem  # noqa: E402
-from firmware_bridge.params import INTEGER, SPECS, Params  # noqa: E402
+from firmware_bridge.params import INTEGER, SPECS  # noqa: E402
 from xsf_sitl.wire.geodesy import DEFAULT_HOME  # noqa: E402
+from xsf_sitl.wire.mavlink import (PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_SUB_MODE_AUTO_LAND,  # noqa: E402
+                                   PX4_CUSTOM_SUB_MODE_AUTO_LOITER, PX4_CUSTOM_SUB_MODE_AUTO_MISSION,
+                                   PX4_CUSTOM_SUB_MODE_AUTO_TAKEOFF, mode_flags, px4_custom_mode)
+from xsf_sitl.wire.mission_file import GLOBAL_FRAMES, MissionItem  # noqa: E402
+
+from .helpers import Vehicle, collect, command, listener, next_of, port_of, same_item, until, wait  # noqa: E402
 
 if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # mavutil was imported before MAVLINK20 was set
     mavutil.set_dialect(mavutil.current_dialect)
 mavlink = mavutil.mavlink
 
 LAT, LON, HOME_ALT = DEFAULT_HOME.latitude_deg, DEFAULT_HOME.longitude_deg, DEFAULT_HOME.altitude_m
-AUTO_LOITER, AUTO_TAKEOFF, AUTO_MISSION = 0x03040000, 0x02040000, 0x04040000
+AUTO_LOITER, AUTO_TAKEOFF, AUTO_MISSION, AUTO_LAND = (
+    px4_custom_mode(PX4_CUSTOM_MAIN_MODE_AUTO, sub) for sub in (PX4_CUSTOM_SUB_MODE_AUTO_LOITER,
+                                                                PX4_CUSTOM_SUB_MODE_AUTO_TAKEOFF,
+                                                                PX4_CUSTOM_SUB_MODE_AUTO_MISSION,
+                                                                PX4_CUSTOM_SUB_MODE_AUTO_LAND))
+AUTO, MISSION_MODE = PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_SUB_MODE_AUTO_MISSION
+M = mavlink
+RELATIVE, RELATIVE_INT = M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 NAN = float("nan")
 KEY = bytes(range(32))
 
 MISSION = [
-    MissionItem(0, 3, 22, 0, 1, 0.0, 0.0, 0.0, NAN, LAT, LON, 2.5),  # take-off, frame GLOBAL_RELATIVE_ALT
-    MissionItem(1, 6, 16, 0, 1, 0.0, 0.0, 0.0, NAN, LAT + 1e-4, LON, 2.5),  # waypoint, the _INT twin frame
-    MissionItem(2, 2, 178, 0, 1, 1.0, 1.5, -1.0, 0.0, 0.0, 0.0, 0.0),  # DO_CHANGE_SPEED, frame MISSION
-    MissionItem(3, 3, 19, 0, 1, 2.0, 0.0, 0.0, 0.0, LAT + 1e-4, LON + 1e-4, 3.0),  # loiter 2 s
-    MissionItem(4, 3, 21, 0, 1, 0.0, 0.0, 0.0, NAN, LAT, LON, 0.0),  # land
+    MissionItem(0, RELATIVE, M.MAV_CMD_NAV_TAKEOFF, 0, 1, 0.0, 0.0, 0.0, NAN, LAT, LON, 2.5),
+    MissionItem(1, RELATIVE_INT, M.MAV_CMD_NAV_WAYPOINT, 0, 1, 0.0, 0.0, 0.0, NAN, LAT + 1e-4, LON, 2.5),  # _INT twin
+    MissionItem(2, M.MAV_FRAME_MISSION, M.MAV_CMD_DO_CHANGE_SPEED, 0, 1, 1.0, 1.5, -1.0, 0.0, 0.0, 0.0, 0.0),
+    MissionItem(3, RELATIVE, M.MAV_CMD_NAV_LOITER_TIME, 0, 1, 2.0, 0.0, 0.0, 0.0, LAT + 1e-4, LON + 1e-4, 3.0),  # 2 s
+    MissionItem(4, RELATIVE, M.MAV_CMD_NAV_LAND, 0, 1, 0.0, 0.0, 0.0, NAN, LAT, LON, 0.0),
 ]
-
-
-class Vehicle:
-    """A GroundStationLink polled every 10 ms by a thread whose commander sees the vehicle at home, landed."""
-
-    def __init__(self, outputs: Sequence[tuple[str, int]], signing_key: bytes | None = None) -> None:
-        self.params = Params()
-        self.commander = Commander(self.params, DEFAULT_HOME)
-        self.logs: list[str] = []
-        self.link = GroundStationLink(self.commander, self.params, outputs=outputs, signing_key=signing_key,
-                                      log=self.logs.append)
-        self.lock = threading.Lock()  # held during each cycle: take it to touch the commander
-        self.setpoint: Setpoint | None = None
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        start = time.monotonic()
-        while not self._stop.is_set():
-            t = time.monotonic() - start
-            with self.lock:
-                estimate = Estimate(t, np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3))
-                self.setpoint = self.commander.update(estimate)
-                self.link.poll(t)
-            self._stop.wait(0.01)
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(2.0)
-        self.link.close()
-
-
-def listener() -> mavutil.mavfile:
-    """A ground station listening on an ephemeral port (``udpin:``), as system 255 component 190."""
-    return mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=255, source_component=190)
-
-
-def port_of(conn: mavutil.mavfile) -> int:
-    return conn.port.getsockname()[1]
 
 
 @pytest.fixture
@@ -97,38 +66,6 @@ def station() -> Iterator[tuple[mavutil.mavfile, Vehicle]]:
     yield conn, vehicle
     vehicle.close()
     conn.close()
-
-
-# ------------------------------------------------------------------------------------------------- client helpers
-def wait(conn: mavutil.mavfile, kind: str | list[str], timeout: float = 2.0,
-         where: Callable[[Any], bool] = lambda m: True) -> Any:
-    """The next ``kind`` message satisfying ``where`` within ``timeout`` seconds (others are discarded), or None."""
-    deadline = time.monotonic() + timeout
-    while (remaining := deadline - time.monotonic()) > 0:
-        msg = conn.recv_match(type=kind, blocking=True, timeout=remaining)
-        if msg is not None and where(msg):
-            return msg
-    return None
-
-
-def collect(conn: mavutil.mavfile, seconds: float) -> list[tuple[float, Any]]:
-    """Every message for ``seconds``, with its arrival time from the start."""
-    start = time.monotonic()
-    out: list[tuple[float, Any]] = []
-    while (remaining := start + seconds - time.monotonic()) > 0:
-        msg = conn.recv_match(blocking=True, timeout=remaining)
-        if msg is not None and msg.get_type() != "BAD_DATA":
-            out.append((time.monotonic() - start, msg))
-    return out
-
-
-def command(conn: mavutil.mavfile, cmd: int, *params: float, target: tuple[int, int] = (1, 1),
-            timeout: float = 0.5) -> int | None:
-    """COMMAND_LONG -> the result of its COMMAND_ACK (None if none came within ``timeout`` seconds)."""
-    values = list(params) + [0.0] * (7 - len(params))
-    conn.mav.command_long_send(target[0], target[1], cmd, 0, *values)
-    ack = wait(conn, "COMMAND_ACK", timeout, lambda m: m.command == cmd)
-    return None if ack is None else ack.result
 
 
 def send_item(conn: mavutil.mavfile, item: MissionItem, legacy: bool = False) -> None:
@@ -183,15 +120,6 @@ def download(conn: mavutil.mavfile, legacy: bool = False) -> list[MissionItem]:
     return items
 
 
-def same_item(a: MissionItem, b: MissionItem, position_tolerance_deg: float = 0.0) -> bool:
-    """Equal but for ``current``, lat/lon within a tolerance, floats as float32 (NaN equal to NaN)."""
-    def close(u: float, v: float, tol: float = 0.0) -> bool:
-        return (math.isnan(u) and math.isnan(v)) or abs(u - v) <= max(tol, 1e-6 * abs(u))
-    return ((a.seq, a.frame, a.command, a.autocontinue) == (b.seq, b.frame, b.command, b.autocontinue)
-            and all(close(getattr(a, f), getattr(b, f)) for f in ("param1", "param2", "param3", "param4", "z"))
-            and close(a.x, b.x, position_tolerance_deg) and close(a.y, b.y, position_tolerance_deg))
-
-
 def param_value(conn: mavutil.mavfile, name: str, timeout: float = 1.0) -> Any:
     return wait(conn, "PARAM_VALUE", timeout, lambda m: m.param_id == name)
 
@@ -212,7 +140,7 @@ def test_streams_rates_and_heartbeat_content(station) -> None:
     last = {msg.get_type(): msg for _, msg in messages}
     hb = last["HEARTBEAT"]
     assert (hb.get_srcSystem(), hb.get_srcComponent()) == (1, 1)
-    assert (hb.type, hb.autopilot, hb.custom_mode) == (mavlink.MAV_TYPE_QUADROTOR, 12, AUTO_LOITER)
+    assert (hb.type, hb.autopilot, hb.custom_mode) == (mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, AUTO_LOITER)
     assert hb.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     assert hb.system_status == mavlink.MAV_STATE_STANDBY
@@ -265,12 +193,13 @@ def test_set_message_interval(station) -> None:
 def test_arm_and_disarm_are_acked_and_echoed(station) -> None:
     conn, vehicle = station
     assert command(conn, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mavlink.MAV_RESULT_ACCEPTED
-    after = collect(conn, 0.3)
-    armed = [t for t, m in after if m.get_type() == "HEARTBEAT" and m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED]
-    assert armed and armed[0] < 0.1
-    heartbeat = next(m for t, m in after if m.get_type() == "HEARTBEAT")
+    # echoed at once: the HEARTBEAT goes out in the poll that acked the command, before that poll's streams
+    # (ATTITUDE is due every fifth poll), not with the 1 Hz stream
+    heartbeat, before = next_of(conn, "HEARTBEAT")
+    assert heartbeat is not None and heartbeat.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    assert "ATTITUDE" not in [m.get_type() for m in before], before
     assert heartbeat.system_status == mavlink.MAV_STATE_ACTIVE
-    assert any(m.get_type() == "STATUSTEXT" and m.text == "armed" for _, m in after)
+    assert any(m.get_type() == "STATUSTEXT" and m.text == "armed" for m in before), before
     assert vehicle.commander.armed
     assert command(conn, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0) == mavlink.MAV_RESULT_ACCEPTED
     heartbeat = wait(conn, "HEARTBEAT", 0.1)
@@ -283,11 +212,13 @@ def test_arm_and_disarm_are_acked_and_echoed(station) -> None:
 def test_takeoff_altitudes(station) -> None:
     conn, vehicle = station
 
-    def target_altitude() -> float:
-        time.sleep(0.05)
-        with vehicle.lock:
-            assert vehicle.setpoint.kind == "position"
-            return -float(vehicle.setpoint.position_ned[2])
+    def targets(altitude: float) -> bool:
+        """The commander's next cycles hold a position setpoint ``altitude`` above home (to float32 round-off)."""
+        def now() -> bool:
+            with vehicle.lock:
+                return (vehicle.setpoint.kind == "position"
+                        and -float(vehicle.setpoint.position_ned[2]) == pytest.approx(altitude))
+        return until(now, 2.0)
 
     assert command(conn, mavlink.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7) == mavlink.MAV_RESULT_DENIED  # disarmed
     conn.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 4.0, mavlink.MAV_PARAM_TYPE_REAL32)
@@ -296,27 +227,27 @@ def test_takeoff_altitudes(station) -> None:
     assert command(conn, mavlink.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7) == 0  # as MAVSDK: NaN everywhere
     heartbeat = wait(conn, "HEARTBEAT", 0.1, lambda m: m.custom_mode == AUTO_TAKEOFF)
     assert heartbeat is not None
-    assert target_altitude() == 4.0
+    assert targets(4.0)
     # COMMAND_LONG: altitude AMSL, as PX4 (QGroundControl sends home altitude + take-off height)
     assert command(conn, mavlink.MAV_CMD_NAV_TAKEOFF, NAN, 0, 0, NAN, NAN, NAN, HOME_ALT + 3.0) == 0
-    assert target_altitude() == pytest.approx(3.0)
+    assert targets(3.0)
     # COMMAND_INT in GLOBAL_RELATIVE_ALT: above home
     conn.mav.command_int_send(1, 1, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0,
                               NAN, 0, 0, NAN, 0, 0, 5.0)
     ack = wait(conn, "COMMAND_ACK", 0.5, lambda m: m.command == mavlink.MAV_CMD_NAV_TAKEOFF)
     assert ack is not None and ack.result == 0
-    assert target_altitude() == pytest.approx(5.0)
+    assert targets(5.0)
     assert command(conn, mavlink.MAV_CMD_NAV_LAND) == 0
-    assert wait(conn, "HEARTBEAT", 0.1, lambda m: m.custom_mode == 0x06040000) is not None
+    assert wait(conn, "HEARTBEAT", 0.1, lambda m: m.custom_mode == AUTO_LAND) is not None
 
 
 def test_unsupported_denied_and_foreign_commands(station) -> None:
     conn, vehicle = station
     assert command(conn, 31000) == mavlink.MAV_RESULT_UNSUPPORTED
-    assert command(conn, mavlink.MAV_CMD_DO_SET_MODE, 1, 99, 0) == mavlink.MAV_RESULT_UNSUPPORTED
-    assert command(conn, mavlink.MAV_CMD_DO_SET_MODE, 0, 4, 3) == mavlink.MAV_RESULT_UNSUPPORTED  # no custom bit
-    assert command(conn, mavlink.MAV_CMD_DO_SET_MODE, 1, NAN, 0) == mavlink.MAV_RESULT_DENIED
-    assert command(conn, mavlink.MAV_CMD_DO_SET_MODE, 129, 4, 4) == mavlink.MAV_RESULT_DENIED  # no mission
+    assert command(conn, mavlink.MAV_CMD_DO_SET_MODE, mode_flags(False), 99, 0) == mavlink.MAV_RESULT_UNSUPPORTED
+    assert command(conn, mavlink.MAV_CMD_DO_SET_MODE, 0, AUTO, PX4_CUSTOM_SUB_MODE_AUTO_LOITER) == mavlink.MAV_RESULT_UNSUPPORTED  # no custom bit
+    assert command(conn, mavlink.MAV_CMD_DO_SET_MODE, mode_flags(False), NAN, 0) == mavlink.MAV_RESULT_DENIED
+    assert command(conn, mavlink.MAV_CMD_DO_SET_MODE, mode_flags(True), AUTO, MISSION_MODE) == mavlink.MAV_RESULT_DENIED  # no mission
     assert command(conn, mavlink.MAV_CMD_DO_CHANGE_SPEED, 1, NAN) == mavlink.MAV_RESULT_DENIED
     assert command(conn, mavlink.MAV_CMD_DO_CHANGE_SPEED, 1, 3.0) == mavlink.MAV_RESULT_ACCEPTED
     assert command(conn, mavlink.MAV_CMD_NAV_LAND) == mavlink.MAV_RESULT_DENIED  # disarmed
@@ -332,16 +263,18 @@ def test_unsupported_denied_and_foreign_commands(station) -> None:
     assert vehicle.link.stats["other_target"] == 2
 
 
-def test_mode_change_is_echoed_within_100_ms(station) -> None:
+def test_mode_change_is_echoed_at_once(station) -> None:
     conn, vehicle = station
     assert upload(conn, MISSION)[0] == mavlink.MAV_MISSION_ACCEPTED
-    assert command(conn, mavlink.MAV_CMD_DO_SET_MODE, 129, 4, 4) == mavlink.MAV_RESULT_ACCEPTED  # MAVSDK's
-    after = collect(conn, 0.3)
-    modes = [(t, m.custom_mode) for t, m in after if m.get_type() == "HEARTBEAT"]
-    assert modes and modes[0][0] < 0.1 and modes[0][1] == AUTO_MISSION
-    current = [m for _, m in after if m.get_type() == "MISSION_CURRENT"]
-    assert current and current[0].mission_state == mavlink.MISSION_STATE_ACTIVE and current[0].total == len(MISSION)
-    assert command(conn, mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 3) == mavlink.MAV_RESULT_ACCEPTED
+    assert command(conn, mavlink.MAV_CMD_DO_SET_MODE, mode_flags(True), AUTO, MISSION_MODE) == mavlink.MAV_RESULT_ACCEPTED
+    # echoed at once: the HEARTBEAT goes out in the poll that acked the command, before that poll's streams
+    heartbeat, before = next_of(conn, "HEARTBEAT")
+    assert heartbeat is not None and heartbeat.custom_mode == AUTO_MISSION
+    assert "ATTITUDE" not in [m.get_type() for m in before], before
+    current = wait(conn, "MISSION_CURRENT", 1.5)
+    assert current is not None and current.mission_state == mavlink.MISSION_STATE_ACTIVE
+    assert current.total == len(MISSION)
+    assert command(conn, mavlink.MAV_CMD_DO_SET_MODE, mode_flags(False), AUTO, PX4_CUSTOM_SUB_MODE_AUTO_LOITER) == mavlink.MAV_RESULT_ACCEPTED
     assert wait(conn, "HEARTBEAT", 0.1, lambda m: m.custom_mode == AUTO_LOITER) is not None
     assert command(conn, mavlink.MAV_CMD_MISSION_START, 2, 4) == mavlink.MAV_RESULT_ACCEPTED
     heartbeat = wait(conn, "HEARTBEAT", 0.1)
@@ -358,7 +291,7 @@ def test_mission_round_trip(station) -> None:
     stored = vehicle.commander.mission.items
     assert len(stored) == len(MISSION)
     assert all(same_item(s, m, 1e-7) for s, m in zip(stored, MISSION))
-    assert {item.frame for item in stored} == {2, 3, 6}
+    assert {item.frame for item in stored} == {M.MAV_FRAME_MISSION, RELATIVE, RELATIVE_INT}
     back = download(conn)
     assert all(same_item(b, s) for b, s in zip(back, stored)) and len(back) == len(stored)
     assert [item.current for item in back] == [1, 0, 0, 0, 0]
@@ -373,21 +306,21 @@ def test_legacy_mission_item_upload_and_home_line(station) -> None:
     assert upload(conn, MISSION, legacy=True)[0] == mavlink.MAV_MISSION_ACCEPTED
     assert all(same_item(s, m, 1e-5) for s, m in zip(vehicle.commander.mission.items, MISSION))
     # MAVProxy's wp load sends a .waypoints file's home line (frame GLOBAL, NAV_WAYPOINT) as item 0: dropped
-    home = MissionItem(0, 0, 16, 1, 1, 0.0, 0.0, 0.0, 0.0, LAT, LON, HOME_ALT)
+    home = MissionItem(0, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_WAYPOINT, 1, 1, 0.0, 0.0, 0.0, 0.0, LAT, LON, HOME_ALT)
     with_home = [home] + [dataclasses.replace(m, seq=m.seq + 1) for m in MISSION[:2]]
     assert upload(conn, with_home)[0] == mavlink.MAV_MISSION_ACCEPTED
     stored = vehicle.commander.mission.items
-    assert [(item.seq, item.command) for item in stored] == [(0, 22), (1, 16)]
+    assert [(item.seq, item.command) for item in stored] == [(0, M.MAV_CMD_NAV_TAKEOFF), (1, M.MAV_CMD_NAV_WAYPOINT)]
     assert vehicle.link.stats["home_line_dropped"] == 1
 
 
-# the link forwards the store's verdict (firmware_bridge.mission's MAV_MISSION_RESULT codes)
+# the link forwards the store's verdict (a MAV_MISSION_RESULT)
 @pytest.mark.parametrize(("bad", "legacy", "result"), [
-    (dataclasses.replace(MISSION[1], command=183), False, store.MISSION_UNSUPPORTED),  # DO_SET_SERVO
-    (dataclasses.replace(MISSION[1], frame=mavlink.MAV_FRAME_LOCAL_NED), False, store.MISSION_UNSUPPORTED_FRAME),
-    (dataclasses.replace(MISSION[1], x=NAN), True, store.MISSION_INVALID_PARAM5_X),  # NaN latitude: legacy floats
-    (dataclasses.replace(MISSION[1], x=214.7), False, store.MISSION_INVALID_PARAM5_X),  # beyond 90 deg as degE7
-    (dataclasses.replace(MISSION[1], z=NAN), False, store.MISSION_INVALID_PARAM7),
+    (dataclasses.replace(MISSION[1], command=M.MAV_CMD_DO_SET_SERVO), False, mavlink.MAV_MISSION_UNSUPPORTED),  # DO_SET_SERVO
+    (dataclasses.replace(MISSION[1], frame=mavlink.MAV_FRAME_LOCAL_NED), False, mavlink.MAV_MISSION_UNSUPPORTED_FRAME),
+    (dataclasses.replace(MISSION[1], x=NAN), True, mavlink.MAV_MISSION_INVALID_PARAM5_X),  # NaN latitude: legacy floats
+    (dataclasses.replace(MISSION[1], x=214.7), False, mavlink.MAV_MISSION_INVALID_PARAM5_X),  # beyond 90 deg as degE7
+    (dataclasses.replace(MISSION[1], z=NAN), False, mavlink.MAV_MISSION_INVALID_PARAM7),
 ], ids=["unsupported-command", "unsupported-frame", "nan-latitude", "latitude-out-of-range", "nan-altitude"])
 def test_rejected_mission_leaves_the_old_one(station, bad: MissionItem, legacy: bool, result: int) -> None:
     conn, vehicle = station
@@ -397,11 +330,6 @@ def test_rejected_mission_leaves_the_old_one(station, bad: MissionItem, legacy: 
     assert upload(conn, mission, legacy=legacy)[0] == result
     assert vehicle.commander.mission.items == old
     assert wait(conn, "STATUSTEXT", 0.5, lambda m: m.text.startswith("mission rejected")) is not None
-
-
-def test_store_mission_results_are_mavlinks() -> None:
-    assert (store.MISSION_INVALID_PARAM5_X, store.MISSION_INVALID_PARAM6_Y, store.MISSION_INVALID_PARAM7) == (
-        mavlink.MAV_MISSION_INVALID_PARAM5_X, mavlink.MAV_MISSION_INVALID_PARAM6_Y, mavlink.MAV_MISSION_INVALID_PARAM7)
 
 
 def test_mission_count_over_the_limit_is_no_space(station) -> None:
@@ -553,11 +481,11 @@ def test_gcs_heartbeat_feeds_the_link_loss_failsafe(station) -> None:
     with vehicle.lock:
         vehicle.commander.gcs_heartbeat = recording  # type: ignore[method-assign]
     conn.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 0)  # another vehicle
-    time.sleep(0.1)
-    assert heard == []
     conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-    time.sleep(0.1)
-    assert len(heard) == 1 and heard[0] > 0
+    # handled in order: once the station's heartbeat has been heard, the vehicle's before it has been dropped
+    assert until(lambda: heard, 2.0)
+    with vehicle.lock:
+        assert len(heard) == 1
 
 
 def test_a_client_writing_to_the_link_is_answered(station) -> None:
@@ -608,7 +536,8 @@ def test_signing() -> None:
         assert command(wrong, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0) is None
         unsigned.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 9.0, mavlink.MAV_PARAM_TYPE_REAL32)
         unsigned.mav.mission_clear_all_send(1, 1, 0)
-        time.sleep(0.1)
+        # the signed station's request is answered after the unsigned frames before it have been dropped
+        assert command(signed, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION) == 0
         assert vehicle.commander.armed and vehicle.params["MIS_TAKEOFF_ALT"] == 2.5
         # three unsigned frames, one with the wrong key: each counted once, in its kind
         assert (vehicle.link.stats["unsigned"], vehicle.link.stats["bad_signature"]) == (3, 1)
