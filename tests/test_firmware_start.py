@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import os
 import re
-import select
+import queue
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -30,30 +31,33 @@ def start_firmware(*args: str) -> subprocess.Popen:
 
 
 def ready_line(process: subprocess.Popen, timeout_s: float) -> tuple[re.Match | None, float, list[str]]:
-    """The ready line's match (None if it did not come within ``timeout_s``), when it came, the lines before it."""
+    """The ready line's match (None if it did not come within ``timeout_s``), when it came, the lines before it.
+
+    A reader thread hands over the lines (a ``select`` on the pipe would miss lines already in the file buffer)."""
     start = time.monotonic()
-    lines: list[str] = []
+    lines: queue.Queue[str] = queue.Queue()
+    threading.Thread(target=lambda: [lines.put(line) for line in process.stdout], daemon=True).start()
+    before: list[str] = []
     while (remaining := start + timeout_s - time.monotonic()) > 0:
-        if not select.select([process.stdout], [], [], remaining)[0]:
-            break
-        line = process.stdout.readline()
-        if not line:
+        try:
+            line = lines.get(timeout=remaining)
+        except queue.Empty:
             break
         match = READY.match(line.rstrip("\n"))
         if match:
-            return match, time.monotonic() - start, lines
-        lines.append(line)
-    return None, time.monotonic() - start, lines
+            return match, time.monotonic() - start, before
+        before.append(line)
+    return None, time.monotonic() - start, before
 
 
 def stop(process: subprocess.Popen) -> None:
     if process.poll() is None:
         process.send_signal(signal.SIGTERM)
     try:
-        process.communicate(timeout=10.0)
+        process.wait(timeout=10.0)
     except subprocess.TimeoutExpired:
         process.kill()
-        process.communicate()
+        process.wait()
 
 
 def test_the_firmware_imports_no_numba_and_only_the_wire_and_vehicle_of_the_simulator() -> None:
