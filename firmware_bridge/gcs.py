@@ -12,13 +12,13 @@ one at once): HEARTBEAT 1 Hz (quadrotor, autopilot PX4, PX4 custom mode), SYS_ST
 5 Hz, HOME_POSITION 0.5 Hz, MISSION_CURRENT 1 Hz and on change; AUTOPILOT_VERSION on request.  The commander's
 events go out at once: STATUSTEXT, MISSION_ITEM_REACHED, and a HEARTBEAT on every mode or arming change.
 
-Commands (COMMAND_LONG and COMMAND_INT, each answered by COMMAND_ACK): ARM_DISARM 400 (p2 21196 forces),
-NAV_TAKEOFF 22 (p7 altitude AMSL as PX4 -- relative to home for COMMAND_INT in frames 3/6 --, NaN: MIS_TAKEOFF_ALT),
-NAV_LAND 21, NAV_RETURN_TO_LAUNCH 20, DO_SET_MODE 176 (PX4 main/sub modes), MISSION_START 300 (p1 first item),
-DO_SET_MISSION_CURRENT 224, DO_CHANGE_SPEED 178 (p2), SET_MESSAGE_INTERVAL 511, REQUEST_MESSAGE 512,
-REQUEST_AUTOPILOT_CAPABILITIES 520.  Others: UNSUPPORTED; NaN where a number is needed: DENIED.
+Commands (COMMAND_LONG and COMMAND_INT, each answered by COMMAND_ACK): COMPONENT_ARM_DISARM (p2 FORCE_ARM_DISARM
+forces), NAV_TAKEOFF (p7 altitude AMSL as PX4 -- relative to home for COMMAND_INT in the GLOBAL_RELATIVE_ALT frames
+--, NaN: MIS_TAKEOFF_ALT), NAV_LAND, NAV_RETURN_TO_LAUNCH, DO_SET_MODE (PX4 main/sub modes), MISSION_START (p1
+first item), DO_SET_MISSION_CURRENT, DO_CHANGE_SPEED (p2), SET_MESSAGE_INTERVAL, REQUEST_MESSAGE,
+REQUEST_AUTOPILOT_CAPABILITIES.  Others: UNSUPPORTED; NaN where a number is needed: DENIED.
 
-Mission protocol (mission_type 0; others get MISSION_ACK UNSUPPORTED): upload MISSION_COUNT -> MISSION_REQUEST_INT
+Mission protocol (mission_type MISSION; others get MISSION_ACK UNSUPPORTED): upload MISSION_COUNT -> MISSION_REQUEST_INT
 per item (0.25 s time-out, 5 re-requests, then OPERATION_CANCELLED) -> MISSION_ITEM_INT (or legacy MISSION_ITEM)
 -> MISSION_ACK with the store's verdict (a rejected mission leaves the old one in place).  A first item in frame
 GLOBAL with NAV_WAYPOINT is a QGroundControl home line (MAVProxy's ``wp load`` sends it; QGroundControl does

@@ -26,11 +26,15 @@ from pymavlink import mavutil  # noqa: E402
 
 from xsf_sitl.wire.mission_file import Mission, MissionItem, load_mission  # noqa: E402
 from xsf_sitl.commands.upload import main  # noqa: E402
+from xsf_sitl.wire.mavlink import mode_flags  # noqa: E402
 from xsf_sitl.wire.ground_station import UploadError, UploadTimeout, to_wire, upload_mission  # noqa: E402
 
 mavlink = mavutil.mavlink
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 GCS = (255, 190)
+ARM, SET_MODE = mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_CMD_DO_SET_MODE
+MISSION_FRAME, SPEED = mavlink.MAV_FRAME_MISSION, mavlink.MAV_CMD_DO_CHANGE_SPEED
+YAW_COMMANDS = (mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_CMD_NAV_TAKEOFF)
 
 
 def quiet(_: str) -> None:
@@ -91,7 +95,7 @@ class FakeVehicle(threading.Thread):
             while not self._halt.is_set():
                 now = time.monotonic()
                 if now >= heartbeat_due:
-                    base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (128 if self.armed else 0)
+                    base = mode_flags(self.armed)
                     self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, self.autopilot, base,
                                                  self.custom_mode, mavlink.MAV_STATE_STANDBY)
                     heartbeat_due = now + 0.05
@@ -210,7 +214,7 @@ def test_upload_and_verify_shipped_missions(name: str, extension: str) -> None:
     assert fake.stored[0]["command"] == 22  # the home line is not sent
     for got, item in zip(fake.stored, expected):
         assert (got["seq"], got["frame"], got["command"]) == (item.seq, item.frame, item.command)
-        if item.frame == 3:
+        if item.frame == mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT:
             assert (got["x"], got["y"]) == (round(item.x * 1e7), round(item.y * 1e7))
         assert abs(got["z"] - item.z) < 1e-6
 
@@ -311,7 +315,7 @@ def test_verify_accepts_what_px4_reads_back() -> None:
     def px4(d: dict) -> dict:
         f32 = lambda v: struct.unpack("<f", struct.pack("<f", v))[0]  # noqa: E731
         yaw = d["param4"]
-        if d["command"] in (16, 21, 22) and math.isfinite(yaw):
+        if d["command"] in YAW_COMMANDS and math.isfinite(yaw):
             yaw = f32(math.degrees(f32(math.radians(yaw) % (2 * math.pi))))
         return {**d, "frame": 6 if d["frame"] == 3 else d["frame"], "param4": yaw}
 
@@ -342,7 +346,7 @@ def test_arm_and_start_px4() -> None:
         result = upload_mission(url, load_mission(MISSIONS / "hover.plan"), timeout_s=5.0, log=lines.append,
                                 arm_and_start=True)
     assert result.started and fake.armed
-    assert fake.commands == [(400, [1.0, 0.0, 0.0, 0.0]), (176, [129.0, 4.0, 4.0, 0.0])]
+    assert fake.commands == [(ARM, [1.0, 0.0, 0.0, 0.0]), (SET_MODE, [float(mode_flags(True)), 4.0, 4.0, 0.0])]
     assert lines[-1] == "mission started (DO_SET_MODE AUTO.MISSION)"
 
 
@@ -354,7 +358,7 @@ def test_start_waits_until_px4_offers_the_mission_mode() -> None:
         upload_mission(url, load_mission(MISSIONS / "hover.plan"), timeout_s=5.0, log=lines.append,
                        arm_and_start=True, verify=False)
         assert fake.custom_mode == 4 << 16 | 4 << 24 and fake.current == 0
-    assert [c for c, _ in fake.commands].count(176) >= 2, fake.commands
+    assert [c for c, _ in fake.commands].count(SET_MODE) >= 2, fake.commands
     assert lines[-1] == "mission started (DO_SET_MODE AUTO.MISSION)"
 
 
@@ -367,19 +371,19 @@ def test_start_fails_when_the_mode_never_comes(monkeypatch: pytest.MonkeyPatch) 
 
 
 def test_mission_start_when_do_set_mode_is_unsupported() -> None:
-    with vehicle(command_results={176: mavlink.MAV_RESULT_UNSUPPORTED}) as (fake, url):
+    with vehicle(command_results={SET_MODE: mavlink.MAV_RESULT_UNSUPPORTED}) as (fake, url):
         upload_mission(url, load_mission(MISSIONS / "hover.plan"), timeout_s=5.0, log=quiet, arm_and_start=True,
                        verify=False)
-    assert [c for c, _ in fake.commands] == [400, 176, 300]
+    assert [c for c, _ in fake.commands] == [ARM, SET_MODE, mavlink.MAV_CMD_MISSION_START]
     assert fake.commands[2][1][:2] == [0.0, 2.0]  # all three items
     assert fake.count("MISSION_REQUEST_LIST") == 0  # no verification asked
 
 
 def test_refused_arming() -> None:
-    with vehicle(command_results={400: mavlink.MAV_RESULT_DENIED}) as (fake, url):
+    with vehicle(command_results={ARM: mavlink.MAV_RESULT_DENIED}) as (fake, url):
         with pytest.raises(UploadError, match="vehicle rejected MAV_CMD_COMPONENT_ARM_DISARM: MAV_RESULT_DENIED"):
             upload_mission(url, load_mission(MISSIONS / "hover.plan"), timeout_s=5.0, log=quiet, arm_and_start=True)
-    assert [c for c, _ in fake.commands] == [400]
+    assert [c for c, _ in fake.commands] == [ARM]
 
 
 def test_wire_encoding() -> None:
@@ -387,9 +391,9 @@ def test_wire_encoding() -> None:
     wire = to_wire(item)
     assert (wire.x, wire.y) == (486172225, -24086115) and abs(wire.z - 2.55) < 1e-6
     assert (to_wire(MissionItem(0, 1, 16, 0, 1, 0, 0, 0, 0, 1.25, -3.5, 2.0)).x, ) == (12500, )  # local: m * 1e4
-    assert to_wire(MissionItem(0, 2, 178, 0, 1, 1, 2, -1, 0, 7.0, 0.0, 0.0)).x == 7  # MAV_FRAME_MISSION: as is
+    assert to_wire(MissionItem(0, MISSION_FRAME, SPEED, 0, 1, 1, 2, -1, 0, 7.0, 0.0, 0.0)).x == 7  # MAV_FRAME_MISSION: as is
     with pytest.raises(UploadError, match=r"item 0 \(MAV_CMD_DO_CHANGE_SPEED\): x = nan cannot be sent"):
-        to_wire(MissionItem(0, 2, 178, 0, 1, 1, 2, -1, 0, float("nan"), 0.0, 0.0))
+        to_wire(MissionItem(0, MISSION_FRAME, SPEED, 0, 1, 1, 2, -1, 0, float("nan"), 0.0, 0.0))
 
 
 def test_cli(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
@@ -402,7 +406,7 @@ def test_cli(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     assert main([str(tmp_path / "missing.plan")]) == 2
     assert "missing.plan: cannot read" in capsys.readouterr().err
 
-    with vehicle(command_results={400: mavlink.MAV_RESULT_TEMPORARILY_REJECTED}) as (fake, url):
+    with vehicle(command_results={ARM: mavlink.MAV_RESULT_TEMPORARILY_REJECTED}) as (fake, url):
         assert main([str(MISSIONS / "hover.plan"), "--connect", url, "--start", "--no-verify"]) == 2
     assert capsys.readouterr().err.strip().endswith("MAV_RESULT_TEMPORARILY_REJECTED")
 
