@@ -1,9 +1,9 @@
 """The built-in firmware's state estimator against the simulator's truth, fed the same MAVLink frames as in flight.
 
 The vehicle rests on the ground (rigid model, motors off); the sensors (noise, turn-on biases, the seed's) go
-through ``mavlink_units`` into HIL_SENSOR / HIL_GPS messages, as ``sitl.py`` sends them, and into the estimator as
-the firmware reads them.  Regression for issue #4: the attitude filter's acceleration compensation once
-cancelled its own accelerometer correction, so an attitude error persisted and grew (5-10 deg after a minute).
+through ``xsf_sitl.wire.hil`` into HIL_SENSOR / HIL_GPS messages, as ``sitl/endpoint.py`` sends them, and into the
+estimator as the firmware reads them.  The attitude filter's acceleration compensation must not cancel its own
+accelerometer correction: an attitude error would then persist and grow (5-10 deg after a minute).
 """
 
 from __future__ import annotations

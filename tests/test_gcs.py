@@ -120,6 +120,16 @@ def download(conn: mavutil.mavfile, legacy: bool = False) -> list[MissionItem]:
     return items
 
 
+def through_marker(conn: mavutil.mavfile, timeout: float = 3.0) -> list[Any]:
+    """Every message up to the answer to a marker request sent now (REQUEST_MESSAGE AUTOPILOT_VERSION): the link
+    handles datagrams in order and answers each at once, so all it sent for the requests before is in the list."""
+    conn.mav.command_long_send(1, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                               0, 0, 0, 0, 0, 0)
+    marker, before = next_of(conn, "AUTOPILOT_VERSION", timeout)
+    assert marker is not None, f"no answer to the marker request within {timeout} s"
+    return before
+
+
 def param_value(conn: mavutil.mavfile, name: str, timeout: float = 1.0) -> Any:
     return wait(conn, "PARAM_VALUE", timeout, lambda m: m.param_id == name)
 
@@ -399,9 +409,10 @@ def test_commander_events_are_sent(station) -> None:
     with vehicle.lock:
         vehicle.commander.events.append(("item_reached", 3))
         vehicle.commander.events.append(("statustext", (4, long_text)))
-    reached = wait(conn, "MISSION_ITEM_REACHED", 0.3)
+    reached, _ = next_of(conn, "MISSION_ITEM_REACHED")
     assert reached is not None and reached.seq == 3
-    chunks = [m for _, m in collect(conn, 0.2) if m.get_type() == "STATUSTEXT"]
+    # the events go out in one poll, in order: the three chunks follow at once (no other STATUSTEXT is due)
+    chunks = [m for m in through_marker(conn) if m.get_type() == "STATUSTEXT"]
     assert len({m.id for m in chunks}) == 1 and chunks[0].id != 0 and chunks[0].severity == 4
     assert "".join(m.text for m in sorted(chunks, key=lambda m: m.chunk_seq)) == long_text
 
@@ -433,17 +444,17 @@ def test_parameter_protocol(station) -> None:
     assert vehicle.params["MIS_TAKEOFF_ALT"] == 5.0
     # out of range: the unchanged value comes back, with a STATUSTEXT
     conn.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 1000.0, mavlink.MAV_PARAM_TYPE_REAL32)
-    after = collect(conn, 0.3)
-    echoed = [m for _, m in after if m.get_type() == "PARAM_VALUE" and m.param_id == "MIS_TAKEOFF_ALT"]
+    after = through_marker(conn)
+    echoed = [m for m in after if m.get_type() == "PARAM_VALUE" and m.param_id == "MIS_TAKEOFF_ALT"]
     assert echoed and echoed[0].param_value == 5.0
-    assert any(m.get_type() == "STATUSTEXT" and "MIS_TAKEOFF_ALT" in m.text for _, m in after)
+    assert any(m.get_type() == "STATUSTEXT" and "MIS_TAKEOFF_ALT" in m.text for m in after)
     # unknown name: no PARAM_VALUE, a STATUSTEXT
     conn.mav.param_set_send(1, 1, b"NO_SUCH_PARAM", 1.0, mavlink.MAV_PARAM_TYPE_REAL32)
-    after = collect(conn, 0.3)
-    assert not any(m.get_type() == "PARAM_VALUE" for _, m in after)
-    assert any(m.get_type() == "STATUSTEXT" and "NO_SUCH_PARAM" in m.text for _, m in after)
+    after = through_marker(conn)
+    assert not any(m.get_type() == "PARAM_VALUE" for m in after)
+    assert any(m.get_type() == "STATUSTEXT" and "NO_SUCH_PARAM" in m.text for m in after)
     conn.mav.param_request_read_send(1, 1, b"NO_SUCH_PARAM", -1)
-    assert wait(conn, "PARAM_VALUE", 0.3) is None
+    assert not any(m.get_type() == "PARAM_VALUE" for m in through_marker(conn))
     # an integer sent byte-wise as MAVSDK, QGroundControl and MAVProxy do for PX4 (int32 3 in the float's bits),
     # C-cast (0 as 0.0), or as REAL32: each answered INT32 byte-wise
     for value, kind, stored in ((float_of(3), mavlink.MAV_PARAM_TYPE_INT32, 3), (0.0, mavlink.MAV_PARAM_TYPE_INT32, 0),
@@ -454,7 +465,7 @@ def test_parameter_protocol(station) -> None:
         assert vehicle.params["NAV_DLL_ACT"] == stored
     # -1 byte-wise is a NaN in the float field: decoded, and refused as out of range (not taken for NaN)
     conn.mav.param_set_send(1, 1, b"NAV_DLL_ACT", float_of(-1), mavlink.MAV_PARAM_TYPE_INT32)
-    after = [m for _, m in collect(conn, 0.3) if m.get_type() in ("PARAM_VALUE", "STATUSTEXT")]
+    after = [m for m in through_marker(conn) if m.get_type() in ("PARAM_VALUE", "STATUSTEXT")]
     assert [int32_of(m.param_value) for m in after if m.get_type() == "PARAM_VALUE"] == [2]
     assert any(m.get_type() == "STATUSTEXT" and "got -1.0" in m.text for m in after), after
 
