@@ -25,6 +25,7 @@ from pymavlink import mavutil  # noqa: E402
 
 from firmware_bridge.params import INTEGER, SPECS  # noqa: E402
 from xsf_sitl.wire.geodesy import DEFAULT_HOME  # noqa: E402
+from xsf_sitl.wire.ground_station import FlightWatch, GroundStation, WatchEnd  # noqa: E402
 from xsf_sitl.wire.mavlink import (PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_SUB_MODE_AUTO_LAND,  # noqa: E402
                                    PX4_CUSTOM_SUB_MODE_AUTO_LOITER, PX4_CUSTOM_SUB_MODE_AUTO_MISSION,
                                    PX4_CUSTOM_SUB_MODE_AUTO_TAKEOFF, mode_flags, px4_custom_mode)
@@ -47,6 +48,7 @@ M = mavlink
 RELATIVE, RELATIVE_INT = M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 NAN = float("nan")
 KEY = bytes(range(32))
+ANSWER_S = 3.0  # how long an answer that must come may take on a loaded machine (returns when it comes)
 
 MISSION = [
     MissionItem(0, RELATIVE, M.MAV_CMD_NAV_TAKEOFF, 0, 1, 0.0, 0.0, 0.0, NAN, LAT, LON, 2.5),
@@ -596,3 +598,46 @@ def test_mavsdk_reads_and_sets_integer_parameters(station) -> None:
     assert got == {"NAV_DLL_ACT": 2, "after set": 3, "MIS_TAKEOFF_ALT": 2.5, "float of an int": "WRONG_TYPE",
                    "ints": [("EST_GROUND_TRUTH", 0), ("NAV_DLL_ACT", 3)]}
     assert vehicle.params["NAV_DLL_ACT"] == 3
+
+
+# ------------------------------------------------------------------------------------------------- the client
+def test_ground_station_watch_reports_the_flight() -> None:
+    # GroundStation (the client fly uses) against the endpoint: the watch ends when the vehicle, armed once, is
+    # disarmed, with the items reached in order and the STATUSTEXTs (chunks joined) it sent meanwhile
+    vehicle = Vehicle([])
+    long_text = "".join(f"{i:02d}" for i in range(40))  # 80 characters: two chunks
+    try:
+        with GroundStation(f"udpout:127.0.0.1:{vehicle.link.address[1]}") as client:
+            client.wait_for_autopilot(ANSWER_S)  # our heartbeat made us a peer: the link now answers us
+            result: list[FlightWatch] = []
+            watcher = threading.Thread(target=lambda: result.append(client.watch(flown=lambda: True,
+                                                                                 wall_limit_s=20.0)))
+            watcher.start()
+            with vehicle.lock:
+                assert vehicle.commander.arm(True) == mavlink.MAV_RESULT_ACCEPTED
+                vehicle.commander.events += [("item_reached", 1), ("item_reached", 2),
+                                             ("statustext", (mavlink.MAV_SEVERITY_INFO, long_text))]
+            assert until(lambda: not vehicle.commander.events, ANSWER_S)  # sent
+            with vehicle.lock:
+                assert vehicle.commander.arm(False) == mavlink.MAV_RESULT_ACCEPTED
+            watcher.join(25.0)
+    finally:
+        vehicle.close()
+    assert result, "the watch did not return"
+    watched = result[0]
+    assert watched.end is WatchEnd.LANDED_AND_DISARMED
+    assert watched.items_reached == [1, 2] and watched.items_in_order
+    assert (mavlink.MAV_SEVERITY_INFO, "armed") in watched.statustexts
+    assert (mavlink.MAV_SEVERITY_INFO, long_text) in watched.statustexts
+
+
+def test_ground_station_watch_gives_up_when_asked() -> None:
+    vehicle = Vehicle([])
+    try:
+        with GroundStation(f"udpout:127.0.0.1:{vehicle.link.address[1]}") as client:
+            client.wait_for_autopilot(ANSWER_S)
+            calls: list[None] = []
+            watched = client.watch(flown=lambda: True, give_up=lambda: len(calls.append(None) or calls) > 2)
+    finally:
+        vehicle.close()
+    assert watched.end is WatchEnd.GIVEN_UP and watched.items_reached == [] and len(calls) == 3
