@@ -19,12 +19,12 @@ from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from firmware_bridge.estimator import K_ACC, K_MAG, StateEstimator, _quat_mul, read_sensor  # noqa: E402
 from xsf_sitl.wire.geodesy import DEFAULT_HOME  # noqa: E402
-from xsf_sitl.wire.hil import hil_gps_fields, hil_sensor_fields  # noqa: E402
+from xsf_sitl.wire.hil import EXCHANGE_PERIOD_S, hil_gps_fields, hil_sensor_fields  # noqa: E402
 from xsf_sitl.sitl.sensors import SensorSuite  # noqa: E402
 from xsf_sitl.dynamics.simulation import Simulation  # noqa: E402
 from xsf_sitl.vehicle import load_vehicle  # noqa: E402
 
-PERIOD_S = 0.004  # the exchange period: one HIL_SENSOR per cycle, mag and baro every one, GPS when due
+PERIOD_S = EXCHANGE_PERIOD_S  # one HIL_SENSOR per cycle, mag and baro every one, GPS when due
 
 
 def _rotation(axis: int, angle: float) -> np.ndarray:

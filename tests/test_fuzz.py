@@ -52,6 +52,7 @@ from firmware_bridge.hil_link import SensorFrame  # noqa: E402
 from xsf_sitl.wire.mission_file import MissionItem  # noqa: E402
 from firmware_bridge.params import SPECS  # noqa: E402
 from xsf_sitl.wire.geodesy import DEFAULT_HOME  # noqa: E402
+from xsf_sitl.wire.hil import EXCHANGE_PERIOD_S  # noqa: E402
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle  # noqa: E402
 
 from .firmware_rig import ANSWER_S, FirmwareRig, station, sys_status  # noqa: E402
@@ -573,7 +574,7 @@ def test_hil_endpoint_accounts_for_every_frame(hil, batch: list[Case], controls:
     assert injection.done.wait(30.0), "the autopilot got no frame: the endpoint stopped stepping"
     n = injection.commanded_at
     assert until(lambda: len(pilot.frames) >= n + 11, 30.0), "the endpoint stopped stepping"
-    assert served.endpoint.sim.time_s >= sim_before + 3 * 0.004
+    assert served.endpoint.sim.time_s >= sim_before + 3 * EXCHANGE_PERIOD_S
 
     def delta() -> Counter[str]:
         d = sitl_buckets(served) - before

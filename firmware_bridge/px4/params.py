@@ -33,8 +33,9 @@ from __future__ import annotations
 import math
 
 from xsf_sitl.vehicle import Vehicle
+from xsf_sitl.wire.hil import EXCHANGE_PERIOD_S
 
-PX4_SENSOR_RATE_HZ = 250.0  # PX4's simulator exchange (IMU_INTEG_RATE 250 in its simulator start-up script)
+PX4_SENSOR_RATE_HZ = 1.0 / EXCHANGE_PERIOD_S  # PX4's simulator exchange (IMU_INTEG_RATE 250 in its start-up script)
 
 
 def px4_parameters(vehicle: Vehicle) -> list[tuple[str, float | int]]:
