@@ -1,5 +1,5 @@
-"""The one place where the simulator's SI quantities become MAVLink's units, and MAVLink's actuator values
-become the dynamics' commands.
+"""The HIL wire contract, for both sides: the exchange period, the one place where the simulator's SI quantities
+become MAVLink's units and MAVLink's actuator values become the dynamics' commands, and the lockstep wait.
 
 Inside: SI units, NED inertial frame, FRD body frame, quaternions (w, x, y, z) body -> NED.  MAVLink HIL messages
 use the same frames (NED, FRD) but their own units: gauss, hPa, degE7, mm, cm/s, cdeg, mG; PX4 additionally reads
