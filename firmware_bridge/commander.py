@@ -30,8 +30,9 @@ from enum import Enum
 import numpy as np
 
 from xsf_sitl.wire.geodesy import Home, geodetic_to_ned, ned_to_geodetic
-from xsf_sitl.wire.mavlink import (PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_MAIN_MODE_POSCTL, PX4_CUSTOM_SUB_MODE_AUTO_LAND,
-                                   PX4_CUSTOM_SUB_MODE_AUTO_LOITER, PX4_CUSTOM_SUB_MODE_AUTO_MISSION, PX4_CUSTOM_SUB_MODE_AUTO_READY,
+from xsf_sitl.wire.mavlink import (PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_MAIN_MODE_POSCTL,
+                                   PX4_CUSTOM_SUB_MODE_AUTO_LAND, PX4_CUSTOM_SUB_MODE_AUTO_LOITER,
+                                   PX4_CUSTOM_SUB_MODE_AUTO_MISSION, PX4_CUSTOM_SUB_MODE_AUTO_READY,
                                    PX4_CUSTOM_SUB_MODE_AUTO_RTL, PX4_CUSTOM_SUB_MODE_AUTO_TAKEOFF, mavlink,
                                    px4_custom_mode)
 
@@ -187,7 +188,8 @@ class Commander:
         self._hold_yaw = self._estimate.yaw if self._estimate is not None else 0.0
 
     def _airborne(self) -> bool:
-        return self.armed and self.landed_state in (M.MAV_LANDED_STATE_IN_AIR, M.MAV_LANDED_STATE_TAKEOFF, M.MAV_LANDED_STATE_LANDING)
+        return self.armed and self.landed_state in (M.MAV_LANDED_STATE_IN_AIR, M.MAV_LANDED_STATE_TAKEOFF,
+                                                    M.MAV_LANDED_STATE_LANDING)
 
     def item_ned(self, item) -> np.ndarray:
         """A mission item's position, NED from home (lat/lon 0 or NaN on take-off/land: here)."""
@@ -351,7 +353,8 @@ class Commander:
         if self.landed_state == M.MAV_LANDED_STATE_IN_AIR:
             self.landed_state = M.MAV_LANDED_STATE_LANDING
         self._descent_seen |= v_down > DESCENT_SEEN_M_S
-        contact = ((self._descent_seen or self.landed_state == M.MAV_LANDED_STATE_ON_GROUND) and abs(v_down) < CONTACT_SPEED_M_S
+        contact = ((self._descent_seen or self.landed_state == M.MAV_LANDED_STATE_ON_GROUND)
+                   and abs(v_down) < CONTACT_SPEED_M_S
                    and thrust_share < CONTACT_THRUST_SHARE and altitude < CONTACT_MAX_ALT_M)
         if not contact:
             self._contact_since, self.ground_contact = None, False
@@ -389,7 +392,8 @@ class Commander:
         if self._gcs_seen is not None and time.monotonic() - self._gcs_seen > self.params["COM_DL_LOSS_T"]:
             action = int(self.params["NAV_DLL_ACT"])
             if action and self.mode not in (FlightMode.LAND, FlightMode.RTL) and not self._landing_in_mission():
-                self._say(M.MAV_SEVERITY_CRITICAL, "ground-station link lost: " + ("returning" if action == 2 else "landing"))
+                self._say(M.MAV_SEVERITY_CRITICAL,
+                          "ground-station link lost: " + ("returning" if action == 2 else "landing"))
                 self.return_to_launch() if action == 2 else self.land()
             self._gcs_seen = None  # act once per loss
 
@@ -412,7 +416,8 @@ class Commander:
             return Setpoint("touchdown", yaw_rad=self._touchdown_yaw)
         offset = float(np.linalg.norm(est.position_ned[:2] - self._hold_point[:2]))
         settled = offset < 0.5 and float(np.linalg.norm(est.velocity_ned[:2])) < 0.4
-        descend = settled or -float(est.position_ned[2]) < 1.0 or self.landed_state == M.MAV_LANDED_STATE_LANDING and offset < 1.0
+        descend = (settled or -float(est.position_ned[2]) < 1.0
+                   or self.landed_state == M.MAV_LANDED_STATE_LANDING and offset < 1.0)
         return Setpoint("position", self._hold_point.copy(), yaw_rad=self._hold_yaw, descend=descend)
 
     def _rtl_setpoint(self, est: Estimate) -> Setpoint:
@@ -482,7 +487,8 @@ class Commander:
                         self.landed_state != M.MAV_LANDED_STATE_LANDING:
                     target[2] = self._leg_start[2]
                     return self._follow_leg(est, self._leg_start, target, None)
-                self.landed_state = M.MAV_LANDED_STATE_LANDING if self.landed_state == M.MAV_LANDED_STATE_IN_AIR else self.landed_state
+                if self.landed_state == M.MAV_LANDED_STATE_IN_AIR:
+                    self.landed_state = M.MAV_LANDED_STATE_LANDING
                 self._hold_point = target
                 return self._land_setpoint(est)
             if item.command == M.MAV_CMD_NAV_DELAY:

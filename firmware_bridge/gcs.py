@@ -225,7 +225,8 @@ class GroundStationLink:
                  bind: str = "127.0.0.1", port: int = 0, system_id: int = 1, component_id: int = 1,
                  signing_key: bytes | None = None, log: Callable[[str], None] = print,
                  sock: socket.socket | None = None) -> None:
-        """``sock``: a UDP socket already bound (``bind_socket``) to serve on instead of binding (``bind``, ``port``)."""
+        """``sock``: a UDP socket already bound (``bind_socket``) to serve on, instead of binding (``bind``,
+        ``port``)."""
         if signing_key is not None and len(signing_key) != 32:
             raise ValueError(f"a MAVLink 2 signing key has 32 bytes, got {len(signing_key)}")
         self.commander = commander

@@ -1,8 +1,8 @@
 """The vehicle's mission store: validation of uploaded items, atomic replacement, current item.
 
 Items are :class:`xsf_sitl.wire.mission_file.MissionItem` (lat/lon in degrees, altitude in metres relative to
-home for frames GLOBAL_RELATIVE_ALT and its _INT twin).  An upload that fails validation gets its MAV_MISSION_RESULT and leaves the previous
-mission intact.
+home for frames GLOBAL_RELATIVE_ALT and its _INT twin).  An upload that fails validation gets its
+MAV_MISSION_RESULT and leaves the previous mission intact.
 """
 
 from __future__ import annotations

@@ -44,6 +44,7 @@ AUTO_LOITER, AUTO_TAKEOFF, AUTO_MISSION, AUTO_LAND = (
                                                                 PX4_CUSTOM_SUB_MODE_AUTO_MISSION,
                                                                 PX4_CUSTOM_SUB_MODE_AUTO_LAND))
 AUTO, MISSION_MODE = PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_SUB_MODE_AUTO_MISSION
+LOITER = PX4_CUSTOM_SUB_MODE_AUTO_LOITER
 M = mavlink
 RELATIVE, RELATIVE_INT = M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 NAN = float("nan")
@@ -152,7 +153,7 @@ def test_streams_rates_and_heartbeat_content(station) -> None:
     last = {msg.get_type(): msg for _, msg in messages}
     hb = last["HEARTBEAT"]
     assert (hb.get_srcSystem(), hb.get_srcComponent()) == (1, 1)
-    assert (hb.type, hb.autopilot, hb.custom_mode) == (mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, AUTO_LOITER)
+    assert (hb.type, hb.autopilot, hb.custom_mode) == (M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, AUTO_LOITER)
     assert hb.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     assert hb.system_status == mavlink.MAV_STATE_STANDBY
@@ -257,9 +258,10 @@ def test_unsupported_denied_and_foreign_commands(station) -> None:
     conn, vehicle = station
     assert command(conn, 31000) == mavlink.MAV_RESULT_UNSUPPORTED
     assert command(conn, mavlink.MAV_CMD_DO_SET_MODE, mode_flags(False), 99, 0) == mavlink.MAV_RESULT_UNSUPPORTED
-    assert command(conn, mavlink.MAV_CMD_DO_SET_MODE, 0, AUTO, PX4_CUSTOM_SUB_MODE_AUTO_LOITER) == mavlink.MAV_RESULT_UNSUPPORTED  # no custom bit
+    assert command(conn, M.MAV_CMD_DO_SET_MODE, 0, AUTO, LOITER) == M.MAV_RESULT_UNSUPPORTED  # no custom bit
     assert command(conn, mavlink.MAV_CMD_DO_SET_MODE, mode_flags(False), NAN, 0) == mavlink.MAV_RESULT_DENIED
-    assert command(conn, mavlink.MAV_CMD_DO_SET_MODE, mode_flags(True), AUTO, MISSION_MODE) == mavlink.MAV_RESULT_DENIED  # no mission
+    # no mission yet:
+    assert command(conn, M.MAV_CMD_DO_SET_MODE, mode_flags(True), AUTO, MISSION_MODE) == M.MAV_RESULT_DENIED
     assert command(conn, mavlink.MAV_CMD_DO_CHANGE_SPEED, 1, NAN) == mavlink.MAV_RESULT_DENIED
     assert command(conn, mavlink.MAV_CMD_DO_CHANGE_SPEED, 1, 3.0) == mavlink.MAV_RESULT_ACCEPTED
     assert command(conn, mavlink.MAV_CMD_NAV_LAND) == mavlink.MAV_RESULT_DENIED  # disarmed
@@ -278,7 +280,7 @@ def test_unsupported_denied_and_foreign_commands(station) -> None:
 def test_mode_change_is_echoed_at_once(station) -> None:
     conn, vehicle = station
     assert upload(conn, MISSION)[0] == mavlink.MAV_MISSION_ACCEPTED
-    assert command(conn, mavlink.MAV_CMD_DO_SET_MODE, mode_flags(True), AUTO, MISSION_MODE) == mavlink.MAV_RESULT_ACCEPTED
+    assert command(conn, M.MAV_CMD_DO_SET_MODE, mode_flags(True), AUTO, MISSION_MODE) == M.MAV_RESULT_ACCEPTED
     # echoed at once: the HEARTBEAT goes out in the poll that acked the command, before that poll's streams
     heartbeat, before = next_of(conn, "HEARTBEAT")
     assert heartbeat is not None and heartbeat.custom_mode == AUTO_MISSION
@@ -286,7 +288,7 @@ def test_mode_change_is_echoed_at_once(station) -> None:
     current = wait(conn, "MISSION_CURRENT", 1.5)
     assert current is not None and current.mission_state == mavlink.MISSION_STATE_ACTIVE
     assert current.total == len(MISSION)
-    assert command(conn, mavlink.MAV_CMD_DO_SET_MODE, mode_flags(False), AUTO, PX4_CUSTOM_SUB_MODE_AUTO_LOITER) == mavlink.MAV_RESULT_ACCEPTED
+    assert command(conn, M.MAV_CMD_DO_SET_MODE, mode_flags(False), AUTO, LOITER) == M.MAV_RESULT_ACCEPTED
     assert wait(conn, "HEARTBEAT", 0.1, lambda m: m.custom_mode == AUTO_LOITER) is not None
     assert command(conn, mavlink.MAV_CMD_MISSION_START, 2, 4) == mavlink.MAV_RESULT_ACCEPTED
     heartbeat = wait(conn, "HEARTBEAT", 0.1)
@@ -328,7 +330,7 @@ def test_legacy_mission_item_upload_and_home_line(station) -> None:
 
 # the link forwards the store's verdict (a MAV_MISSION_RESULT)
 @pytest.mark.parametrize(("bad", "legacy", "result"), [
-    (dataclasses.replace(MISSION[1], command=M.MAV_CMD_DO_SET_SERVO), False, mavlink.MAV_MISSION_UNSUPPORTED),  # DO_SET_SERVO
+    (dataclasses.replace(MISSION[1], command=M.MAV_CMD_DO_SET_SERVO), False, mavlink.MAV_MISSION_UNSUPPORTED),
     (dataclasses.replace(MISSION[1], frame=mavlink.MAV_FRAME_LOCAL_NED), False, mavlink.MAV_MISSION_UNSUPPORTED_FRAME),
     (dataclasses.replace(MISSION[1], x=NAN), True, mavlink.MAV_MISSION_INVALID_PARAM5_X),  # NaN latitude: legacy floats
     (dataclasses.replace(MISSION[1], x=214.7), False, mavlink.MAV_MISSION_INVALID_PARAM5_X),  # beyond 90 deg as degE7

@@ -21,8 +21,8 @@ from xsf_sitl.wire.mavlink import mavlink  # noqa: E402
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 NAMES = ("urban_square", "vertical_ascent", "hover")
 NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LAND, NAV_TAKEOFF, DO_CHANGE_SPEED = (
-    mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_TIME, mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_CMD_NAV_TAKEOFF,
-    mavlink.MAV_CMD_DO_CHANGE_SPEED)
+    mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_TIME, mavlink.MAV_CMD_NAV_LAND,
+    mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_DO_CHANGE_SPEED)
 CM = 0.01
 
 HOME_LINE = "0\t1\t0\t16\t0\t0\t0\t0\t48.617222\t2.408611\t85\t1"
@@ -84,7 +84,8 @@ def test_urban_square_geometry() -> None:
     items = load_mission(MISSIONS / "urban_square.waypoints").items
     takeoff, speed, *waypoints, land = items
     assert takeoff.command == NAV_TAKEOFF and takeoff.z == 2.55 and takeoff.param4 == 0.0
-    assert speed.command == DO_CHANGE_SPEED and speed.frame == mavlink.MAV_FRAME_MISSION and (speed.param1, speed.param2) == (1.0, 2.0)
+    assert speed.command == DO_CHANGE_SPEED and speed.frame == mavlink.MAV_FRAME_MISSION
+    assert (speed.param1, speed.param2) == (1.0, 2.0)
     assert all(w.command == NAV_WAYPOINT and w.z == 2.55 for w in waypoints)
     assert land.command == NAV_LAND
 

@@ -391,7 +391,7 @@ def test_wire_encoding() -> None:
     wire = to_wire(item)
     assert (wire.x, wire.y) == (486172225, -24086115) and abs(wire.z - 2.55) < 1e-6
     assert (to_wire(MissionItem(0, 1, 16, 0, 1, 0, 0, 0, 0, 1.25, -3.5, 2.0)).x, ) == (12500, )  # local: m * 1e4
-    assert to_wire(MissionItem(0, MISSION_FRAME, SPEED, 0, 1, 1, 2, -1, 0, 7.0, 0.0, 0.0)).x == 7  # MAV_FRAME_MISSION: as is
+    assert to_wire(MissionItem(0, MISSION_FRAME, SPEED, 0, 1, 1, 2, -1, 0, 7.0, 0.0, 0.0)).x == 7  # as is
     with pytest.raises(UploadError, match=r"item 0 \(MAV_CMD_DO_CHANGE_SPEED\): x = nan cannot be sent"):
         to_wire(MissionItem(0, MISSION_FRAME, SPEED, 0, 1, 1, 2, -1, 0, float("nan"), 0.0, 0.0))
 

@@ -219,7 +219,6 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
     ``trajectory_observers`` are called with the same true states as the CSV rows (every exchange, up to 0.5 s
     after touch-down: the same states in every run of a seed); ``compare`` collects its data with one.
     ``gcs_outputs``: where the firmware streams telemetry (``start_firmware``)."""
-
     log = log or (lambda line: print(line, file=sys.stderr, flush=True))
     mission = load_mission(mission_path_file)
     period = 0.004
@@ -342,7 +341,8 @@ def _arm_and_start(station: GroundStation) -> None:
     """ARM, then DO_SET_MODE AUTO.MISSION, each until its COMMAND_ACK says ACCEPTED.
 
     Sent while the simulation holds: the firmware answers commands at once, but sends no heartbeat stream then
-    (its streams run on simulated time), so this does not wait for the mode in a heartbeat as ``GroundStation.arm_and_start`` does."""
+    (its streams run on simulated time), so this does not wait for the mode in a heartbeat as
+    ``GroundStation.arm_and_start`` does."""
     station.arm(tries=ARM_TRIES)
     result = station.set_px4_mode(PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_SUB_MODE_AUTO_MISSION, tries=ARM_TRIES)
     if result != mavlink.MAV_RESULT_ACCEPTED:
