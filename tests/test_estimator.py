@@ -1,9 +1,9 @@
 """The built-in firmware's state estimator against the simulator's truth, fed the same MAVLink frames as in flight.
 
 The vehicle rests on the ground (rigid model, motors off); the sensors (noise, turn-on biases, the seed's) go
-through ``mavlink_units`` into HIL_SENSOR / HIL_GPS messages, as ``sitl.py`` sends them, and into the estimator as
-the firmware reads them.  Regression for issue #4: the attitude filter's acceleration compensation once
-cancelled its own accelerometer correction, so an attitude error persisted and grew (5-10 deg after a minute).
+through ``xsf_sitl.wire.hil`` into HIL_SENSOR / HIL_GPS messages, as ``sitl/endpoint.py`` sends them, and into the
+estimator as the firmware reads them.  The attitude filter's acceleration compensation must not cancel its own
+accelerometer correction: an attitude error would then persist and grow (5-10 deg after a minute).
 """
 
 from __future__ import annotations
@@ -19,12 +19,12 @@ from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from firmware_bridge.estimator import K_ACC, K_MAG, StateEstimator, _quat_mul, read_sensor  # noqa: E402
 from xsf_sitl.wire.geodesy import DEFAULT_HOME  # noqa: E402
-from xsf_sitl.wire.hil import hil_gps_fields, hil_sensor_fields  # noqa: E402
+from xsf_sitl.wire.hil import EXCHANGE_PERIOD_S, hil_gps_fields, hil_sensor_fields  # noqa: E402
 from xsf_sitl.sitl.sensors import SensorSuite  # noqa: E402
 from xsf_sitl.dynamics.simulation import Simulation  # noqa: E402
 from xsf_sitl.vehicle import load_vehicle  # noqa: E402
 
-PERIOD_S = 0.004  # the exchange period: one HIL_SENSOR per cycle, mag and baro every one, GPS when due
+PERIOD_S = EXCHANGE_PERIOD_S  # one HIL_SENSOR per cycle, mag and baro every one, GPS when due
 
 
 def _rotation(axis: int, angle: float) -> np.ndarray:

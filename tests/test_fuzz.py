@@ -49,14 +49,15 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from firmware_bridge.gcs import MAX_BACKLOG, MAX_MESSAGES_PER_POLL, PARAMS_PER_POLL  # noqa: E402
 from firmware_bridge.hil_link import SensorFrame  # noqa: E402
-from firmware_bridge.mission_file import MissionItem  # noqa: E402
+from xsf_sitl.wire.mission_file import MissionItem  # noqa: E402
 from firmware_bridge.params import SPECS  # noqa: E402
 from xsf_sitl.wire.geodesy import DEFAULT_HOME  # noqa: E402
+from xsf_sitl.wire.hil import EXCHANGE_PERIOD_S  # noqa: E402
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle  # noqa: E402
 
 from .firmware_rig import ANSWER_S, FirmwareRig, station, sys_status  # noqa: E402
 from .px4_autopilot import Px4LikeAutopilot  # noqa: E402
-from .test_gcs import Vehicle, collect, command, listener, port_of, same_item, wait  # noqa: E402
+from .helpers import Vehicle, collect, command, listener, port_of, same_item, until, wait  # noqa: E402
 from .test_sitl import Served  # noqa: E402
 
 M = mavlink2
@@ -248,15 +249,6 @@ def record(target: str, cases: int) -> None:
     """One example with ``cases`` datagrams (or mission items) sent to ``target``."""
     EXAMPLES_RUN[target] += 1
     TRIED[target] += cases
-
-
-def until(condition: Callable[[], bool], timeout_s: float, period_s: float = 0.01) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(period_s)
-    return True
 
 
 # ------------------------------------------------------------------------------------------------ ground station
@@ -582,7 +574,7 @@ def test_hil_endpoint_accounts_for_every_frame(hil, batch: list[Case], controls:
     assert injection.done.wait(30.0), "the autopilot got no frame: the endpoint stopped stepping"
     n = injection.commanded_at
     assert until(lambda: len(pilot.frames) >= n + 11, 30.0), "the endpoint stopped stepping"
-    assert served.endpoint.sim.time_s >= sim_before + 3 * 0.004
+    assert served.endpoint.sim.time_s >= sim_before + 3 * EXCHANGE_PERIOD_S
 
     def delta() -> Counter[str]:
         d = sitl_buckets(served) - before
