@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import os
 import signal
+import socket
 import sys
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -56,7 +57,13 @@ class BuiltinFirmware:
         self.estimator = StateEstimator()
         self.controller = FlightController(airframe_from_vehicle(vehicle), self.params)
         self.commander: Commander | None = None
-        self._gcs_args = dict(outputs=gcs_outputs, bind=gcs_bind, port=gcs_port, signing_key=signing_key, log=log)
+        self._gcs_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self._gcs_sock.bind((gcs_bind, gcs_port))
+        except OSError:
+            self._gcs_sock.close()
+            raise
+        self._gcs_args = dict(outputs=gcs_outputs, signing_key=signing_key, log=log, sock=self._gcs_sock)
         self.gcs: GroundStationLink | None = None
         self._stop = False
         self._last_time: float | None = None
@@ -103,9 +110,11 @@ class BuiltinFirmware:
         rotation_matrix(np.array([1.0, 0.0, 0.0, 0.0]))  # load the compiled helper now, not at the first frame
         self.log(f"firmware: waiting for the simulator ({self.hil.transport} {self.hil.host}:{self.hil.port})")
         try:
-            self.hil.connect(connect_timeout_s, stop=lambda: self._stop)
+            self.hil.connect(connect_timeout_s, stop=lambda: self._stop, ready=self._report_ready)
         except HilLinkClosed:
             self.hil.close()
+            if self.gcs is None:
+                self._gcs_sock.close()
             raise
         self.log(f"firmware: connected to the simulator ({self.hil.transport} {self.hil.host}:{self.hil.port})")
         try:
@@ -122,7 +131,14 @@ class BuiltinFirmware:
             self.hil.close()
             if self.gcs is not None:
                 self.gcs.close()
+            else:
+                self._gcs_sock.close()
         return "stopped"
+
+    def _report_ready(self) -> None:
+        """The ready line: HIL socket bound (UDP) or connected (TCP), ground-station socket bound."""
+        gcs_host, gcs_port = self._gcs_sock.getsockname()
+        self.log(f"firmware: ready hil={self.hil.transport}:{self.hil.host}:{self.hil.port} gcs={gcs_host}:{gcs_port}")
 
 
 def parse_signing_key(data: bytes, source: str) -> bytes:

@@ -223,7 +223,8 @@ class GroundStationLink:
 
     def __init__(self, commander: Commander, params: Params, outputs: Iterable[Address] = DEFAULT_OUTPUTS,
                  bind: str = "127.0.0.1", port: int = 0, system_id: int = 1, component_id: int = 1,
-                 signing_key: bytes | None = None, log: Callable[[str], None] = print) -> None:
+                 signing_key: bytes | None = None, log: Callable[[str], None] = print,
+                 sock: socket.socket | None = None) -> None:
         if signing_key is not None and len(signing_key) != 32:
             raise ValueError(f"a MAVLink 2 signing key has 32 bytes, got {len(signing_key)}")
         self.commander = commander
@@ -231,9 +232,10 @@ class GroundStationLink:
         self.system_id, self.component_id = system_id, component_id
         self.log = log
         self.stats: Counter[str] = Counter()
-        self._sock: socket.socket | None = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock: socket.socket | None = sock or socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
-            self._sock.bind((bind, port))
+            if sock is None:  # else already bound (the firmware binds it at start, to report it ready)
+                self._sock.bind((bind, port))
             self._sock.setblocking(False)
             self._out = _UdpFanout(self._sock, outputs, self.stats)
         except OSError:

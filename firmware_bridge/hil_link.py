@@ -67,10 +67,13 @@ class HilLink:
         self._state = None
 
     # ---------------------------------------------------------------------------------------------- connect
-    def connect(self, timeout_s: float = 30.0, stop: Callable[[], bool] = lambda: False) -> None:
+    def connect(self, timeout_s: float = 30.0, stop: Callable[[], bool] = lambda: False,
+                ready: Callable[[], None] = lambda: None) -> None:
         """TCP: connect, retrying; UDP: bind and wait for the simulator's first datagram.
 
-        Raises HilLinkClosed after ``timeout_s``, or as soon as ``stop()`` is true (checked every 50 ms)."""
+        ``ready()`` is called once the socket is connected (TCP) or bound (UDP; ``port`` is then the bound one,
+        also for port 0).  Raises HilLinkClosed after ``timeout_s``, or as soon as ``stop()`` is true (checked
+        every 50 ms)."""
         deadline = time.monotonic() + timeout_s
 
         def give_up(what: str) -> None:
@@ -91,11 +94,14 @@ class HilLink:
                     time.sleep(CONNECT_POLL_S)
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             self.sock = sock
+            ready()
         else:
             sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             sock.bind((self.host, self.port))
             self.sock = sock
+            self.port = sock.getsockname()[1]
+            ready()
             while not select.select([sock], [], [], CONNECT_POLL_S)[0]:
                 give_up(f"datagram from a simulator on UDP {self.host}:{self.port}")
             data, self.peer = sock.recvfrom(65536)

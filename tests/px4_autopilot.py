@@ -16,9 +16,9 @@ def disarmed(frame: SensorFrame) -> tuple[Sequence[float], bool]:
 
 
 class Px4LikeAutopilot(threading.Thread):
-    """Connects (TCP) or binds (UDP), then answers each id-0 HIL_SENSOR with one HIL_ACTUATOR_CONTROLS.
+    """Connects (TCP) or binds (UDP; port 0: any), then answers each id-0 HIL_SENSOR with one HIL_ACTUATOR_CONTROLS.
 
-    Stops after ``max_frames`` frames, when the simulator goes away, or after ``silence_s`` without a frame.
+    ``bound`` is set once its socket is bound (UDP: ``port`` is then the bound port) or connected (TCP).  Stops after ``max_frames`` frames, when the simulator goes away, or after ``silence_s`` without a frame.
     ``reply`` (frame index -> bool) lets a test skip answers to make the autopilot fall silent.
     """
 
@@ -32,11 +32,21 @@ class Px4LikeAutopilot(threading.Thread):
         self.reply = reply
         self.frames: list[SensorFrame] = []
         self.error: Exception | None = None
+        self.bound = threading.Event()
         self.connected = threading.Event()
+
+    @property
+    def port(self) -> int:
+        return self.link.port
+
+    def wait_bound(self, timeout_s: float = 20.0) -> int:
+        """The port, once bound or connected (AssertionError if not within ``timeout_s``)."""
+        assert self.bound.wait(timeout_s), f"the test autopilot did not bind within {timeout_s} s: {self.error}"
+        return self.port
 
     def run(self) -> None:
         try:
-            self.link.connect(timeout_s=20.0)
+            self.link.connect(timeout_s=20.0, ready=self.bound.set)
             self.connected.set()
             while self.max_frames is None or len(self.frames) < self.max_frames:
                 frame = self.link.next_sensor_frame(self.silence_s)

@@ -1,6 +1,6 @@
 """The command line as users run it: ``python -m xsf_sitl`` and the installed ``xsf-sitl`` script, in subprocesses.
 
-References: the JSON shape of ``modes --json`` (an interface, xsf_sitl/dynamics/modes.py and the "dynamics core" issue), the
+References: the exit-code table (README, "Exit codes"), the JSON shape of ``modes --json`` (an interface, xsf_sitl/dynamics/modes.py and the "dynamics core" issue), the
 clamped-free beam's first frequency (b1 L)^2 = 3.51602 (Blevins, Formulas for Natural Frequency and Mode Shape,
 table 8-1), the CSV columns ``xsf_sitl.recording.trajectory.COLUMNS``, the first-order motor of xsf_sitl/dynamics/actuators.py, and
 the CLI's error convention (exit status 2, one line "xsf-sitl: error: ..." on stderr).
@@ -13,17 +13,22 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 import shutil
+import socket
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from xsf_sitl.commands.outcome import EXIT_CODES, Outcome
 from xsf_sitl.recording.trajectory import COLUMNS
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle
+from xsf_sitl.wire.hil import EXCHANGE_PERIOD_S
 
 SHIPPED = default_vehicle_path()
+MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 SCRIPT = shutil.which("xsf-sitl")
 MODULE_CMD = [sys.executable, "-m", "xsf_sitl"]
 RUNNERS = [
@@ -36,7 +41,7 @@ RUNNERS = [
 ]
 
 DURATION_S = 0.2
-EXCHANGE_S = 0.004  # openloop.EXCHANGE_PERIOD_S, the default --csv-interval
+EXCHANGE_S = EXCHANGE_PERIOD_S  # the default --csv-interval
 ARM_DIRECTIONS = ("lateral", "vertical")
 BLADE_DIRECTIONS = ("lag", "flap")
 BODY_NAMES = {f"arm{j}" for j in range(1, 5)} | {f"blade{j}{b}" for j in range(1, 5) for b in "ab"}
@@ -356,3 +361,66 @@ def test_unwritable_csv_is_a_one_line_error(vehicle, tmp_path):
 def test_infinite_duration_is_a_one_line_error(vehicle):
     proc = run(MODULE_CMD, "simulate", "--duration", "inf")
     assert_one_line_error(proc, "duration")
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# exit codes: one table for every command (xsf_sitl/commands/outcome.py, README "Exit codes"); one real run per
+# class of outcome and command (the divergences, the signals and the bad files of fly and serve: test_faults.py)
+
+
+def test_the_exit_code_table_is_the_documented_one():
+    # the README's table, line for line: every outcome has its code, and the codes are the documented five
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    rows = dict(re.findall(r"^\| (\d+) \| ([^|]+?) \|$", readme, re.MULTILINE))
+    assert {int(code) for code in rows} == {0, 1, 2, 3, 130}
+    for outcome, code in EXIT_CODES.items():
+        assert outcome.value.split(" (")[0] in rows[str(code)], (outcome, rows)
+    assert set(EXIT_CODES) == set(Outcome)
+
+
+@pytest.mark.parametrize("args", [("px4-params",), ("modes",)], ids=["px4-params", "modes"])
+def test_done_is_0(args):
+    proc = run(MODULE_CMD, *args)
+    assert proc.returncode == 0 and proc.stdout, proc.stderr
+
+
+@pytest.mark.parametrize("args", [
+    ("px4-params", "--vehicle", "missing.toml"),
+    ("bench", "--quick", "--vehicle", "missing.toml"),
+    ("compare", "missing.plan"),
+    ("upload", "missing.plan", "--timeout", "0.5"),
+    ("serve", "--rate", "0"),
+], ids=["px4-params", "bench", "compare", "upload", "serve-rate"])
+def test_bad_input_is_2(args, tmp_path):
+    proc = run(MODULE_CMD, *args, cwd=tmp_path)
+    assert proc.returncode == 2, (proc.returncode, proc.stderr)
+    assert "missing" in proc.stderr or "--rate" in proc.stderr, proc.stderr
+
+
+def test_serve_without_autopilot_times_out_with_3():
+    # no autopilot connects within --autopilot-timeout: a time-out, not a bad argument nor a normal end
+    proc = run(MODULE_CMD, "serve", "--model", "rigid", "--port", "0", "--autopilot-timeout", "0.5")
+    assert proc.returncode == 3, (proc.returncode, proc.stdout, proc.stderr)
+    assert "SITL ended: no autopilot connected" in proc.stdout, proc.stdout
+
+
+def test_upload_to_a_silent_port_times_out_with_3(tmp_path):
+    # nobody at the other end: the uploader's heartbeat wait ends in a time-out (a port bound here and never read)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as silent:
+        silent.bind(("127.0.0.1", 0))
+        url = f"udpout:127.0.0.1:{silent.getsockname()[1]}"
+        proc = run(MODULE_CMD, "upload", str(MISSIONS / "hover.waypoints"), "--connect", url, "--timeout", "0.5")
+    assert proc.returncode == 3, (proc.returncode, proc.stderr)
+    assert "timeout" in proc.stderr
+
+
+def test_a_mission_the_autopilot_refuses_is_not_completed_with_1(tmp_path):
+    # a well-formed file whose item 2 (DO_SET_SERVO, 183) the built-in firmware does not support: the upload is
+    # refused, the mission never flies, fly ends with 1 and says why
+    text = (MISSIONS / "hover.waypoints").read_text(encoding="utf-8")
+    refused = tmp_path / "refused.waypoints"
+    refused.write_text(text.replace("\t19\t3\t", "\t183\t3\t", 1), encoding="utf-8")
+    assert refused.read_text(encoding="utf-8") != text
+    proc = run(MODULE_CMD, "fly", str(refused), "--model", "rigid", "--quiet", "--gcs-output", "none")
+    assert proc.returncode == 1, (proc.returncode, proc.stdout, proc.stderr)
+    assert "mission refused: NOT completed (UploadError:" in proc.stdout, proc.stdout

@@ -25,6 +25,9 @@ import pytest
 
 from xsf_sitl.dynamics.simulation import Simulation, SimulationError
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle
+from xsf_sitl.wire.hil import EXCHANGE_PERIOD_S
+
+from xsf_sitl.commands.outcome import Outcome, exit_code
 
 from .firmware_rig import (
     ANSWER_S,
@@ -32,10 +35,10 @@ from .firmware_rig import (
     FirmwareRig,
     command,
     drain,
-    free_port,
     mavlink,
     station,
     wait,
+    wait_until,
 )
 from .px4_autopilot import Px4LikeAutopilot
 from .test_recording import column, read_rrd, verify
@@ -120,7 +123,7 @@ def test_autopilot_disconnect_mid_flight_ends_cleanly_with_the_recording_flushed
         pilot.join(60)
         assert pilot.error is None and len(pilot.frames) == 500
         line = serve.wait_for("sitl: the autopilot closed the connection at t =")
-        assert serve.finish() == 0, serve.output
+        assert serve.finish() == exit_code(Outcome.DONE), serve.output  # PX4 leaving ends serve normally
     t_closed = float(re.search(r"t = ([\d.]+) s", line).group(1))
     # 500 frames of 4 ms, and the free-run frames before the first actuator message that the autopilot skipped
     assert 2.0 <= t_closed < 2.5, t_closed
@@ -146,22 +149,13 @@ def test_a_new_autopilot_picks_up_after_a_disconnect(tmp_path: Path) -> None:
         second.start()
         assert second.connected.wait(20) and wait_until(lambda: len(second.frames) > 250, 60)
         serve.proc.send_signal(signal.SIGTERM)
-        assert serve.finish() == 0, serve.output
+        assert serve.finish() == exit_code(Outcome.INTERRUPTED), serve.output
         second.join(10)
     assert second.frames[0].time_usec > first.frames[-1].time_usec  # the simulation went on
     assert "SITL ended: stopped" in serve.output and "2 connection(s)" in serve.output
     assert verify(path).returncode == 0
     times, _ = recorded_altitudes(path)
     assert times[-1] >= second.frames[250].time_usec * 1e-6
-
-
-def wait_until(condition, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.02)
-    return True
 
 
 # ------------------------------------------------------------------------------------------------ signals
@@ -174,7 +168,7 @@ def test_signal_in_lockstep_prints_the_summary_and_leaves_a_readable_recording(t
         serve.wait_for("lockstep from now on")
         assert wait_until(lambda: len(pilot.frames) > 300, 60)
         serve.proc.send_signal(sig)
-        assert serve.finish() == 0, serve.output
+        assert serve.finish() == exit_code(Outcome.INTERRUPTED) == 130, serve.output
         pilot.join(10)
     assert not pilot.is_alive()  # the link was closed: the autopilot saw the simulator go
     assert "SITL ended: stopped" in serve.output
@@ -226,7 +220,7 @@ def test_signal_during_fly_prints_the_summary_and_leaves_a_readable_recording(tm
 def test_signal_while_waiting_for_the_autopilot(tmp_path: Path) -> None:
     with serving(tmp_path / "empty.rrd", "--model", "rigid") as serve:
         serve.proc.send_signal(signal.SIGTERM)
-        assert serve.finish(10) == 0, serve.output
+        assert serve.finish(10) == exit_code(Outcome.INTERRUPTED), serve.output
     assert "SITL ended: stopped" in serve.output and "0 connection(s)" in serve.output
 
 
@@ -244,8 +238,8 @@ def test_firmware_stops_on_a_signal_while_waiting_for_the_simulator(sig: int) ->
             proc.kill()
             proc.communicate()
     assert proc.returncode == 0, err
-    assert out.strip().endswith("firmware: ended: stopped while waiting for datagram from a simulator on UDP "
-                                "127.0.0.1:0"), out
+    assert re.search(r"firmware: ended: stopped while waiting for datagram from a simulator on UDP "
+                     r"127\.0\.0\.1:\d+$", out.strip()), out
 
 
 def test_firmware_stops_on_sigint_in_flight_loop() -> None:
@@ -343,13 +337,13 @@ def test_divergence_stops_serve_naming_the_body_and_the_time(tmp_path: Path) -> 
                                   silence_s=FIRST_FRAME_S)
         pilot.start()
         line = serve.wait_for("sitl: simulation stopped:", 120)
-        assert serve.finish() == 1, serve.output  # 1: the simulation stopped
+        assert serve.finish() == exit_code(Outcome.SIMULATION_STOPPED) == 1, serve.output
         pilot.join(10)
     found = re.search(r"(arm\d) tip deflection ([\d.]+) m exceeds the linear-beam range \(([\d.]+) m\) at "
                       r"t = ([\d.]+) s; last good state kept \(t = ([\d.]+) s\)", line)
     assert found is not None, line
     deflection, limit, t_bad, t_good = (float(found.group(i)) for i in (2, 3, 4, 5))
-    assert deflection > limit and t_bad == pytest.approx(t_good + 0.004)
+    assert deflection > limit and t_bad == pytest.approx(t_good + EXCHANGE_PERIOD_S)
     assert f"sitl: last good state kept: t = {t_good:.6f} s, position NED" in serve.output
     assert "SITL ended: simulation stopped: arm" in serve.output
     # the recording is complete and ends with the last good state
@@ -363,7 +357,7 @@ def test_divergence_in_simulate_is_one_line_and_the_csv_ends_with_the_last_good_
     proc = subprocess.run([sys.executable, "-m", "xsf_sitl", "simulate", "--vehicle", str(soft_vehicle(tmp_path)),
                            "--throttle", "1", "--duration", "1", "--csv", str(csv)], cwd=ROOT, capture_output=True,
                           text=True, timeout=300, check=False)
-    assert proc.returncode == 2, proc.stderr
+    assert proc.returncode == exit_code(Outcome.SIMULATION_STOPPED) == 1, proc.stderr
     (line,) = proc.stderr.strip().splitlines()
     found = re.fullmatch(r"xsf-sitl: error: (arm\d) tip deflection [\d.]+ m exceeds the linear-beam range "
                          r"\([\d.]+ m\) at t = ([\d.]+) s; last good state kept \(t = ([\d.]+) s\)", line)
@@ -378,7 +372,7 @@ def test_non_finite_numerics_keep_the_last_good_state() -> None:
     sim = Simulation(VEHICLE.with_changes(landing_gear={"stiffness_n_m": 1e306}), "flexible")
     with pytest.raises(SimulationError) as info:
         for _ in range(10):
-            sim.step([1.0] * 4, [0.0, 0.0], 0.004)
+            sim.step([1.0] * 4, [0.0, 0.0], EXCHANGE_PERIOD_S)
     message = str(info.value)
     found = re.search(r"at t = ([\d.]+) s, most deflected before: (arm\d|blade\d[ab]) \(\d+ % of its linear-beam "
                       r"range\); last good state kept", message)
@@ -457,16 +451,20 @@ def bound_sockets(pid: int) -> set[tuple[str, str, int]]:
 
 
 def serve_sockets(*args: str) -> tuple[set[tuple[str, str, int]], int]:
-    """The sockets of ``serve --autopilot builtin --transport udp ARGS`` once its firmware is up; its gcs port."""
-    gcs_port = free_port()
+    """The sockets of ``serve --autopilot builtin --transport udp ARGS`` once its firmware is up; its gcs port (any
+    free one, as serve reports it)."""
     cmd = [sys.executable, "-u", "-m", "xsf_sitl", "serve", "--autopilot", "builtin", "--transport", "udp",
-           "--model", "rigid", "--gcs-port", str(gcs_port), "--gcs-output", "none", *args]
+           "--model", "rigid", "--gcs-port", "0", "--gcs-output", "none", *args]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             stdin=subprocess.DEVNULL, start_new_session=True)
     try:
         deadline = time.monotonic() + SERVE_START_S
+        gcs_port = None
         while "ground station on UDP" not in (line := proc.stdout.readline()):
             assert line and time.monotonic() < deadline, "the firmware's ground-station endpoint never came up"
+            if (found := re.search(r"built-in firmware .* listens on UDP 127\.0\.0\.1:(\d+)$", line.rstrip())):
+                gcs_port = int(found.group(1))
+        assert gcs_port, "serve did not report the firmware's ground-station port"
         return bound_sockets(proc.pid), gcs_port
     finally:
         with contextlib.suppress(ProcessLookupError):

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import math
 import os
-import socket
-import threading
 import time
 
 import numpy as np
@@ -19,54 +17,21 @@ import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from xsf_sitl.wire.geodesy import DEFAULT_HOME, isa_pressure_pa  # noqa: E402
-from xsf_sitl.wire.hil import FIELDS_BARO, FIELDS_MAG  # noqa: E402
-from xsf_sitl.sitl.sensors import SensorSuite  # noqa: E402
 from xsf_sitl.dynamics.simulation import Simulation  # noqa: E402
-from xsf_sitl.sitl.endpoint import SitlConfig, SitlVehicle  # noqa: E402
+from xsf_sitl.sitl.endpoint import EndReason  # noqa: E402
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle  # noqa: E402
+from xsf_sitl.wire.geodesy import DEFAULT_HOME, isa_pressure_pa  # noqa: E402
+from xsf_sitl.wire.hil import EXCHANGE_PERIOD_S, FIELDS_BARO, FIELDS_MAG  # noqa: E402
 
-from .px4_autopilot import Px4LikeAutopilot, disarmed  # noqa: E402
+from .firmware_rig import Served, serve_autopilot, wait_until  # noqa: E402  (Served: also used by test_fuzz)
+from .px4_autopilot import Px4LikeAutopilot  # noqa: E402
+
+EXCHANGE_US = round(EXCHANGE_PERIOD_S * 1e6)
 
 
 @pytest.fixture(scope="module")
 def xsf():
     return load_vehicle(default_vehicle_path())
-
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
-class Served:
-    """An endpoint running in a thread; ``summary`` once it has ended."""
-
-    def __init__(self, vehicle, model="rigid", transport="tcp", sim=None, noise=True, **config):
-        self.logs: list[str] = []
-        port = 0 if transport == "tcp" else free_udp_port()
-        cfg = SitlConfig(transport=transport, port=port, speed=config.pop("speed", 0.0), **config)
-        sim = sim or Simulation(vehicle, model)
-        self.sensors = SensorSuite(vehicle, seed=1, noise=noise)
-        self.endpoint = SitlVehicle(sim, self.sensors, cfg, log=self.logs.append)
-        self.port = self.endpoint.port
-        self.summary = None
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.thread.start()
-
-    def _run(self):
-        self.summary = self.endpoint.run()
-
-    def join(self, timeout=60.0):
-        self.thread.join(timeout)
-        if self.thread.is_alive():
-            self.endpoint.stop()
-            self.thread.join(5.0)
-            raise AssertionError("endpoint did not end by itself")
-        return self.summary
 
 
 def fly(served, transport="tcp", **kwargs):
@@ -80,8 +45,8 @@ def test_lockstep_one_to_one(xsf, transport):
     # PX4's contract: one HIL_ACTUATOR_CONTROLS per id-0 HIL_SENSOR, time_usec > 0 and strictly increasing by
     # the exchange period (4000 us).  3000 exchanges in lockstep, both transports.
     # UDP has no disconnect: the endpoint ends when the autopilot falls silent
-    served = Served(xsf, transport=transport, autopilot_timeout_s=0.0 if transport == "tcp" else 1.0)
-    pilot = fly(served, transport, max_frames=3000)
+    served, pilot = serve_autopilot(xsf, transport, lambda port: Px4LikeAutopilot(transport, port, max_frames=3000),
+                                    autopilot_timeout_s=0.0 if transport == "tcp" else 1.0)
     pilot.join(120)
     summary = served.join()
     assert pilot.error is None, pilot.error
@@ -91,7 +56,8 @@ def test_lockstep_one_to_one(xsf, transport):
     steps = np.diff(times)
     assert np.all(steps > 0), np.unique(steps)
     # once lockstep runs, exactly one period per exchange: no sensor message is skipped or repeated
-    assert np.all(steps[10:] == 4000), (np.unique(steps), np.flatnonzero(steps[10:] != 4000)[:10] + 10, summary.text())
+    assert np.all(steps[10:] == EXCHANGE_US), (np.unique(steps), np.flatnonzero(steps[10:] != EXCHANGE_US)[:10] + 10,
+                                               summary.text())
     assert summary.received["HIL_ACTUATOR_CONTROLS"] >= 2999, summary.received
     # each of the autopilot's answers is the lockstep answer to its frame or a late answer to a free-run frame
     # (how many frames free-run before the first answer depends on how fast the autopilot starts: up to 119 seen
@@ -129,7 +95,7 @@ def test_sensor_rates_and_units_at_rest(xsf):
     gps = [f.gps for f in frames if f.gps is not None]
     assert len(mags) == pytest.approx(0.4 * n, abs=2)
     assert len(baros) == pytest.approx(0.2 * n, abs=2)
-    assert len(gps) == pytest.approx(n * 0.004 * xsf.sensors.gps_rate_hz, abs=2)
+    assert len(gps) == pytest.approx(n * EXCHANGE_PERIOD_S * xsf.sensors.gps_rate_hz, abs=2)
     acc = np.array([[f.sensor.xacc, f.sensor.yacc, f.sensor.zacc] for f in frames]).mean(axis=0)
     # tolerance 0.05 m/s^2: turn-on bias of a MEMS accelerometer (vehicle file) plus the mean of the noise
     np.testing.assert_allclose(acc, [0.0, 0.0, -9.80665], atol=0.05 + xsf.sensors.accel_turn_on_bias_m_s2 * 3)
@@ -184,7 +150,7 @@ def _hover_spectrum(xsf, model):
     acc -= acc.mean(axis=0)
     window = np.hanning(len(acc))[:, None]
     power = (np.abs(np.fft.rfft(acc * window, axis=0)) ** 2).sum(axis=1)
-    freqs = np.fft.rfftfreq(len(acc), 0.004)
+    freqs = np.fft.rfftfreq(len(acc), EXCHANGE_PERIOD_S)
     return freqs, power
 
 
@@ -196,7 +162,7 @@ def test_vibration_from_flexible_bodies_in_accelerometer(xsf):
     f_flex, p_flex = _hover_spectrum(xsf, "flexible")
     _, p_rigid = _hover_spectrum(xsf, "rigid")
     two_per_rev = 2.0 * xsf.rotor.hover_speed_rad_s / (2 * math.pi)
-    alias = abs(two_per_rev - 250.0)
+    alias = abs(two_per_rev - 1.0 / EXCHANGE_PERIOD_S)
     for low, high in [(8.0, 14.0), (alias - 2.0, alias + 2.0)]:
         band = (f_flex >= low) & (f_flex <= high)
         assert p_flex[band].max() > 100.0 * max(p_rigid[band].max(), 1e-12), (low, high)
@@ -251,15 +217,16 @@ def test_stale_actuator_message_does_not_shift_the_lockstep(xsf):
 
     def policy(frame):
         k = len(pilot.frames) - 1
-        if k == 100:  # on its own, before the answer (in one TCP read they would be parsed together)
+        if k == 100:  # on its own, before the answer (in one TCP read they would be parsed together): the answer
+            # goes once the endpoint has counted the stale message
+            stale = served.endpoint.stats.dropped.get("stale actuator message", 0)
             pilot.link.send_actuators(pilot.frames[99].time_usec, [command(99)] * 4, True)
-            time.sleep(0.05)
+            assert wait_until(lambda: served.endpoint.stats.dropped.get("stale actuator message", 0) > stale, 10.0)
         return [command(k)] * 4, True
 
-    served = Served(xsf, transport="tcp")
     applied: list[tuple[int, float]] = []  # (time_usec of the step, motor command the endpoint holds for it)
-    endpoint = served.endpoint
-    endpoint.observers = (lambda s: applied.append((int(round(s.time_s * 1e6)), endpoint.motors[0])),)
+    served = Served(xsf, transport="tcp",
+                    observers=[lambda s: applied.append((int(round(s.time_s * 1e6)), served.endpoint.motors[0]))])
     pilot = Px4LikeAutopilot("tcp", served.port, policy=policy, max_frames=300)
     pilot.start()
     pilot.join(60)
@@ -280,7 +247,7 @@ def test_silent_autopilot_is_reported_then_times_out(xsf):
     served = Served(xsf, transport="tcp", autopilot_timeout_s=2.5)
     pilot = fly(served, max_frames=10_000, reply=lambda i: i < 100, silence_s=10.0)
     summary = served.join(30)
-    assert "silent" in summary.reason
+    assert summary.end is EndReason.AUTOPILOT_SILENT and "silent" in summary.reason
     assert any("waiting for autopilot" in line for line in served.logs)
     pilot.link.close()
 
@@ -292,7 +259,7 @@ def test_disconnect_ends_cleanly_or_reconnects(xsf):
     first = fly(served, max_frames=100)
     first.join(30)
     summary = served.join(30)
-    assert "closed" in summary.reason and summary.connections == 1
+    assert summary.end is EndReason.AUTOPILOT_LEFT and "closed" in summary.reason and summary.connections == 1
 
     served = Served(xsf, transport="tcp", reconnect=True, autopilot_timeout_s=20.0)
     first = fly(served, max_frames=100)
@@ -310,3 +277,4 @@ def test_binds_to_loopback_by_default(xsf):
     assert served.endpoint.transport.listener.getsockname()[0] == "127.0.0.1"
     served.endpoint.stop()
     served.join(10)
+

@@ -30,6 +30,7 @@ from ..dynamics.linalg import block_arrow_solve
 from ..dynamics.models import assemble_model
 from ..dynamics.simulation import Simulation
 from ..vehicle import Vehicle, default_vehicle_path, load_vehicle
+from ..wire.hil import EXCHANGE_PERIOD_S
 
 CHUNK_S = 0.1
 SPLIT_EVALUATIONS = 20000  # assemblies and solves timed per repeat of ``step_split``
@@ -144,12 +145,14 @@ def bench_dynamics(vehicle: Vehicle, model: str, sim_seconds: float, default: bo
     )
 
 
-def _echo_autopilot(transport: str, port: int, frames: int) -> None:
-    """A PX4-like autopilot in its own process: one HIL_ACTUATOR_CONTROLS (hover, armed) per HIL_SENSOR."""
+def _echo_autopilot(transport: str, port: int, frames: int, bound) -> None:
+    """A PX4-like autopilot in its own process: one HIL_ACTUATOR_CONTROLS (hover, armed) per HIL_SENSOR.
+
+    UDP: it binds ``port`` (0: any) and sends the bound port through the pipe end ``bound``; TCP: it connects."""
     from firmware_bridge.hil_link import HilLink, HilLinkClosed
 
     link = HilLink(transport, "127.0.0.1", port)
-    link.connect(60.0)
+    link.connect(60.0, ready=lambda: bound.send(link.port))
     try:
         for _ in range(frames):
             frame = link.next_sensor_frame(30.0)
@@ -162,29 +165,33 @@ def _echo_autopilot(transport: str, port: int, frames: int) -> None:
         link.close()
 
 
-def bench_lockstep(vehicle: Vehicle, model: str, transport: str, seconds: float, exchange_hz: float = 250.0) -> dict:
+def bench_lockstep(vehicle: Vehicle, model: str, transport: str, seconds: float,
+                   exchange_hz: float = 1.0 / EXCHANGE_PERIOD_S) -> dict:
     """Lockstep exchanges per second against a PX4-like autopilot process, over loopback TCP or UDP."""
     import multiprocessing
-    import socket
 
-    from ..sitl.sensors import SensorSuite
-    from ..sitl.endpoint import SitlConfig, SitlVehicle
+    from ..sitl.endpoint import SitlConfig
+    from ..sitl.rig import build_rig
 
     frames = int(seconds * exchange_hz)
-    port = 0
-    if transport == "udp":
-        probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
-        probe.close()
+    context = multiprocessing.get_context("spawn")
+    bound, bound_in = context.Pipe(duplex=False)
     sim, _ = hovering(vehicle, model)
-    config = SitlConfig(transport=transport, port=port, speed=0.0, exchange_hz=exchange_hz, autopilot_timeout_s=2.0)
+    config = SitlConfig(transport=transport, port=0, speed=0.0, exchange_hz=exchange_hz, autopilot_timeout_s=2.0)
     stamps: list[float] = []
-    endpoint = SitlVehicle(sim, SensorSuite(vehicle, seed=0), config, log=lambda line: None,
-                           observers=(lambda state: stamps.append(time.perf_counter()),))
-    pilot = multiprocessing.get_context("spawn").Process(target=_echo_autopilot, args=(transport, endpoint.port, frames))
-    pilot.start()
-    endpoint.run()
+    observers = (lambda state: stamps.append(time.perf_counter()),)
+    if transport == "udp":  # the autopilot binds, the simulator sends to it
+        pilot = context.Process(target=_echo_autopilot, args=(transport, 0, frames, bound_in))
+        pilot.start()
+        if not bound.poll(60.0):
+            raise RuntimeError("the benchmark's autopilot did not bind its port within a minute")
+        config.port = bound.recv()
+        rig = build_rig(vehicle, model, config, sim=sim, log=lambda line: None, observers=observers)
+    else:  # the simulator listens, the autopilot connects
+        rig = build_rig(vehicle, model, config, sim=sim, log=lambda line: None, observers=observers)
+        pilot = context.Process(target=_echo_autopilot, args=(transport, rig.port, frames, bound_in))
+        pilot.start()
+    rig.run()
     pilot.join(30.0)
     # exchanges per second over the middle of the run: not the autopilot's start-up nor the final time-out
     middle = stamps[len(stamps) // 5: -max(1, len(stamps) // 10)]

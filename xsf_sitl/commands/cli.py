@@ -1,16 +1,20 @@
-"""Command-line interface: ``xsf-sitl COMMAND ...`` (see README, "CLI reference")."""
+"""Command-line interface: ``xsf-sitl COMMAND ...`` (see README, "CLI reference").
+
+Every command's exit status comes from one table (``outcome.EXIT_CODES``): 0 done, 1 mission not completed or
+simulation stopped, 2 bad arguments or input file, 3 time-out, 130 interrupted.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
-import socket
 import sys
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 from ..vehicle import VehicleError, default_vehicle_path, load_vehicle
+from ..wire.hil import EXCHANGE_PERIOD_S
+from .outcome import Outcome, exit_code, first_failure
 
 
 def _floats(text: str, count: int, name: str) -> list[float]:
@@ -75,18 +79,23 @@ def _add_vehicle(p: argparse.ArgumentParser) -> None:
 def _cmd_simulate(args: argparse.Namespace) -> int:
     import signal
 
+    from ..dynamics.simulation import SimulationError
     from .openloop import run_open_loop
 
     vehicle = load_vehicle(args.vehicle)
     motors = _floats(args.throttle, 4, "--throttle")
     swivels = _floats(args.swivel, 2, "--swivel")
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM ends the run like Ctrl-C: files closed
-    summary = run_open_loop(vehicle, args.model, args.duration, motors, swivels, args.csv, args.csv_interval,
-                            _recording_options(args))
+    try:
+        summary = run_open_loop(vehicle, args.model, args.duration, motors, swivels, args.csv, args.csv_interval,
+                                _recording_options(args))
+    except SimulationError as exc:  # the integration cannot go on: the last good state is kept (and written)
+        print(f"xsf-sitl: error: {exc}", file=sys.stderr)
+        return exit_code(Outcome.SIMULATION_STOPPED)
     print(summary.text())
     if args.csv:
         print(f"trajectory written to {args.csv}")
-    return 0
+    return exit_code(Outcome.DONE)
 
 
 def _cmd_modes(args: argparse.Namespace) -> int:
@@ -96,7 +105,7 @@ def _cmd_modes(args: argparse.Namespace) -> int:
     speeds = args.rotor_speed if args.rotor_speed else [0.0, vehicle.rotor.hover_speed_rad_s]
     report = modes_report(vehicle, speeds)
     print(json.dumps(report, indent=2) if args.json else modes_table(report))
-    return 0
+    return exit_code(Outcome.DONE)
 
 
 def _home(text: str):
@@ -111,21 +120,17 @@ def _home(text: str):
 def _cmd_serve(args: argparse.Namespace) -> int:
     import signal
 
+    from ..sitl.endpoint import SitlConfig
+    from ..sitl.rig import FirmwareOptions, build_rig, simulation
     from ..wire.geodesy import DEFAULT_HOME
-    from ..sitl.sensors import SensorSuite
-    from ..dynamics.simulation import Simulation
-    from ..sitl.endpoint import SitlConfig, SitlVehicle
-    from ..dynamics.structure import default_step_s
+    from .outcome import sitl_outcome
 
     vehicle = load_vehicle(args.vehicle)
     if not args.rate > 0:
         raise ValueError(f"--rate must be positive, got {args.rate}")
     _check_speed(args.speed)
-    period = 1.0 / args.rate
-    step = default_step_s(vehicle, period) if args.model == "flexible" else period / math.ceil(period / 1e-3 - 1e-9)
-    sim = Simulation(vehicle, args.model, step)
+    sim = simulation(vehicle, args.model, 1.0 / args.rate)
     home = args.home or DEFAULT_HOME
-    sensors = SensorSuite(vehicle, home, seed=args.seed, noise=not args.no_noise)
     config = SitlConfig(
         transport=args.transport,
         bind=args.bind,
@@ -139,46 +144,41 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         duration_s=args.duration,
     )
     firmware = None
-    if args.autopilot == "builtin":
-        from .fly import free_port, start_firmware
-
-        if config.port is None:
-            config.port = free_port(socket.SOCK_STREAM if args.transport == "tcp" else socket.SOCK_DGRAM)
-        hil = f"{args.transport}:127.0.0.1:{config.port}"
-        firmware = start_firmware(vehicle.source, hil, args.gcs_port, output=None, gcs_outputs=args.gcs_output)
+    if args.autopilot == "builtin":  # its lines go to our stdout, its errors to our stderr
+        firmware = FirmwareOptions(gcs_port=args.gcs_port, args=[a for o in args.gcs_output for a in ("--gcs-output", o)],
+                                   output=lambda line: print(line, flush=True), merge_stderr=False)
     recorder = None
     options = _recording_options(args)
     if options is not None:
         from ..recording.recorder import Recorder
 
         recorder = Recorder(sim, **options)
-    observers = (recorder.log_state,) if recorder is not None else ()
-    endpoint = SitlVehicle(sim, sensors, config, log=lambda line: print(line, flush=True), observers=observers)
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: endpoint.stop())
-    print(f"xsf-sitl: {vehicle.name} ({args.model}), step {sim.step_s * 1e6:.2f} us, exchange {args.rate:g} Hz, "
-          f"seed {args.seed}, home {home.latitude_deg:.6f}, {home.longitude_deg:.6f}, {home.altitude_m:.1f} m", flush=True)
-    if firmware is not None:
-        streams = ", ".join(a for a in args.gcs_output if a != "none") if args.gcs_output else \
-            "127.0.0.1:14550, 127.0.0.1:14540"
-        print(f"xsf-sitl: built-in firmware on the HIL link; ground stations: it streams to UDP {streams or 'nobody'} "
-              f"and listens on UDP 127.0.0.1:{args.gcs_port}", flush=True)
     try:
-        summary = endpoint.run()
+        observers = (recorder.log_state,) if recorder is not None else ()
+        print(f"xsf-sitl: {vehicle.name} ({args.model}), step {sim.step_s * 1e6:.2f} us, exchange {args.rate:g} Hz, "
+              f"seed {args.seed}, home {home.latitude_deg:.6f}, {home.longitude_deg:.6f}, {home.altitude_m:.1f} m",
+              flush=True)
+        with build_rig(vehicle, args.model, config, seed=args.seed, noise=not args.no_noise, home=home, sim=sim,
+                       firmware=firmware, log=lambda line: print(line, flush=True), observers=observers) as rig:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, lambda *_: rig.endpoint.stop())
+            if rig.ready is not None:
+                streams = ", ".join(a for a in args.gcs_output if a != "none") if args.gcs_output else \
+                    "127.0.0.1:14550, 127.0.0.1:14540"
+                print(f"xsf-sitl: built-in firmware on the HIL link; ground stations: it streams to UDP "
+                      f"{streams or 'nobody'} and listens on UDP {rig.ready.gcs_host}:{rig.ready.gcs_port}", flush=True)
+            summary = rig.run()
     finally:
         if recorder is not None:
             recorder.close()
-        if firmware is not None:
-            firmware.terminate()
-            firmware.wait(5.0)
     print(summary.text(), flush=True)
-    return 1 if summary.reason.startswith("simulation stopped") else 0  # diverged: the last good state was kept
+    return exit_code(sitl_outcome(summary.end))  # a divergence: the last good state was kept
 
 
 def _cmd_fly(args: argparse.Namespace) -> int:
     import signal
 
-    from .fly import INTERRUPTED, fly_mission
+    from .fly import fly_mission
 
     vehicle = load_vehicle(args.vehicle)
     _check_speed(args.speed)
@@ -186,9 +186,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     summary = fly_mission(vehicle, args.mission, args.model, args.seed, args.speed, args.csv,
                           _recording_options(args), args.quiet, args.ground_truth, gcs_outputs=args.gcs_output)
     print(summary.text(), flush=True)
-    if summary.reason == INTERRUPTED:
-        return 130
-    return 0 if summary.completed else 1
+    return exit_code(summary.outcome)
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
@@ -206,7 +204,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         print(f"recording written to {args.record} (world/flexible, world/rigid)")
     if args.png:
         print(f"figure written to {args.png}, its data to {Path(args.png).with_suffix('.npz')}")
-    return 0 if result.completed else 1
+    return exit_code(first_failure([s.outcome for s in result.summaries.values()]))
 
 
 def _cmd_upload(args: argparse.Namespace) -> int:
@@ -219,7 +217,7 @@ def _cmd_px4_params(args: argparse.Namespace) -> int:
     from firmware_bridge.px4.params import px4_parameter_lines
 
     print(px4_parameter_lines(load_vehicle(args.vehicle)))
-    return 0
+    return exit_code(Outcome.DONE)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -233,7 +231,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--throttle", default="0.6", help="motor command 0..1, one value or four (default %(default)s)")
     p.add_argument("--swivel", default="0", help="swivel commands -1..1 of rotors 1 and 3, one value or two")
     p.add_argument("--csv", help="write the trajectory to this CSV file")
-    p.add_argument("--csv-interval", type=float, default=0.004, help="seconds between CSV rows (default %(default)s)")
+    p.add_argument("--csv-interval", type=float, default=EXCHANGE_PERIOD_S,
+                   help="seconds between CSV rows (default %(default)s)")
     _add_recording(p)
     p.set_defaults(func=_cmd_simulate)
 
@@ -253,7 +252,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bind", default="127.0.0.1", help="address to listen on / send from (default %(default)s)")
     p.add_argument("--speed", type=float, default=1.0,
                    help="0: as fast as both sides allow; X: X times real time (default %(default)s)")
-    p.add_argument("--rate", type=float, default=250.0, help="sensor/actuator exchange rate in Hz (default 250)")
+    p.add_argument("--rate", type=float, default=1.0 / EXCHANGE_PERIOD_S,
+                   help="sensor/actuator exchange rate in Hz (default %(default)g)")
     p.add_argument("--seed", type=int, default=0, help="sensor noise seed (default %(default)s)")
     p.add_argument("--home", type=_home, help="LAT,LON,ALT of the home point (default: Universite d'Evry)")
     p.add_argument("--no-noise", action="store_true", help="perfect sensors")
@@ -304,21 +304,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     if argv[:1] == ["bench"]:
         from .bench import main as bench_main
 
-        return bench_main(argv[1:])
+        return _run(lambda: bench_main(argv[1:]))
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except argparse.ArgumentTypeError as exc:
         parser.error(str(exc))
+    return _run(lambda: args.func(args))
+
+
+def _run(command: Callable[[], int]) -> int:
+    """Run a command; its errors as one line on stderr, with the exit code of their class (``outcome``)."""
     try:
-        return args.func(args)
+        return command()
     except (VehicleError, ValueError, argparse.ArgumentTypeError, RuntimeError) as exc:
         print(f"xsf-sitl: error: {exc}", file=sys.stderr)
-        return 2
+        return exit_code(Outcome.BAD_INPUT)
     except OSError as exc:
         print(f"xsf-sitl: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
-        return 2
+        return exit_code(Outcome.BAD_INPUT)
     except KeyboardInterrupt:
         print("xsf-sitl: interrupted", file=sys.stderr)
-        return 130
-
+        return exit_code(Outcome.INTERRUPTED)

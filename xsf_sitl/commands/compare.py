@@ -23,7 +23,8 @@ from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
-from .fly import INTERRUPTED, FlySummary, fly_mission, mission_path
+from .fly import FlySummary, fly_mission, mission_path
+from .outcome import Outcome
 from ..wire.geodesy import DEFAULT_HOME
 from ..dynamics.simulation import State
 from ..vehicle import Vehicle
@@ -309,7 +310,7 @@ def compare_mission(vehicle: Vehicle, mission_file: str | Path, seed: int = 0, s
             recorder = None if session is None else {"recording": session.recording, "prefix": f"{PREFIX}/{model}"}
             summaries[model] = fly_mission(vehicle, mission_file, model, seed, speed, record=recorder, quiet=quiet,
                                            log=log, trajectory_observers=[series.observe])
-            if summaries[model].reason == INTERRUPTED:
+            if summaries[model].outcome is Outcome.INTERRUPTED:
                 print(summaries[model].text(), flush=True)
                 raise KeyboardInterrupt  # the second run is not started; the recording is closed below
             runs[model] = series.data(model)

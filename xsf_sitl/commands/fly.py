@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import math
 import os
-import socket
-import subprocess
 import sys
 import threading
 import time
@@ -25,15 +23,18 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from ..wire.geodesy import DEFAULT_HOME, Home, geodetic_to_ned
-from ..sitl.sensors import SensorSuite
-from ..dynamics.simulation import Simulation, State
-from ..sitl.endpoint import SitlConfig, SitlVehicle
-from ..dynamics.structure import default_step_s
+from ..dynamics.simulation import State
 from ..recording.trajectory import TrajectoryWriter
+from ..sitl.endpoint import EndReason, SitlConfig, SitlVehicle
+from ..sitl.rig import FirmwareOptions, build_rig, simulation
 from ..vehicle import Vehicle
+from ..wire.geodesy import DEFAULT_HOME, Home, geodetic_to_ned
+from .outcome import Outcome, sitl_outcome
 
 MISSION_TIMEOUT_S = 600.0  # simulated seconds after which an unfinished mission is abandoned
+LANDED = "landed and disarmed"  # what ``_watch`` returns when the mission is done
+WALL_CLOCK_LIMIT = "wall-clock limit reached"  # ... when the wall-clock limit ends the watch
+_WATCH_OUTCOMES = {LANDED: Outcome.DONE, WALL_CLOCK_LIMIT: Outcome.TIMED_OUT}
 START_AT_S = 5.0  # simulated time at which the simulation holds while the mission is armed and started
 
 
@@ -56,14 +57,6 @@ class StartGate:
 
     def release(self) -> None:
         self.released.set()
-
-
-def free_port(kind: int = socket.SOCK_DGRAM) -> int:
-    s = socket.socket(socket.AF_INET, kind)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 @dataclass
@@ -146,34 +139,13 @@ class Progress:
             sys.stderr.write("\n")
 
 
-def start_firmware(vehicle_path: str, hil: str, gcs_port: int, ground_truth: bool = False,
-                   output=subprocess.DEVNULL, gcs_outputs: Sequence[str] = ()) -> subprocess.Popen:
-    """The built-in firmware as its own process (it uses the second core; the GIL is not shared).
-
-    ``hil``: "udp:HOST:PORT" (the firmware binds it) or "tcp:HOST:PORT" (it connects); ``output``: where its log
-    lines go (None: this process's terminal); ``gcs_outputs``: its --gcs-output values (HOST:PORT or "none"; empty:
-    its defaults, UDP 14550 and 14540).
-    """
-    cmd = [sys.executable, "-m", "firmware_bridge.firmware", "--vehicle", vehicle_path, "--hil", hil,
-           "--gcs-port", str(gcs_port)]
-    for address in gcs_outputs:
-        cmd += ["--gcs-output", address]
-    if ground_truth:
-        cmd += ["--param", "EST_GROUND_TRUTH=1"]
-    return subprocess.Popen(cmd, stdout=output, stderr=subprocess.STDOUT if output is not None else None,
-                            env={**os.environ, "MAVLINK20": "1"})
-
-
-INTERRUPTED = "interrupted (SIGINT/SIGTERM)"
-
-
 @dataclass(frozen=True)
 class FlySummary:
     mission: str
     model: str
     seed: int
-    completed: bool
-    reason: str
+    outcome: Outcome
+    reason: str  # for people: the outcome and its details
     sim_time_s: float
     wall_time_s: float
     flight_time_s: float | None
@@ -183,6 +155,10 @@ class FlySummary:
     max_arm_deflection_m: float
     max_blade_deflection_m: float
     final_position_ned_m: tuple[float, float, float]
+
+    @property
+    def completed(self) -> bool:
+        return self.outcome is Outcome.DONE
 
     def text(self) -> str:
         def opt(v, fmt):
@@ -210,19 +186,14 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
 
     ``trajectory_observers`` are called with the same true states as the CSV rows (every exchange, up to 0.5 s
     after touch-down: the same states in every run of a seed); ``compare`` collects its data with one.
-    ``gcs_outputs``: where the firmware streams telemetry (``start_firmware``)."""
+    ``gcs_outputs``: where the firmware streams telemetry (its ``--gcs-output`` values, HOST:PORT or "none"; empty:
+    its defaults, UDP 14550 and 14540)."""
     from firmware_bridge.mission_file import load_mission
-    from firmware_bridge.uploader import upload_mission
+    from firmware_bridge.uploader import UploadTimeout, upload_mission
 
     log = log or (lambda line: print(line, file=sys.stderr, flush=True))
     mission = load_mission(mission_path_file)
-    period = 0.004
-    step = default_step_s(vehicle, period) if model == "flexible" else 1e-3
-    sim = Simulation(vehicle, model, step)
-    sensors = SensorSuite(vehicle, DEFAULT_HOME, seed=seed)
-    hil_port, gcs_port = free_port(), free_port()
-    firmware = start_firmware(vehicle.source, f"udp:127.0.0.1:{hil_port}", gcs_port, ground_truth=ground_truth,
-                              gcs_outputs=gcs_outputs)
+    sim = simulation(vehicle, model)
     flight = FlightLog(start_ned=sim.state.position_ned_m.copy())
     flight.path_ned = mission_path(mission, DEFAULT_HOME)
     wall0 = time.monotonic()
@@ -246,10 +217,19 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
         recorder = Recorder(sim, **record)
         observers.append(recorder.log_state)
         recorder.log_waypoints(flight.path_ned + flight.start_ned)
-    _wait_until_bound(hil_port, firmware)
-    config = SitlConfig(transport="udp", port=hil_port, speed=speed, autopilot_timeout_s=30.0, free_run=False)
-    endpoint = SitlVehicle(sim, sensors, config, log=log if not quiet else (lambda line: None), observers=tuple(observers))
-    outcome = {"completed": False, "reason": "stopped"}
+    firmware_args = [a for address in gcs_outputs for a in ("--gcs-output", address)]
+    if ground_truth:
+        firmware_args += ["--param", "EST_GROUND_TRUTH=1"]
+    # lockstep from the first frame (the firmware is ready before it): part of what makes ``fly`` deterministic
+    config = SitlConfig(transport="udp", port=0, speed=speed, autopilot_timeout_s=30.0, free_run=False)
+    result = _FlightResult()
+    try:
+        rig = build_rig(vehicle, model, config, seed=seed, sim=sim, firmware=FirmwareOptions(args=firmware_args),
+                        log=log if not quiet else (lambda line: None), observers=observers)
+    except BaseException:
+        _close(writer, recorder)
+        raise
+    endpoint, gcs_port = rig.endpoint, rig.ready.gcs_port
 
     def mission_thread() -> None:
         try:
@@ -257,36 +237,30 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
             gate.holding.wait(120.0)
             _arm_and_start(gcs_port)
             gate.release()
-            outcome["reason"] = _watch(gcs_port, endpoint, flight, progress)
-            outcome["completed"] = outcome["reason"] == "landed and disarmed"
-        except Exception as exc:  # reported in the summary
-            outcome["reason"] = f"{type(exc).__name__}: {exc}"
+            reason = _watch(gcs_port, endpoint, flight, progress)
+            result.set(_WATCH_OUTCOMES.get(reason, Outcome.MISSION_NOT_COMPLETED), reason)
+        except UploadTimeout as exc:  # reported in the summary
+            result.set(Outcome.TIMED_OUT, f"{type(exc).__name__}: {exc}")
+        except Exception as exc:
+            result.set(Outcome.MISSION_NOT_COMPLETED, f"{type(exc).__name__}: {exc}")
         finally:
             gate.release()
             endpoint.stop()
 
     watcher = threading.Thread(target=mission_thread, daemon=True)
     watcher.start()
-    interrupted = False
     try:
-        endpoint.run()
+        sitl = rig.run()
+        if sitl.end is not EndReason.STOPPED:  # the endpoint ended before the mission did
+            result.set(sitl_outcome(sitl.end), sitl.reason)
     except KeyboardInterrupt:  # Ctrl-C, or SIGTERM made one (cli): files closed below, a summary of what flew
-        interrupted = True
+        result.set(Outcome.INTERRUPTED, Outcome.INTERRUPTED.value, override=True)
     finally:
         endpoint.stop()
         watcher.join(10.0)
         progress.done()
-        firmware.terminate()
-        try:
-            firmware.wait(5.0)
-        except subprocess.TimeoutExpired:
-            firmware.kill()
-        if writer:
-            writer.close()
-        if recorder is not None:
-            recorder.close()
-    if interrupted:
-        outcome["completed"], outcome["reason"] = False, INTERRUPTED
+        rig.close()
+        _close(writer, recorder)
     last = flight.last or sim.state
     rms = float(np.sqrt(np.mean(np.square(flight.errors)))) if flight.errors else None
     flight_time = None
@@ -297,8 +271,8 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
         mission=Path(mission_path_file).stem,
         model=model,
         seed=seed,
-        completed=outcome["completed"],
-        reason=outcome["reason"],
+        outcome=result.outcome,
+        reason=result.reason,
         sim_time_s=last.time_s,
         wall_time_s=time.monotonic() - wall0,
         flight_time_s=flight_time,
@@ -311,22 +285,26 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
     )
 
 
-def _wait_until_bound(port: int, firmware: subprocess.Popen, timeout_s: float = 60.0) -> None:
-    """Wait until the firmware has bound its HIL port (it is then started and ready), so that the lockstep begins
-    with the first sensor message and no datagram is lost: part of what makes ``fly`` deterministic."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if firmware.poll() is not None:
-            raise RuntimeError(f"the built-in firmware exited at start (code {firmware.returncode})")
-        probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            probe.bind(("127.0.0.1", port))
-        except OSError:
-            return  # taken: the firmware is listening
-        finally:
-            probe.close()
-        time.sleep(0.05)
-    raise RuntimeError("the built-in firmware did not start within a minute")
+class _FlightResult:
+    """How the flight ended: the first outcome set wins (the mission thread's or the endpoint's), except an
+    interruption, which wins over all."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.outcome, self.reason = Outcome.MISSION_NOT_COMPLETED, "stopped"
+        self._set = False
+
+    def set(self, outcome: Outcome, reason: str, override: bool = False) -> None:
+        with self._lock:
+            if override or not self._set:
+                self.outcome, self.reason, self._set = outcome, reason, True
+
+
+def _close(writer: TrajectoryWriter | None, recorder) -> None:
+    if writer:
+        writer.close()
+    if recorder is not None:
+        recorder.close()
 
 
 def _arm_and_start(gcs_port: int) -> None:

@@ -4,7 +4,7 @@ On the wire it behaves as Gazebo Classic's mavlink_interface and jMAVSim do towa
 
 - TCP (PX4's default): the simulator listens on 4560 + instance and PX4 connects.  UDP (PX4's ``-u PORT``):
   PX4 binds the port and answers whoever sends to it, so the simulator sends to it first.
-- Every exchange period (4 ms, 250 Hz) the simulator sends HIL_SENSOR id 0 (IMU every time; magnetometer at
+- Every exchange period (``EXCHANGE_PERIOD_S``, 250 Hz) the simulator sends HIL_SENSOR id 0 (IMU every time; magnetometer at
   100 Hz and barometer at 50 Hz merged in through ``fields_updated``), HIL_GPS when a fix is due and
   HIL_STATE_QUATERNION at the interval the autopilot asked for with SET_MESSAGE_INTERVAL (PX4 asks 5000 us).
 - Until the first HIL_ACTUATOR_CONTROLS arrives it free-runs, paced to the wall clock (PX4's start-up blocks on
@@ -13,7 +13,7 @@ On the wire it behaves as Gazebo Classic's mavlink_interface and jMAVSim do towa
   always paces to the wall clock (autopilots built without lockstep).
 - Anything malformed or absurd on the link is dropped or clamped, counted and reported once per kind; an
   autopilot that stops answering gets a periodic "waiting for autopilot" line; a disconnect ends the run cleanly
-  (or waits for a new connection with ``reconnect``).
+  (or waits for a new connection with ``reconnect``).  Why a run ended is an :class:`EndReason` in its summary.
 
 Flow: the endpoint reads the simulation's State, turns it into sensor samples (``sensors.py``) and MAVLink units
 (``mavlink_units.py``), and writes actuator commands back.  Observers (a recorder) get each state; they only read.
@@ -28,12 +28,14 @@ import socket
 import time
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
+from enum import Enum
 from typing import Callable
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from ..wire.hil import (  # noqa: E402
+    EXCHANGE_PERIOD_S,
     MAV_MODE_FLAG_SAFETY_ARMED,
     decode_actuators,
     hil_gps_fields,
@@ -61,11 +63,10 @@ def wait_readable(sock: socket.socket, timeout: float) -> bool:
     """True when ``sock`` has data within ``timeout`` s.  A positive timeout first polls for up to ``SPIN_S``.
 
     An autopilot's lockstep answer usually comes within tens of microseconds; blocking for it costs a sleep and a
-    wake-up, which on a virtual machine is longer than the answer and leaves the caches cold for the next step.
-    Measured with the benchmark's autopilot over UDP on the 2-core development machine: the flexible model's lockstep
-    went from 3.6-3.8x to 5.6-6.1x real time, the rigid model's from 9-14x to 13-16x.  The poll is bounded, so a slow
-    autopilot (PX4) costs at most 0.5 ms of one core per exchange.  The firmware_bridge's HIL link waits the same way
-    for the simulator's sensor frames.
+    wake-up, which on a virtual machine is longer than the answer and leaves the caches cold for the next step
+    (``xsf-sitl bench`` measures the lockstep rate).  The poll is bounded, so a slow autopilot (PX4) costs at most
+    ``SPIN_S`` of one core per exchange.  The firmware_bridge's HIL link waits the same way for the simulator's
+    sensor frames.
     """
     if timeout > 0.0:
         end = time.perf_counter() + min(timeout, SPIN_S)
@@ -77,6 +78,21 @@ def wait_readable(sock: socket.socket, timeout: float) -> bool:
 
 class LinkClosed(Exception):
     """The autopilot closed the connection (TCP) or the socket failed."""
+
+
+class AutopilotSilent(LinkClosed):
+    """The autopilot sent nothing for ``autopilot_timeout_s`` in lockstep."""
+
+
+class EndReason(Enum):
+    """Why ``SitlVehicle.run()`` ended."""
+
+    STOPPED = "stopped"  # stop() was called
+    DURATION_REACHED = "duration reached"
+    AUTOPILOT_LEFT = "the autopilot closed the link"
+    AUTOPILOT_SILENT = "the autopilot fell silent"  # autopilot_timeout_s in lockstep
+    NO_AUTOPILOT = "no autopilot connected"  # within autopilot_timeout_s
+    SIMULATION_STOPPED = "simulation stopped"  # SimulationError: the last good state is kept
 
 
 class _TcpServer:
@@ -178,7 +194,7 @@ class SitlConfig:
     host: str = "127.0.0.1"  # UDP: where the autopilot listens
     port: int | None = None  # default 4560 + instance (TCP), 14560 + instance (UDP)
     instance: int = 0
-    exchange_hz: float = 250.0
+    exchange_hz: float = 1.0 / EXCHANGE_PERIOD_S
     speed: float = 1.0  # 0: as fast as both sides allow; X: paced to X times the wall clock
     lockstep: bool = True
     free_run: bool = True  # free-run until the first actuator message (PX4); False: lockstep from the first frame
@@ -210,7 +226,8 @@ class LinkStats:
 
 @dataclass(frozen=True)
 class SitlSummary:
-    reason: str
+    end: EndReason
+    reason: str  # for people: the end and its details
     sim_time_s: float
     wall_time_s: float
     exchanges: int
@@ -399,31 +416,34 @@ class SitlVehicle:
         """Serve until the autopilot leaves (or for ``duration_s``, or until ``stop()``); return a summary."""
         wall0 = time.monotonic()
         connections = 0
-        reason = "stopped"
+        end, reason = EndReason.STOPPED, "stopped"
         try:
             while not self._stop:
                 if not self._wait_for_connection(wall0):
-                    reason = "stopped" if self._stop else "no autopilot connected"
+                    end = EndReason.STOPPED if self._stop else EndReason.NO_AUTOPILOT
+                    reason = end.value
                     break
                 connections += 1
                 try:
-                    reason = self._serve_connection()
+                    end, reason = self._serve_connection()
                 except LinkClosed as exc:
+                    end = EndReason.AUTOPILOT_SILENT if isinstance(exc, AutopilotSilent) else EndReason.AUTOPILOT_LEFT
                     reason = str(exc)
                     self.log(f"sitl: {reason} at t = {self.sim.time_s:.3f} s")
                 except SimulationError as exc:
-                    reason = f"simulation stopped: {exc}"
+                    end, reason = EndReason.SIMULATION_STOPPED, f"simulation stopped: {exc}"
                     last = self.sim.state
                     self.log(f"sitl: {reason}\nsitl: last good state kept: t = {last.time_s:.6f} s, position NED "
                              f"{', '.join(f'{v:.3f}' for v in last.position_ned_m)} m")
                     break
                 self.transport.drop()
                 self.motors = [0.0] * 4
-                if not self.config.reconnect or reason.startswith(("duration", "stopped")):
+                if not self.config.reconnect or end in (EndReason.DURATION_REACHED, EndReason.STOPPED):
                     break
         finally:
             self.transport.close()
         return SitlSummary(
+            end=end,
             reason=reason,
             sim_time_s=self.sim.time_s,
             wall_time_s=time.monotonic() - wall0,
@@ -434,7 +454,7 @@ class SitlVehicle:
             dropped=dict(self.stats.dropped),
         )
 
-    def _serve_connection(self) -> str:
+    def _serve_connection(self) -> tuple[EndReason, str]:
         cfg = self.config
         lockstep_on = cfg.lockstep and not cfg.free_run
         pace_wall0 = time.monotonic()
@@ -444,7 +464,7 @@ class SitlVehicle:
             state = self.sim.step(self.motors, self.swivels, self.period_s)
         while not self._stop:
             if cfg.duration_s and state.time_s >= cfg.duration_s - 1e-9:
-                return f"duration {cfg.duration_s:g} s reached"
+                return EndReason.DURATION_REACHED, f"duration {cfg.duration_s:g} s reached"
             self._send_sensors(state)
             self.stats.exchanges += 1
             if lockstep_on:
@@ -471,7 +491,7 @@ class SitlVehicle:
                 ahead = (state.time_s - pace_sim0) / speed - (time.monotonic() - pace_wall0)
                 if ahead > 0:
                     time.sleep(ahead)
-        return "stopped"
+        return EndReason.STOPPED, "stopped"
 
     def _wait_for_actuators(self) -> None:
         """Block until one HIL_ACTUATOR_CONTROLS arrives (lockstep).
@@ -495,7 +515,7 @@ class SitlVehicle:
                          f"at t = {self.sim.time_s:.3f} s")
                 self._next_report += WAIT_REPORT_S
             if self.config.autopilot_timeout_s and silent > self.config.autopilot_timeout_s:
-                raise LinkClosed(f"autopilot silent for {silent:.1f} s")
+                raise AutopilotSilent(f"autopilot silent for {silent:.1f} s")
             if now - start > LOCKSTEP_TIMEOUT_S:
                 self._note(self.stats.dropped, "lockstep step without an actuator message",
                            f"none within {LOCKSTEP_TIMEOUT_S} s; going on with the last commands")

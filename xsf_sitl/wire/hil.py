@@ -15,6 +15,8 @@ import numpy as np
 
 from ..vehicle import Actuators
 
+EXCHANGE_PERIOD_S = 0.004  # the HIL exchange period (250 Hz): one HIL_SENSOR, one HIL_ACTUATOR_CONTROLS
+
 # HIL_SENSOR.fields_updated groups (each valid only with all its bits set; PX4's SensorSource)
 FIELDS_ACCEL = 0b111
 FIELDS_GYRO = 0b111000
