@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import threading
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -117,6 +118,16 @@ def _home(text: str):
     return Home(lat, lon, alt)
 
 
+_SAY_LOCK = threading.Lock()
+
+
+def _say(line: str) -> None:
+    """One line on stdout, flushed, whole: the endpoint's log and the firmware's lines come from two threads."""
+    with _SAY_LOCK:
+        sys.stdout.write(line + "\n")
+        sys.stdout.flush()
+
+
 def _cmd_serve(args: argparse.Namespace) -> int:
     import signal
 
@@ -146,7 +157,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     firmware = None
     if args.autopilot == "builtin":  # its lines go to our stdout, its errors to our stderr
         firmware = FirmwareOptions(gcs_port=args.gcs_port, args=[a for o in args.gcs_output for a in ("--gcs-output", o)],
-                                   output=lambda line: print(line, flush=True), merge_stderr=False)
+                                   output=_say, merge_stderr=False)
     recorder = None
     options = _recording_options(args)
     if options is not None:
@@ -155,23 +166,22 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         recorder = Recorder(sim, **options)
     try:
         observers = (recorder.log_state,) if recorder is not None else ()
-        print(f"xsf-sitl: {vehicle.name} ({args.model}), step {sim.step_s * 1e6:.2f} us, exchange {args.rate:g} Hz, "
-              f"seed {args.seed}, home {home.latitude_deg:.6f}, {home.longitude_deg:.6f}, {home.altitude_m:.1f} m",
-              flush=True)
+        _say(f"xsf-sitl: {vehicle.name} ({args.model}), step {sim.step_s * 1e6:.2f} us, exchange {args.rate:g} Hz, "
+             f"seed {args.seed}, home {home.latitude_deg:.6f}, {home.longitude_deg:.6f}, {home.altitude_m:.1f} m")
         with build_rig(vehicle, args.model, config, seed=args.seed, noise=not args.no_noise, home=home, sim=sim,
-                       firmware=firmware, log=lambda line: print(line, flush=True), observers=observers) as rig:
+                       firmware=firmware, log=_say, observers=observers) as rig:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(sig, lambda *_: rig.endpoint.stop())
             if rig.ready is not None:
                 streams = ", ".join(a for a in args.gcs_output if a != "none") if args.gcs_output else \
                     "127.0.0.1:14550, 127.0.0.1:14540"
-                print(f"xsf-sitl: built-in firmware on the HIL link; ground stations: it streams to UDP "
-                      f"{streams or 'nobody'} and listens on UDP {rig.ready.gcs_host}:{rig.ready.gcs_port}", flush=True)
+                _say(f"xsf-sitl: built-in firmware on the HIL link; ground stations: it streams to UDP "
+                     f"{streams or 'nobody'} and listens on UDP {rig.ready.gcs_host}:{rig.ready.gcs_port}")
             summary = rig.run()
     finally:
         if recorder is not None:
             recorder.close()
-    print(summary.text(), flush=True)
+    _say(summary.text())
     return exit_code(sitl_outcome(summary.end))  # a divergence: the last good state was kept
 
 
