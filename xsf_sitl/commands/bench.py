@@ -180,17 +180,25 @@ def bench_lockstep(vehicle: Vehicle, model: str, transport: str, seconds: float,
     config = SitlConfig(transport=transport, port=0, speed=0.0, exchange_hz=exchange_hz, autopilot_timeout_s=2.0)
     stamps: list[float] = []
     observers = (lambda state: stamps.append(time.perf_counter()),)
+
+    def start_pilot(port: int) -> tuple[multiprocessing.process.BaseProcess, int]:
+        """The autopilot process, once it has bound (UDP) or connected (TCP): its port."""
+        pilot = context.Process(target=_echo_autopilot, args=(transport, port, frames, bound_in))
+        pilot.start()
+        deadline = time.monotonic() + 60.0
+        while not bound.poll(0.1):
+            if not pilot.is_alive() or time.monotonic() > deadline:
+                pilot.terminate()
+                raise RuntimeError(f"the benchmark's autopilot did not {'bind' if port == 0 else 'connect'} "
+                                   f"(exit code {pilot.exitcode})")
+        return pilot, bound.recv()
+
     if transport == "udp":  # the autopilot binds, the simulator sends to it
-        pilot = context.Process(target=_echo_autopilot, args=(transport, 0, frames, bound_in))
-        pilot.start()
-        if not bound.poll(60.0):
-            raise RuntimeError("the benchmark's autopilot did not bind its port within a minute")
-        config.port = bound.recv()
+        pilot, config.port = start_pilot(0)
         rig = build_rig(vehicle, model, config, sim=sim, log=lambda line: None, observers=observers)
-    else:  # the simulator listens, the autopilot connects
+    else:  # the simulator listens, the autopilot connects (into the listen backlog: accepted once it runs)
         rig = build_rig(vehicle, model, config, sim=sim, log=lambda line: None, observers=observers)
-        pilot = context.Process(target=_echo_autopilot, args=(transport, rig.port, frames, bound_in))
-        pilot.start()
+        pilot, _ = start_pilot(rig.port)
     rig.run()
     pilot.join(30.0)
     # exchanges per second over the middle of the run: not the autopilot's start-up nor the final time-out
