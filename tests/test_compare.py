@@ -38,6 +38,7 @@ from xsf_sitl.commands.compare import (
 from xsf_sitl.commands.fly import fly_mission
 from xsf_sitl.recording.recorder import TIMELINE
 from xsf_sitl.vehicle import load_vehicle
+from xsf_sitl.wire.hil import EXCHANGE_PERIOD_S
 
 ROOT = Path(__file__).resolve().parents[1]
 HOVER = ROOT / "missions" / "hover.plan"
@@ -165,8 +166,9 @@ def test_differences_printed(compared):
     flexible, rigid = result.runs["flexible"], result.runs["rigid"]
     d = differences(flexible, rigid)
     # the common instants, found here by the exchange index instead of by searching the times
-    fi = {round(t / 0.004): i for i, t in enumerate(flexible.time_s)}
-    pairs = [(fi[round(t / 0.004)], i) for i, t in enumerate(rigid.time_s) if round(t / 0.004) in fi]
+    fi = {round(t / EXCHANGE_PERIOD_S): i for i, t in enumerate(flexible.time_s)}
+    pairs = [(fi[round(t / EXCHANGE_PERIOD_S)], i) for i, t in enumerate(rigid.time_s)
+             if round(t / EXCHANGE_PERIOD_S) in fi]
     ia, ib = map(np.array, zip(*pairs))
     np.testing.assert_array_equal(common_instants(flexible.time_s, rigid.time_s)[0], ia)
     assert d.instants == len(pairs)

@@ -28,6 +28,7 @@ from xsf_sitl.vehicle import default_vehicle_path, load_vehicle
 from xsf_sitl.wire.hil import EXCHANGE_PERIOD_S
 
 from xsf_sitl.commands.outcome import Outcome, exit_code
+from xsf_sitl.sitl.rig import FirmwareProcess
 
 from .firmware_rig import (
     ANSWER_S,
@@ -470,6 +471,22 @@ def serve_sockets(*args: str) -> tuple[set[tuple[str, str, int]], int]:
         with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGTERM)
         proc.communicate(timeout=30)
+
+
+@pytest.mark.skipif(not Path("/proc/self/net/udp").exists(), reason="reads sockets from Linux's /proc")
+def test_the_firmware_ready_line_names_the_ports_it_bound() -> None:
+    # ports 0: the kernel chooses; the ready line must name the ports the process really holds (its sockets in
+    # /proc), before any simulator is there
+    firmware = FirmwareProcess(default_vehicle_path(), "udp:127.0.0.1:0", gcs_port=0, args=["--gcs-output", "none"],
+                               cwd=ROOT)
+    try:
+        ready = firmware.wait_ready()
+        sockets = bound_sockets(firmware.pid)
+    finally:
+        code = firmware.stop()
+    assert ready.transport == "udp" and ready.hil_port > 0 and ready.gcs_port > 0, ready
+    assert {("udp", "127.0.0.1", ready.hil_port), ("udp", "127.0.0.1", ready.gcs_port)} <= sockets, (ready, sockets)
+    assert code == 0
 
 
 @pytest.mark.skipif(not Path("/proc/self/net/udp").exists(), reason="reads sockets from Linux's /proc")

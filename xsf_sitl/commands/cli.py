@@ -136,9 +136,12 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     from ..wire.geodesy import DEFAULT_HOME
     from .outcome import sitl_outcome
 
+    signal.signal(signal.SIGTERM, signal.default_int_handler)  # until the endpoint runs, SIGTERM is a Ctrl-C
     vehicle = load_vehicle(args.vehicle)
     if not args.rate > 0:
         raise ValueError(f"--rate must be positive, got {args.rate}")
+    if args.transport == "udp" and args.port == 0 and args.autopilot == "px4":
+        raise ValueError("--port 0 over UDP: PX4 binds the port, so name it (or use --autopilot builtin)")
     _check_speed(args.speed)
     sim = simulation(vehicle, args.model, 1.0 / args.rate)
     home = args.home or DEFAULT_HOME
@@ -170,7 +173,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
              f"seed {args.seed}, home {home.latitude_deg:.6f}, {home.longitude_deg:.6f}, {home.altitude_m:.1f} m")
         with build_rig(vehicle, args.model, config, seed=args.seed, noise=not args.no_noise, home=home, sim=sim,
                        firmware=firmware, log=_say, observers=observers) as rig:
-            for sig in (signal.SIGINT, signal.SIGTERM):
+            for sig in (signal.SIGINT, signal.SIGTERM):  # the endpoint ends at its next exchange, with a summary
                 signal.signal(sig, lambda *_: rig.endpoint.stop())
             if rig.ready is not None:
                 streams = ", ".join(a for a in args.gcs_output if a != "none") if args.gcs_output else \
