@@ -54,10 +54,9 @@ from firmware_bridge.params import SPECS  # noqa: E402
 from xsf_sitl.wire.geodesy import DEFAULT_HOME  # noqa: E402
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle  # noqa: E402
 
-from .firmware_rig import ANSWER_S, FirmwareRig, station, sys_status  # noqa: E402
+from .firmware_rig import ANSWER_S, FirmwareRig, Served, serve_autopilot, station, sys_status  # noqa: E402
 from .px4_autopilot import Px4LikeAutopilot  # noqa: E402
 from .test_gcs import Vehicle, collect, command, listener, port_of, same_item, wait  # noqa: E402
-from .test_sitl import Served  # noqa: E402
 
 M = mavlink2
 EXAMPLES = int(os.environ.get("XSF_FUZZ_EXAMPLES", "0"))
@@ -523,9 +522,8 @@ class FuzzingAutopilot(Px4LikeAutopilot):
 
 @pytest.fixture(scope="module", params=["udp", "tcp"])
 def hil(request: pytest.FixtureRequest) -> Iterator[tuple[Served, FuzzingAutopilot]]:
-    served = Served(VEHICLE, transport=request.param, autopilot_timeout_s=60.0)
-    pilot = FuzzingAutopilot(request.param, served.port)
-    pilot.start()
+    served, pilot = serve_autopilot(VEHICLE, request.param, lambda port: FuzzingAutopilot(request.param, port),
+                                    autopilot_timeout_s=60.0)
     assert until(lambda: len(pilot.frames) > 20, 30.0)  # in lockstep
     yield served, pilot
     served.endpoint.stop()

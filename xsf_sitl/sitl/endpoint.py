@@ -192,7 +192,7 @@ class SitlConfig:
     transport: str = "tcp"
     bind: str = "127.0.0.1"
     host: str = "127.0.0.1"  # UDP: where the autopilot listens
-    port: int | None = None  # default 4560 + instance (TCP), 14560 + instance (UDP)
+    port: int | None = None  # default 4560 + instance (TCP), 14560 + instance (UDP); 0 (TCP): any free port
     instance: int = 0
     exchange_hz: float = 1.0 / EXCHANGE_PERIOD_S
     speed: float = 1.0  # 0: as fast as both sides allow; X: paced to X times the wall clock
