@@ -18,7 +18,8 @@ def disarmed(frame: SensorFrame) -> tuple[Sequence[float], bool]:
 class Px4LikeAutopilot(threading.Thread):
     """Connects (TCP) or binds (UDP; port 0: any), then answers each id-0 HIL_SENSOR with one HIL_ACTUATOR_CONTROLS.
 
-    ``bound`` is set once its socket is bound (UDP: ``port`` is then the bound port) or connected (TCP).  Stops after ``max_frames`` frames, when the simulator goes away, or after ``silence_s`` without a frame.
+    ``bound`` is set once its socket is bound (UDP: ``port`` is then the bound port) or connected (TCP).  Stops
+    after ``max_frames`` frames, when the simulator goes away, or after ``silence_s`` without a frame.
     ``reply`` (frame index -> bool) lets a test skip answers to make the autopilot fall silent.
     """
 

@@ -1,9 +1,10 @@
 """The command line as users run it: ``python -m xsf_sitl`` and the installed ``xsf-sitl`` script, in subprocesses.
 
-References: the exit-code table (README, "Exit codes"), the JSON shape of ``modes --json`` (an interface, xsf_sitl/dynamics/modes.py and the "dynamics core" issue), the
-clamped-free beam's first frequency (b1 L)^2 = 3.51602 (Blevins, Formulas for Natural Frequency and Mode Shape,
-table 8-1), the CSV columns ``xsf_sitl.recording.trajectory.COLUMNS``, the first-order motor of xsf_sitl/dynamics/actuators.py, and
-the CLI's error convention (exit status 2, one line "xsf-sitl: error: ..." on stderr).
+References: the exit-code table (README, "Exit codes"; ``xsf_sitl.commands.outcome``), the JSON shape of ``modes
+--json`` (an interface, xsf_sitl/dynamics/modes.py and the "dynamics core" issue), the clamped-free beam's first
+frequency (b1 L)^2 = 3.51602 (Blevins, Formulas for Natural Frequency and Mode Shape, table 8-1), the CSV columns
+``xsf_sitl.recording.trajectory.COLUMNS``, the first-order motor of xsf_sitl/dynamics/actuators.py, and the CLI's
+error convention (exit status 2 for bad arguments and files, one line "xsf-sitl: error: ..." on stderr).
 
 Each command runs once per module (fixtures), so the whole file takes a few seconds once the numba kernels are cached.
 """

@@ -159,8 +159,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     )
     firmware = None
     if args.autopilot == "builtin":  # its lines go to our stdout, its errors to our stderr
-        firmware = FirmwareOptions(gcs_port=args.gcs_port, args=[a for o in args.gcs_output for a in ("--gcs-output", o)],
-                                   output=_say, merge_stderr=False)
+        gcs_outputs = [a for address in args.gcs_output for a in ("--gcs-output", address)]
+        firmware = FirmwareOptions(gcs_port=args.gcs_port, args=gcs_outputs, output=_say, merge_stderr=False)
     recorder = None
     options = _recording_options(args)
     if options is not None:

@@ -4,8 +4,8 @@ On the wire it behaves as Gazebo Classic's mavlink_interface and jMAVSim do towa
 
 - TCP (PX4's default): the simulator listens on 4560 + instance and PX4 connects.  UDP (PX4's ``-u PORT``):
   PX4 binds the port and answers whoever sends to it, so the simulator sends to it first.
-- Every exchange period (``EXCHANGE_PERIOD_S``, 250 Hz) the simulator sends HIL_SENSOR id 0 (IMU every time; magnetometer at
-  100 Hz and barometer at 50 Hz merged in through ``fields_updated``), HIL_GPS when a fix is due and
+- Every exchange period (``EXCHANGE_PERIOD_S``, 250 Hz) the simulator sends HIL_SENSOR id 0 (IMU every time;
+  magnetometer at 100 Hz and barometer at 50 Hz merged in through ``fields_updated``), HIL_GPS when a fix is due and
   HIL_STATE_QUATERNION at the interval the autopilot asked for with SET_MESSAGE_INTERVAL (PX4 asks 5000 us).
 - Until the first HIL_ACTUATOR_CONTROLS arrives it free-runs, paced to the wall clock (PX4's start-up blocks on
   the first sensor message); from then on, lockstep: after each HIL_SENSOR it waits for one
