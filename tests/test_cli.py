@@ -425,3 +425,16 @@ def test_a_mission_the_autopilot_refuses_is_not_completed_with_1(tmp_path):
     proc = run(MODULE_CMD, "fly", str(refused), "--model", "rigid", "--quiet", "--gcs-output", "none")
     assert proc.returncode == 1, (proc.returncode, proc.stdout, proc.stderr)
     assert "mission refused: NOT completed (UploadError:" in proc.stdout, proc.stdout
+
+
+def test_serve_with_the_builtin_firmware_over_tcp_until_the_duration_is_done_with_0():
+    # the rig's TCP path: serve listens on a free port, the firmware connects to it and says it is ready; the run
+    # ends at --duration in lockstep with it
+    proc = run(MODULE_CMD, "serve", "--autopilot", "builtin", "--transport", "tcp", "--model", "rigid", "--speed",
+               "0", "--duration", "2", "--gcs-port", "0", "--gcs-output", "none")
+    assert proc.returncode == 0, (proc.returncode, proc.stdout, proc.stderr)
+    ready = re.search(r"^firmware: ready hil=tcp:127\.0\.0\.1:(\d+) gcs=127\.0\.0\.1:(\d+)$", proc.stdout, re.MULTILINE)
+    assert ready is not None, proc.stdout
+    assert f"sitl: waiting for the autopilot on TCP 127.0.0.1:{ready.group(1)}" in proc.stdout
+    assert f"listens on UDP 127.0.0.1:{ready.group(2)}" in proc.stdout
+    assert "SITL ended: duration 2 s reached" in proc.stdout and "in lockstep, 1 connection(s)" in proc.stdout
