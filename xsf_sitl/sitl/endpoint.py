@@ -4,8 +4,8 @@ On the wire it behaves as Gazebo Classic's mavlink_interface and jMAVSim do towa
 
 - TCP (PX4's default): the simulator listens on 4560 + instance and PX4 connects.  UDP (PX4's ``-u PORT``):
   PX4 binds the port and answers whoever sends to it, so the simulator sends to it first.
-- Every exchange period (4 ms, 250 Hz) the simulator sends HIL_SENSOR id 0 (IMU every time; magnetometer at
-  100 Hz and barometer at 50 Hz merged in through ``fields_updated``), HIL_GPS when a fix is due and
+- Every exchange period (``EXCHANGE_PERIOD_S``, 250 Hz) the simulator sends HIL_SENSOR id 0 (IMU every time;
+  magnetometer at 100 Hz and barometer at 50 Hz merged in through ``fields_updated``), HIL_GPS when a fix is due and
   HIL_STATE_QUATERNION at the interval the autopilot asked for with SET_MESSAGE_INTERVAL (PX4 asks 5000 us).
 - Until the first HIL_ACTUATOR_CONTROLS arrives it free-runs, paced to the wall clock (PX4's start-up blocks on
   the first sensor message); from then on, lockstep: after each HIL_SENSOR it waits for one
@@ -13,7 +13,7 @@ On the wire it behaves as Gazebo Classic's mavlink_interface and jMAVSim do towa
   always paces to the wall clock (autopilots built without lockstep).
 - Anything malformed or absurd on the link is dropped or clamped, counted and reported once per kind; an
   autopilot that stops answering gets a periodic "waiting for autopilot" line; a disconnect ends the run cleanly
-  (or waits for a new connection with ``reconnect``).
+  (or waits for a new connection with ``reconnect``).  Why a run ended is an :class:`EndReason` in its summary.
 
 Flow: the endpoint reads the simulation's State, turns it into sensor samples (``sensors.py``) and MAVLink units
 (``wire/hil.py``), and writes actuator commands back.  Observers (a recorder) get each state; they only read.
@@ -27,9 +27,17 @@ import socket
 import time
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
+from enum import Enum
 from typing import Callable
 
-from ..wire.hil import decode_actuators, hil_gps_fields, hil_sensor_fields, hil_state_quaternion_fields, wait_readable
+from ..wire.hil import (
+    EXCHANGE_PERIOD_S,
+    decode_actuators,
+    hil_gps_fields,
+    hil_sensor_fields,
+    hil_state_quaternion_fields,
+    wait_readable,
+)
 from ..wire.mavlink import mavlink as mavlink2
 from .sensors import SensorSuite
 from ..dynamics.simulation import Simulation, SimulationError, State
@@ -47,6 +55,21 @@ POLL_S = 0.05  # longest blocking wait, so a stop request is seen promptly
 
 class LinkClosed(Exception):
     """The autopilot closed the connection (TCP) or the socket failed."""
+
+
+class AutopilotSilent(LinkClosed):
+    """The autopilot sent nothing for ``autopilot_timeout_s`` in lockstep."""
+
+
+class EndReason(Enum):
+    """Why ``SitlVehicle.run()`` ended."""
+
+    STOPPED = "stopped"  # stop() was called
+    DURATION_REACHED = "duration reached"
+    AUTOPILOT_LEFT = "the autopilot closed the link"
+    AUTOPILOT_SILENT = "the autopilot fell silent"  # autopilot_timeout_s in lockstep
+    NO_AUTOPILOT = "no autopilot connected"  # within autopilot_timeout_s
+    SIMULATION_STOPPED = "simulation stopped"  # SimulationError: the last good state is kept
 
 
 class _TcpServer:
@@ -146,9 +169,9 @@ class SitlConfig:
     transport: str = "tcp"
     bind: str = "127.0.0.1"
     host: str = "127.0.0.1"  # UDP: where the autopilot listens
-    port: int | None = None  # default 4560 + instance (TCP), 14560 + instance (UDP)
+    port: int | None = None  # default 4560 + instance (TCP), 14560 + instance (UDP); 0 (TCP): any free port
     instance: int = 0
-    exchange_hz: float = 250.0
+    exchange_hz: float = 1.0 / EXCHANGE_PERIOD_S
     speed: float = 1.0  # 0: as fast as both sides allow; X: paced to X times the wall clock
     lockstep: bool = True
     free_run: bool = True  # free-run until the first actuator message (PX4); False: lockstep from the first frame
@@ -180,7 +203,8 @@ class LinkStats:
 
 @dataclass(frozen=True)
 class SitlSummary:
-    reason: str
+    end: EndReason
+    reason: str  # for people: the end and its details
     sim_time_s: float
     wall_time_s: float
     exchanges: int
@@ -370,31 +394,34 @@ class SitlVehicle:
         """Serve until the autopilot leaves (or for ``duration_s``, or until ``stop()``); return a summary."""
         wall0 = time.monotonic()
         connections = 0
-        reason = "stopped"
+        end, reason = EndReason.STOPPED, "stopped"
         try:
             while not self._stop:
                 if not self._wait_for_connection(wall0):
-                    reason = "stopped" if self._stop else "no autopilot connected"
+                    end = EndReason.STOPPED if self._stop else EndReason.NO_AUTOPILOT
+                    reason = end.value
                     break
                 connections += 1
                 try:
-                    reason = self._serve_connection()
+                    end, reason = self._serve_connection()
                 except LinkClosed as exc:
+                    end = EndReason.AUTOPILOT_SILENT if isinstance(exc, AutopilotSilent) else EndReason.AUTOPILOT_LEFT
                     reason = str(exc)
                     self.log(f"sitl: {reason} at t = {self.sim.time_s:.3f} s")
                 except SimulationError as exc:
-                    reason = f"simulation stopped: {exc}"
+                    end, reason = EndReason.SIMULATION_STOPPED, f"simulation stopped: {exc}"
                     last = self.sim.state
                     self.log(f"sitl: {reason}\nsitl: last good state kept: t = {last.time_s:.6f} s, position NED "
                              f"{', '.join(f'{v:.3f}' for v in last.position_ned_m)} m")
                     break
                 self.transport.drop()
                 self.motors = [0.0] * 4
-                if not self.config.reconnect or reason.startswith(("duration", "stopped")):
+                if not self.config.reconnect or end in (EndReason.DURATION_REACHED, EndReason.STOPPED):
                     break
         finally:
             self.transport.close()
         return SitlSummary(
+            end=end,
             reason=reason,
             sim_time_s=self.sim.time_s,
             wall_time_s=time.monotonic() - wall0,
@@ -405,7 +432,7 @@ class SitlVehicle:
             dropped=dict(self.stats.dropped),
         )
 
-    def _serve_connection(self) -> str:
+    def _serve_connection(self) -> tuple[EndReason, str]:
         cfg = self.config
         lockstep_on = cfg.lockstep and not cfg.free_run
         pace_wall0 = time.monotonic()
@@ -415,7 +442,7 @@ class SitlVehicle:
             state = self.sim.step(self.motors, self.swivels, self.period_s)
         while not self._stop:
             if cfg.duration_s and state.time_s >= cfg.duration_s - 1e-9:
-                return f"duration {cfg.duration_s:g} s reached"
+                return EndReason.DURATION_REACHED, f"duration {cfg.duration_s:g} s reached"
             self._send_sensors(state)
             self.stats.exchanges += 1
             if lockstep_on:
@@ -442,7 +469,7 @@ class SitlVehicle:
                 ahead = (state.time_s - pace_sim0) / speed - (time.monotonic() - pace_wall0)
                 if ahead > 0:
                     time.sleep(ahead)
-        return "stopped"
+        return EndReason.STOPPED, "stopped"
 
     def _wait_for_actuators(self) -> None:
         """Block until one HIL_ACTUATOR_CONTROLS arrives (lockstep).
@@ -466,7 +493,7 @@ class SitlVehicle:
                          f"at t = {self.sim.time_s:.3f} s")
                 self._next_report += WAIT_REPORT_S
             if self.config.autopilot_timeout_s and silent > self.config.autopilot_timeout_s:
-                raise LinkClosed(f"autopilot silent for {silent:.1f} s")
+                raise AutopilotSilent(f"autopilot silent for {silent:.1f} s")
             if now - start > LOCKSTEP_TIMEOUT_S:
                 self._note(self.stats.dropped, "lockstep step without an actuator message",
                            f"none within {LOCKSTEP_TIMEOUT_S} s; going on with the last commands")
