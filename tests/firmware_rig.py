@@ -166,13 +166,3 @@ def serve_autopilot(vehicle: Vehicle, transport: str, autopilot: Callable[[int],
     pilot = autopilot(server.port)
     pilot.start()
     return server, pilot
-
-
-def wait_until(condition: Callable[[], bool], timeout_s: float, poll_s: float = 0.001) -> bool:
-    """True as soon as ``condition()`` is (asked every ``poll_s``), False after ``timeout_s``."""
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(poll_s)
-    return True

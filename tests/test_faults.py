@@ -29,6 +29,13 @@ from xsf_sitl.wire.hil import EXCHANGE_PERIOD_S
 
 from xsf_sitl.commands.outcome import Outcome, exit_code
 from xsf_sitl.sitl.rig import FirmwareProcess
+from xsf_sitl.wire.mavlink import (
+    PX4_CUSTOM_MAIN_MODE_AUTO,
+    PX4_CUSTOM_SUB_MODE_AUTO_LAND,
+    PX4_CUSTOM_SUB_MODE_AUTO_LOITER,
+    PX4_CUSTOM_SUB_MODE_AUTO_RTL,
+    px4_custom_mode,
+)
 
 from .firmware_rig import (
     ANSWER_S,
@@ -39,8 +46,8 @@ from .firmware_rig import (
     mavlink,
     station,
     wait,
-    wait_until,
 )
+from .helpers import until
 from .px4_autopilot import Px4LikeAutopilot
 from .test_recording import column, read_rrd, verify
 
@@ -48,7 +55,8 @@ SERVE_START_S = 60.0  # serve's start-up (imports, tables, the recorder): second
 FIRST_FRAME_S = 30.0  # the autopilot's patience: serve's first frame waits for its first state to be recorded
 VEHICLE = load_vehicle(default_vehicle_path())
 HOVER = VEHICLE.rotor.hover_speed_rad_s / VEHICLE.rotor.max_speed_rad_s
-AUTO_LOITER, AUTO_RTL, AUTO_LAND = 0x03040000, 0x05040000, 0x06040000  # PX4 custom modes
+AUTO_LOITER, AUTO_RTL, AUTO_LAND = (px4_custom_mode(PX4_CUSTOM_MAIN_MODE_AUTO, sub) for sub in (
+    PX4_CUSTOM_SUB_MODE_AUTO_LOITER, PX4_CUSTOM_SUB_MODE_AUTO_RTL, PX4_CUSTOM_SUB_MODE_AUTO_LAND))
 
 
 class Serve:
@@ -148,7 +156,7 @@ def test_a_new_autopilot_picks_up_after_a_disconnect(tmp_path: Path) -> None:
         serve.wait_for("sitl: waiting for the autopilot on TCP")  # and waits, for ever (--reconnect)
         second = Px4LikeAutopilot("tcp", serve.port, policy=climbing, max_frames=10_000, silence_s=FIRST_FRAME_S)
         second.start()
-        assert second.connected.wait(20) and wait_until(lambda: len(second.frames) > 250, 60)
+        assert second.connected.wait(20) and until(lambda: len(second.frames) > 250, 60, 0.001)
         serve.proc.send_signal(signal.SIGTERM)
         assert serve.finish() == exit_code(Outcome.INTERRUPTED), serve.output
         second.join(10)
@@ -167,7 +175,7 @@ def test_signal_in_lockstep_prints_the_summary_and_leaves_a_readable_recording(t
         pilot = Px4LikeAutopilot("tcp", serve.port, policy=climbing, max_frames=None, silence_s=FIRST_FRAME_S)
         pilot.start()
         serve.wait_for("lockstep from now on")
-        assert wait_until(lambda: len(pilot.frames) > 300, 60)
+        assert until(lambda: len(pilot.frames) > 300, 60, 0.001)
         serve.proc.send_signal(sig)
         assert serve.finish() == exit_code(Outcome.INTERRUPTED) == 130, serve.output
         pilot.join(10)

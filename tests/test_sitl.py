@@ -23,7 +23,8 @@ from xsf_sitl.vehicle import default_vehicle_path, load_vehicle  # noqa: E402
 from xsf_sitl.wire.geodesy import DEFAULT_HOME, isa_pressure_pa  # noqa: E402
 from xsf_sitl.wire.hil import EXCHANGE_PERIOD_S, FIELDS_BARO, FIELDS_MAG  # noqa: E402
 
-from .firmware_rig import Served, serve_autopilot, wait_until  # noqa: E402  (Served: also used by test_fuzz)
+from .firmware_rig import Served, serve_autopilot  # noqa: E402  (Served: also used by test_fuzz)
+from .helpers import until  # noqa: E402
 from .px4_autopilot import Px4LikeAutopilot  # noqa: E402
 
 EXCHANGE_US = round(EXCHANGE_PERIOD_S * 1e6)
@@ -221,7 +222,7 @@ def test_stale_actuator_message_does_not_shift_the_lockstep(xsf):
             # goes once the endpoint has counted the stale message
             stale = served.endpoint.stats.dropped.get("stale actuator message", 0)
             pilot.link.send_actuators(pilot.frames[99].time_usec, [command(99)] * 4, True)
-            assert wait_until(lambda: served.endpoint.stats.dropped.get("stale actuator message", 0) > stale, 10.0)
+            assert until(lambda: served.endpoint.stats.dropped.get("stale actuator message", 0) > stale, 10.0, 0.001)
         return [command(k)] * 4, True
 
     applied: list[tuple[int, float]] = []  # (time_usec of the step, motor command the endpoint holds for it)
