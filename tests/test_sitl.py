@@ -242,6 +242,39 @@ def test_stale_actuator_message_does_not_shift_the_lockstep(xsf):
     assert summary.dropped.get("stale actuator message", 0) >= 1, summary.dropped
 
 
+@pytest.mark.parametrize("lockstep_timeout_s, waits", [(None, True), (0.2, False)])
+def test_a_slow_answer_is_waited_for_without_a_lockstep_time_out(xsf, lockstep_timeout_s, waits):
+    """The autopilot takes 0.6 s to answer frame 100 (a descheduled process on a loaded machine).  Without a
+    lockstep time-out (the built-in firmware's rig) every step still runs on the answer to its own frame, so the
+    flight cannot depend on the machine's load; the control, a 0.2 s time-out, runs that step on the previous
+    command and counts it."""
+
+    def command(k: int) -> float:
+        return 0.05 + 0.001 * (k % 200)
+
+    def policy(frame):
+        k = len(pilot.frames) - 1
+        if k == 100:
+            time.sleep(0.6)
+        return [command(k)] * 4, True
+
+    applied: list[tuple[int, float]] = []
+    served = Served(xsf, transport="tcp", lockstep_timeout_s=lockstep_timeout_s,
+                    observers=[lambda s: applied.append((int(round(s.time_s * 1e6)), served.endpoint.motors[0]))])
+    pilot = Px4LikeAutopilot("tcp", served.port, policy=policy, max_frames=200)
+    pilot.start()
+    pilot.join(60)
+    summary = served.join()
+    index = {f.time_usec: k for k, f in enumerate(pilot.frames)}
+    wrong = [k for t, m in applied if (k := index.get(t)) is not None and 20 <= k < 199
+             and m != pytest.approx(command(k), abs=1e-6)]
+    timeouts = summary.dropped.get("lockstep step without an actuator message", 0)
+    if waits:
+        assert wrong == [] and timeouts == 0, (wrong[:5], summary.dropped)
+    else:
+        assert 100 in wrong and timeouts >= 1, (wrong[:5], summary.dropped)
+
+
 def test_silent_autopilot_is_reported_then_times_out(xsf):
     # An autopilot that stops answering in lockstep: a periodic "waiting for autopilot" line, not a silent hang;
     # with an autopilot time-out the run ends with a clear reason.

@@ -177,6 +177,7 @@ class SitlConfig:
     free_run: bool = True  # free-run until the first actuator message (PX4); False: lockstep from the first frame
     reconnect: bool = False
     autopilot_timeout_s: float = 0.0  # 0: wait for ever (with periodic messages)
+    lockstep_timeout_s: float | None = LOCKSTEP_TIMEOUT_S  # None: a lockstep step waits for its answer (see below)
     duration_s: float = 0.0  # 0: until stopped
 
     @property
@@ -477,7 +478,10 @@ class SitlVehicle:
         A silent autopilot gets a "waiting for autopilot" line every few seconds (and ends the run after
         ``autopilot_timeout_s``, if set).  After ``LOCKSTEP_TIMEOUT_S`` without the answer the step goes on with
         the last commands, as Gazebo's plugin does: a message lost on the link (garbage on a TCP stream can swallow
-        the frame after it) must not stall both sides for ever.  Each such step is counted.
+        the frame after it) must not stall both sides for ever.  Each such step is counted.  With
+        ``lockstep_timeout_s`` None (the built-in firmware, whose answers on loopback are not lost) a step waits
+        for its answer however long the autopilot takes: a wall-clock time-out would make the flight depend on the
+        machine's load.
         """
         start = time.monotonic()
         while not self._stop:
@@ -494,7 +498,8 @@ class SitlVehicle:
                 self._next_report += WAIT_REPORT_S
             if self.config.autopilot_timeout_s and silent > self.config.autopilot_timeout_s:
                 raise AutopilotSilent(f"autopilot silent for {silent:.1f} s")
-            if now - start > LOCKSTEP_TIMEOUT_S:
+            timeout = self.config.lockstep_timeout_s
+            if timeout is not None and now - start > timeout:
                 self._note(self.stats.dropped, "lockstep step without an actuator message",
-                           f"none within {LOCKSTEP_TIMEOUT_S} s; going on with the last commands")
+                           f"none within {timeout} s; going on with the last commands")
                 return

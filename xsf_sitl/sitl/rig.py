@@ -178,8 +178,12 @@ def build_rig(vehicle: Vehicle, model: str = "flexible", config: SitlConfig | No
     """Assemble the rig.  ``sim``: a simulation set up by the caller (default :func:`simulation` for the config's
     exchange period); ``firmware``: start the built-in firmware on the HIL link and wait for its ready line (UDP: it
     binds ``config.port``, 0 or None for any, and the endpoint sends to the port it reports; TCP: the endpoint
-    listens on ``config.port``, 0 or None for any, and the firmware connects there)."""
+    listens on ``config.port``, 0 or None for any, and the firmware connects there).  With the built-in firmware a
+    lockstep step waits for its answer however long it takes (``SitlConfig.lockstep_timeout_s`` None), so the flight
+    does not depend on the machine's load."""
     config = config or SitlConfig()
+    if firmware is not None:
+        config.lockstep_timeout_s = None
     sim = sim or simulation(vehicle, model, 1.0 / config.exchange_hz)
     sensors = SensorSuite(vehicle, home, seed=seed, noise=noise)
     process: FirmwareProcess | None = None
