@@ -149,8 +149,8 @@ def test_entity_tree(flexible_run):
     ]
     expected = {
         "/world", "/world/info", "/world/vehicle", "/world/vehicle/body", "/world/vehicle/landing_gear",
-        "/world/vehicle/arms", "/world/vehicle/blades", "/world/trail", "/world/waypoints",
-        *(f"/world/series/{s}" for s in series),
+        "/world/vehicle/arms", "/world/vehicle/blades", "/world/vehicle/undeformed", "/world/trail",
+        "/world/waypoints", "/world/events", *(f"/world/series/{s}" for s in series),
     }
     found = set(flexible_run.chunks)
     assert expected <= found, sorted(expected - found)

@@ -27,6 +27,7 @@ from __future__ import annotations
 import atexit
 import math
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Sequence
 
@@ -36,6 +37,7 @@ import rerun as rr
 from ..dynamics.simulation import Simulation, State
 from ..dynamics.structure import ARM_DIRECTIONS, BLADE_DIRECTIONS
 from .blueprint import TIMELINE, build_blueprint
+from .events import Event, FlightEvents
 from .footer import NO_FOOTER_WARNING, add_footer, dropping_stderr_lines
 from .scene import default_exaggeration, scene_strips
 from .sinks import SERVE_GRPC_PORT, SERVE_WEB_PORT, VIEWER_PORT, RecordingError, open_sinks, stop_process
@@ -54,7 +56,25 @@ LIVE_BATCH_S = 0.25
 FILE_BATCH_S = 2.0
 ACTUATOR_NAMES = ("motor1", "motor2", "motor3", "motor4", "swivel1", "swivel3")
 _TIME_EPS_S = 1e-9
-_ROTOR_COLORS = np.array([[230, 60, 50], [60, 170, 70], [50, 110, 230], [240, 160, 30]], dtype=np.uint8)
+# One colour per rotor everywhere (3D arms and blades, rotor, thrust, arm, blade and actuator series); the lateral
+# and lag series (and the swivel commands) in its lighter shade, blade b in a darker one.  North/east/down (x, y, z;
+# roll, pitch, yaw) in three colours that are no rotor's.
+ROTOR_COLORS = np.array([[230, 60, 50], [60, 170, 70], [50, 110, 230], [240, 160, 30]], dtype=np.uint8)
+AXIS_COLORS = np.array([[200, 40, 140], [0, 170, 200], [110, 110, 110]], dtype=np.uint8)
+UNDEFORMED_COLOR = [190, 190, 190, 120]  # the undeformed reference in the 3D scene: faint, translucent
+# screen sizes (UI points, zoom-independent): the mission's markers stay readable however far the camera is
+TRAIL_RADIUS_UI, PATH_RADIUS_UI, WAYPOINT_RADIUS_UI, REFERENCE_RADIUS_UI = 1.5, 1.0, 4.0, 0.75
+
+
+def lighter(color: np.ndarray) -> np.ndarray:
+    """Halfway to white."""
+    return (np.asarray(color, dtype=np.uint16) + 255) // 2
+
+
+def darker(color: np.ndarray) -> np.ndarray:
+    """The colour at 65 % of its brightness."""
+    return (np.asarray(color, dtype=np.float64) * 0.65).astype(np.uint8)
+
 
 # columns of the per-state buffer; the modal coordinates follow from _MODAL on
 _POS, _VEL, _QUAT, _SPEED, _THRUST, _SWIVEL, _AZIMUTH = (
@@ -65,7 +85,18 @@ _XYZW = [7, 8, 9, 6]  # the quaternion's columns in Rerun's (x, y, z, w) order
 
 _SCALARS = rr.Scalars.descriptor_scalars()
 
-Series = tuple[str, list[str], Callable[[np.ndarray], np.ndarray]]  # entity under series/, names, rows -> values
+
+
+@dataclass(frozen=True)
+class Series:
+    """One time-series entity under ``P/series/``: its series' names and colours, and how to compute its values from
+    the buffered rows.  ``minmax``: drawn with min-max aggregation (a deflection's peak survives zooming out)."""
+
+    entity: str
+    names: Sequence[str]
+    colors: np.ndarray
+    values: Callable[[np.ndarray], np.ndarray]
+    minmax: bool = False
 
 
 class RecordingSession:
@@ -97,6 +128,7 @@ class RecordingSession:
         viewer_port: int = VIEWER_PORT,
         grpc_port: int = SERVE_GRPC_PORT,
         web_port: int = SERVE_WEB_PORT,
+        exaggeration: float | None = None,
     ) -> None:
         if not (path is not None or spawn or connect is not None or serve_web):
             raise ValueError("nothing to record to: give a path, spawn, connect or serve_web")
@@ -104,19 +136,38 @@ class RecordingSession:
         self._web_process: subprocess.Popen | None = None
         self._closed = False
         self._path = None if path is None else Path(path)
+        self.prefixes, self.exaggeration = list(prefixes), exaggeration
         self.recording = rr.RecordingStream(application_id)
         try:
             sinks, self._web_process, self.web_url = open_sinks(
                 path, spawn, connect, serve_web, viewer_port, grpc_port, web_port
             )
             with dropping_stderr_lines(NO_FOOTER_WARNING):  # the footer is added by close()
-                self.recording.set_sinks(*sinks, default_blueprint=build_blueprint(prefixes))
+                self.recording.set_sinks(
+                    *sinks, default_blueprint=build_blueprint(prefixes, exaggeration=exaggeration)
+                )
         except BaseException:
             self._stop_web_viewer()
             raise
         if name is not None:
             self.recording.send_recording_name(name)
         atexit.register(self.close)
+
+    def send_blueprint(
+        self, time_selection: tuple[float, float] | None = None, actuators: bool = True, imu: bool = True
+    ) -> None:
+        """Send the default layout again, now that the run is known (:func:`build_blueprint`): ``time_selection``
+        the span the time panel opens on and loops, ``actuators``/``imu`` whether those views have data.  A viewer
+        that has the recording open keeps its current layout (this one becomes its default, "reset" restores it); a
+        file opened later shows this one."""
+        self.recording.send_blueprint(
+            build_blueprint(
+                self.prefixes, exaggeration=self.exaggeration, time_selection=time_selection, actuators=actuators,
+                imu=imu,
+            ),
+            make_active=False,
+            make_default=True,
+        )
 
     def _stop_web_viewer(self) -> None:
         proc, self._web_process = self._web_process, None
@@ -210,6 +261,9 @@ class Recorder:
         self._imu = _Buffer(6)
         self._actuators = _Buffer(len(ACTUATOR_NAMES))
         self._series = _state_series(sim)
+        self._events = FlightEvents()
+        self._caller_events: list[Event] = []
+        self.logged_actuators = self.logged_imu = False
         self._closed = False
         self._session: RecordingSession | None = None
         if recording is None:
@@ -220,6 +274,7 @@ class Recorder:
                 serve_web=serve_web,
                 prefixes=[prefix],
                 name=f"{sim.vehicle.name} {sim.model}",
+                exaggeration=self.exaggeration,
                 application_id=application_id,
                 viewer_port=viewer_port,
                 grpc_port=grpc_port,
@@ -254,7 +309,8 @@ class Recorder:
             static=True,
         )
         feet = np.array(vehicle.landing_gear.feet_m, dtype=float)
-        tops = feet.copy()
+        tops = np.zeros_like(feet)  # each leg from the body's bottom rim, towards its foot
+        tops[:, :2] = body.radius_m * feet[:, :2] / np.linalg.norm(feet[:, :2], axis=1, keepdims=True).clip(1e-12)
         tops[:, 2] = 0.5 * body.height_m
         rec.log(
             f"{p}/vehicle/landing_gear",
@@ -266,7 +322,7 @@ class Recorder:
             f"{p}/vehicle/arms",
             rr.LineStrips3D.from_fields(
                 radii=[arm_radius] * 4,
-                colors=_ROTOR_COLORS,
+                colors=ROTOR_COLORS,
                 labels=[f"arm{j + 1}" for j in range(4)],
                 show_labels=False,
             ),
@@ -276,24 +332,40 @@ class Recorder:
             f"{p}/vehicle/blades",
             rr.LineStrips3D.from_fields(
                 radii=[0.25 * vehicle.blade.chord_m] * 8,
-                colors=np.repeat(_ROTOR_COLORS // 2 + 100, 2, axis=0),
+                colors=np.stack([lighter(_blade_color(j, b)) for j in range(4) for b in range(2)]),
                 labels=[f"blade{j + 1}{tag}" for j in range(4) for tag in "ab"],
                 show_labels=False,
             ),
             static=True,
         )
-        rec.log(f"{p}/trail", rr.LineStrips3D.from_fields(radii=[0.005], colors=[[250, 200, 0]]), static=True)
+        rec.log(
+            f"{p}/vehicle/undeformed",
+            rr.LineStrips3D.from_fields(radii=rr.Radius.ui_points([REFERENCE_RADIUS_UI]), colors=[UNDEFORMED_COLOR]),
+            static=True,
+        )
+        rec.log(
+            f"{p}/trail",
+            rr.LineStrips3D.from_fields(radii=rr.Radius.ui_points([TRAIL_RADIUS_UI]), colors=[[250, 200, 0]]),
+            static=True,
+        )
         rec.log(
             f"{p}/waypoints",
-            rr.Points3D.from_fields(radii=[0.06], colors=[[200, 0, 200]]),
-            rr.LineStrips3D.from_fields(radii=[0.01], colors=[[200, 0, 200]]),
+            rr.Points3D.from_fields(radii=rr.Radius.ui_points([WAYPOINT_RADIUS_UI]), colors=[[200, 0, 200]]),
+            rr.LineStrips3D.from_fields(radii=rr.Radius.ui_points([PATH_RADIUS_UI]), colors=[[200, 0, 200, 160]]),
             static=True,
         )
         run = f"{p.rsplit('/', 1)[1]} " if "/" in p else ""  # "world/rigid": "rigid north", ... in shared plots
-        named: list[tuple[str, Sequence[str]]] = [(name, names) for name, names, _ in self._series]
-        named += [("imu/accel_m_s2", "xyz"), ("imu/gyro_rad_s", "xyz"), ("actuators", ACTUATOR_NAMES)]
-        for name, names in named:
-            rec.log(f"{p}/series/{name}", rr.SeriesLines(names=[run + n for n in names]), static=True)
+        actuator_colors = np.stack([*ROTOR_COLORS, lighter(ROTOR_COLORS[0]), lighter(ROTOR_COLORS[2])])
+        named = [*self._series, Series("imu/accel_m_s2", "xyz", AXIS_COLORS, _columns(slice(0, 3))),
+                 Series("imu/gyro_rad_s", "xyz", AXIS_COLORS, _columns(slice(3, 6))),
+                 Series("actuators", ACTUATOR_NAMES, actuator_colors, _columns(slice(0, 6)))]
+        for series in named:
+            lines = rr.SeriesLines(
+                names=[run + n for n in series.names],
+                colors=series.colors,
+                aggregation_policy="MinMax" if series.minmax else None,
+            )
+            rec.log(f"{p}/series/{series.entity}", lines, static=True)
 
     # ------------------------------------------------------------------------------------------------ logging
     def log_state(
@@ -330,8 +402,10 @@ class Recorder:
         )
         if commands is not None:
             self._actuators.push(t, commands)
+            self.logged_actuators = True
         if imu is not None:
             self._imu.push(t, imu.accel_frd_m_s2, imu.gyro_frd_rad_s)
+            self.logged_imu = True
         if t + _TIME_EPS_S >= self._next_scene_s:
             self._scene_rows.append(buffered.count - 1)
             following = self._next_scene_s + self._scene_period_s
@@ -344,14 +418,35 @@ class Recorder:
             raise RecordingError("log_waypoints() on a closed Recorder")
         points = np.asarray(ned_points, dtype=float).reshape(-1, 3)
         labels = [f"wp{i + 1}" for i in range(len(points))]
+        self._events.set_waypoints(points, labels)
+        # one label per place: "wp2, wp3" where the mission comes back to a point or stays on it
+        places: dict[tuple[float, ...], list[str]] = {}
+        for point, label in zip(points, labels):
+            places.setdefault(tuple(np.round(point, 2)), []).append(label)
+        shown = np.array(list(places), dtype=float).reshape(-1, 3)
         self.recording.send_columns(
             f"{self.prefix}/waypoints",
             indexes=[rr.TimeColumn(TIMELINE, duration=[self._last_time_s])],
             columns=[
-                *rr.Points3D.columns(positions=points, labels=labels).partition([len(points)]),
+                *rr.Points3D.columns(positions=shown, labels=[", ".join(n) for n in places.values()]).partition(
+                    [len(shown)]
+                ),
                 *rr.LineStrips3D.columns(strips=points[None]),
             ],
         )
+
+    def log_event(self, time_s: float, text: str) -> None:
+        """An event on the timeline (``P/events``, a text log on ``sim_time``), sent with the next batch: what the
+        recorder cannot see itself, e.g. the autopilot's mode changes.  The recorder finds spin-up, take-off, the
+        waypoints reached, the peak deflections, touch-down and disarm itself (``events.py``)."""
+        if self._closed:
+            raise RecordingError("log_event() on a closed Recorder")
+        self._caller_events.append(Event(float(time_s), str(text)))
+
+    def interesting_span(self) -> tuple[float, float] | None:
+        """(start, end) of the part of the flight the recording opens on (simulated s): from half a second before
+        spin-up to two seconds after take-off; None before spin-up (``FlightEvents.interesting_span``)."""
+        return self._events.interesting_span()
 
     def flush(self) -> None:
         """Send everything buffered and wait (at most FLUSH_TIMEOUT_S) until the sinks have it."""
@@ -372,6 +467,11 @@ class Recorder:
         atexit.unregister(self.close)
         try:
             self._emit()
+            self._send_events(self._events.peaks())
+            if self._session is not None:  # the layout for what was recorded, opening on the spin-up
+                self._session.send_blueprint(
+                    time_selection=self.interesting_span(), actuators=self.logged_actuators, imu=self.logged_imu
+                )
         finally:
             if self._session is not None:
                 self._session.close()
@@ -395,8 +495,17 @@ class Recorder:
         rec, p = self.recording, self.prefix
         if times.size:
             index = [rr.TimeColumn(TIMELINE, duration=times)]
-            for name, _, values in self._series:
-                rec.send_columns(f"{p}/series/{name}", indexes=index, columns=[_scalar_column(values(rows))])
+            for series in self._series:
+                rec.send_columns(
+                    f"{p}/series/{series.entity}", indexes=index, columns=[_scalar_column(series.values(rows))]
+                )
+            self._events.observe(
+                times,
+                rows[:, _POS],
+                rows[:, _SPEED],
+                rows[:, _ARM_TIP:_BLADE_TIP].reshape(-1, 4, 2),
+                rows[:, _BLADE_TIP:_MODAL].reshape(-1, 4, 2, 2),
+            )
         if scene:
             self._emit_scene(times[scene], rows[scene])
         if imu_times.size:
@@ -406,6 +515,18 @@ class Recorder:
         if act_times.size:
             index = [rr.TimeColumn(TIMELINE, duration=act_times)]
             rec.send_columns(f"{p}/series/actuators", indexes=index, columns=[_scalar_column(act)])
+            self._events.observe_commands(act_times, act)
+        self._send_events(self._events.take())
+
+    def _send_events(self, events: Sequence[Event]) -> None:
+        events = sorted([*events, *self._caller_events], key=lambda e: e.time_s)
+        self._caller_events = []
+        if events:
+            self.recording.send_columns(
+                f"{self.prefix}/events",
+                indexes=[rr.TimeColumn(TIMELINE, duration=[e.time_s for e in events])],
+                columns=rr.TextLog.columns(text=[e.text for e in events], level=["INFO"] * len(events)),
+            )
 
     def _emit_scene(self, times: np.ndarray, rows: np.ndarray) -> None:
         rec, p, n = self.recording, self.prefix, len(times)
@@ -417,6 +538,16 @@ class Recorder:
             columns=rr.Transform3D.columns(translation=position, quaternion=rows[:, _XYZW]),
         )
         arms, blades = self._strips(rows[:, _MODAL:], rows[:, _AZIMUTH], rows[:, _SWIVEL])
+        still_arms, still_blades = self._strips(np.zeros_like(rows[:, _MODAL:]), rows[:, _AZIMUTH], rows[:, _SWIVEL])
+        undeformed = [*still_arms.reshape(4 * n, -1, 3), *still_blades.reshape(8 * n, -1, 3)]
+        order = np.concatenate([np.arange(4 * n).reshape(n, 4), 4 * n + np.arange(8 * n).reshape(n, 8)], axis=1)
+        rec.send_columns(
+            f"{p}/vehicle/undeformed",
+            indexes=index,
+            columns=rr.LineStrips3D.columns(strips=[undeformed[i] for i in order.reshape(-1)]).partition(
+                np.full(n, 12)
+            ),
+        )
         rec.send_columns(
             f"{p}/vehicle/arms",
             indexes=index,
@@ -471,44 +602,64 @@ def _columns(columns: slice, scale: float = 1.0) -> Callable[[np.ndarray], np.nd
     return lambda rows: scale * rows[:, columns]
 
 
-def _euler_deg(rows: np.ndarray) -> np.ndarray:
-    """(roll, pitch, yaw) in degrees of the quaternions in the rows, as ``rotation.euler_from_quat``."""
-    w, x, y, z = rows[:, _QUAT].T
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.degrees(np.column_stack([roll, pitch, yaw]))
+class _Attitude:
+    """(roll, pitch, yaw) in degrees of the quaternions in the rows, as ``rotation.euler_from_quat``, the yaw unwrapped
+    (continuous across +-180 deg, also from one send to the next)."""
+
+    def __init__(self) -> None:
+        self._last_yaw: float | None = None
+
+    def __call__(self, rows: np.ndarray) -> np.ndarray:
+        w, x, y, z = rows[:, _QUAT].T
+        roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+        pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+        yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        if self._last_yaw is not None:
+            yaw = np.unwrap(np.concatenate([[self._last_yaw], yaw]))[1:]
+        else:
+            yaw = np.unwrap(yaw)
+        self._last_yaw = float(yaw[-1])
+        return np.degrees(np.column_stack([roll, pitch, yaw]))
 
 
 def _state_series(sim: Simulation) -> list[Series]:
-    """Every time series taken from the state: (entity under series/, series names, buffered rows -> values)."""
+    """Every time series taken from the state, with its names and colours."""
     rotors = [f"rotor{j + 1}" for j in range(4)]
     ned = ["north", "east", "down"]
-    series: list[Series] = [
-        ("position_m", ned, _columns(_POS)),
-        ("velocity_m_s", ned, _columns(_VEL)),
-        ("attitude_deg", ["roll", "pitch", "yaw"], _euler_deg),
-        ("rotor_speed_rad_s", rotors, _columns(_SPEED)),
-        ("rotor_thrust_n", rotors, _columns(_THRUST)),
-        ("swivel_deg", rotors, _columns(_SWIVEL, 180.0 / math.pi)),
+    series = [
+        Series("position_m", ned, AXIS_COLORS, _columns(_POS)),
+        Series("velocity_m_s", ned, AXIS_COLORS, _columns(_VEL)),
+        Series("attitude_deg", ["roll", "pitch", "yaw"], AXIS_COLORS, _Attitude()),
+        Series("rotor_speed_rad_s", rotors, ROTOR_COLORS, _columns(_SPEED)),
+        Series("rotor_thrust_n", rotors, ROTOR_COLORS, _columns(_THRUST)),
+        Series("swivel_deg", rotors, ROTOR_COLORS, _columns(_SWIVEL, 180.0 / math.pi)),
     ]
     for j in range(4):
-        o = _ARM_TIP + 2 * j
-        arm = f"arm{j + 1}"
-        names = [f"{arm} lateral", f"{arm} vertical"]
-        series.append((f"arm_tip_deflection_mm/{arm}", names, _columns(slice(o, o + 2), 1e3)))
+        o, arm, color = _ARM_TIP + 2 * j, f"arm{j + 1}", ROTOR_COLORS[j]
+        series.append(Series(f"arm_tip_deflection_mm/{arm}", [f"{arm} lateral", f"{arm} vertical"],
+                             np.stack([lighter(color), color]), _columns(slice(o, o + 2), 1e3), minmax=True))
     for j in range(4):
         for b, tag in enumerate("ab"):
-            o = _BLADE_TIP + 4 * j + 2 * b
-            blade = f"blade{j + 1}{tag}"
-            names = [f"{blade} lag", f"{blade} flap"]
-            series.append((f"blade_tip_deflection_mm/{blade}", names, _columns(slice(o, o + 2), 1e3)))
+            o, blade = _BLADE_TIP + 4 * j + 2 * b, f"blade{j + 1}{tag}"
+            color = _blade_color(j, b)
+            series.append(Series(f"blade_tip_deflection_mm/{blade}", [f"{blade} lag", f"{blade} flap"],
+                                 np.stack([lighter(color), color]), _columns(slice(o, o + 2), 1e3), minmax=True))
     for name, kind, first, modes in sim.flexible_bodies:
         directions = ARM_DIRECTIONS if kind == "arm" else BLADE_DIRECTIONS
+        rotor = int(name[len(kind)]) - 1
+        color = ROTOR_COLORS[rotor] if kind == "arm" else _blade_color(rotor, "ab".index(name[-1]))
+        shades = [lighter(color), color]  # lateral / lag first, then vertical / flap
         names = [f"{name} {d}{n + 1}" for d, count in zip(directions, modes) for n in range(count)]
+        colors = np.stack([shades[i] for i, count in enumerate(modes) for _ in range(count)])
         o = _MODAL + first - 6
-        series.append((f"modal_coords_mm/{name}", names, _columns(slice(o, o + sum(modes)), 1e3)))
+        series.append(Series(f"modal_coords_mm/{name}", names, colors, _columns(slice(o, o + sum(modes)), 1e3),
+                             minmax=True))
     return series
+
+
+def _blade_color(rotor: int, blade: int) -> np.ndarray:
+    """Blade a in its rotor's colour, blade b darker."""
+    return ROTOR_COLORS[rotor] if blade == 0 else darker(ROTOR_COLORS[rotor])
 
 
 def _info_text(sim: Simulation, recorder: Recorder) -> str:
