@@ -240,6 +240,140 @@ def test_scene_matches_the_state(flexible_run, vehicle):
     np.testing.assert_allclose(waypoints[0], WAYPOINTS)
 
 
+def read_blueprint(path: Path) -> dict[str, dict]:
+    """The blueprint the viewer opens the file with, the last one sent (by its ``log_time``; the reader lists the
+    blueprint stores in no particular order): {entity: {component: value}}."""
+    reader = RrdReader(str(path))
+    stores: list[tuple[int, dict[str, dict]]] = []
+    for store in reader.blueprints():
+        entities: dict[str, dict] = {}
+        sent = 0
+        for chunk in reader.stream(store=store).to_chunks():
+            batch = chunk.to_record_batch()
+            if "log_time" in batch.schema.names:  # static blueprint chunks have none
+                sent = max(sent, int(batch.column("log_time").cast(pa.int64()).to_numpy().max()))
+            for name in batch.schema.names:
+                if ":" in name:
+                    value = batch.column(name).to_pylist()[-1]
+                    entities.setdefault(chunk.entity_path, {})[name] = value[0] if len(value) == 1 else value
+        stores.append((sent, entities))
+    return max(stores, key=lambda s: s[0])[1]
+
+
+def views(blueprint: dict[str, dict]) -> dict[str, tuple[str, str]]:
+    """{view title: (view path, view class)}."""
+    return {c["ViewBlueprint:display_name"]: (e, c["ViewBlueprint:class_identifier"])
+            for e, c in blueprint.items() if "ViewBlueprint:display_name" in c}
+
+
+def rgba(colors: list[int]) -> list[tuple[int, int, int]]:
+    """Rerun's packed 0xRRGGBBAA colours as (r, g, b)."""
+    return [((c >> 24) & 255, (c >> 16) & 255, (c >> 8) & 255) for c in colors]
+
+
+RED, GREEN, BLUE, ORANGE = (230, 60, 50), (60, 170, 70), (50, 110, 230), (240, 160, 30)  # rotors 1..4
+
+
+def test_blueprint_of_a_real_file(flexible_run):
+    """The layout the viewer opens flexible_run's file with: the close-up tracking the vehicle, titled with the
+    exaggeration, the mission overview, the events, the plots split by kind, the spin-up selected; and the series'
+    colours, one per rotor (lateral and lag lighter), and min-max aggregation on the deflections."""
+    blueprint = read_blueprint(flexible_run.path)
+    found = views(blueprint)
+    assert found["XSF, deflections x5"][1] == "3D" and found["Mission"][1] == "3D"
+    assert found["Events"][1] == "TextLog"
+    for title in ("Arm tip vertical [mm]", "Arm tip lateral [mm]", "Arm modal coordinates [mm]", "Blade tip flap [mm]",
+                  "Blade tip lag [mm]", "Blade modal coordinates [mm]", "Actuators", "IMU specific force [m/s^2]",
+                  "IMU rate [rad/s]", "Attitude [deg]", "Thrust [N]"):
+        assert found[title][1] == "TimeSeries", title
+    close_up = found["XSF, deflections x5"][0]
+    assert blueprint[f"{close_up}/EyeControls3D"]["EyeControls3D:tracking_entity"] == "/world/vehicle"
+    vertical = found["Arm tip vertical [mm]"][0]
+    query = blueprint[f"{vertical}/ViewContents"]["ViewContents:query"]
+    assert query == [f"+ /world/series/arm_tip_deflection_mm/arm{j}" for j in range(1, 5)]
+    hidden = [c for e, c in blueprint.items() if e.startswith(vertical) and "SeriesLines:visible_series" in c]
+    assert hidden and all(c["SeriesLines:visible_series"] == [False, True] for c in hidden)  # (lateral, vertical)
+    arm_modal = blueprint[f"{found['Arm modal coordinates [mm]'][0]}/ViewContents"]["ViewContents:query"]
+    assert all("/arm" in q for q in arm_modal)  # arms' modal coordinates apart from the blades'
+    time_panel = blueprint["/time_panel"]
+    states = flexible_run.states  # commands from the first step on: spin-up at once, then a lift-off
+    height = states[0].position_ned_m[2] - np.array([s.position_ned_m[2] for s in states])
+    takeoff = states[int(np.argmax(height > 0.02))].time_s
+    assert 0.1 < takeoff < states[-1].time_s
+    assert time_panel["TimePanelBlueprint:time_selection"] == {"min": 0, "max": round((takeoff + 2.0) * 1e9)}
+    assert time_panel["TimePanelBlueprint:timeline"] == TIMELINE
+
+    chunks = flexible_run.chunks
+    assert rgba(static_values(chunks["/world/series/rotor_speed_rad_s"], "SeriesLines:colors")) == \
+        [RED, GREEN, BLUE, ORANGE]
+    assert rgba(static_values(chunks["/world/series/rotor_thrust_n"], "SeriesLines:colors")) == \
+        [RED, GREEN, BLUE, ORANGE]
+    assert rgba(static_values(chunks["/world/vehicle/arms"], "LineStrips3D:colors")) == [RED, GREEN, BLUE, ORANGE]
+    light_blue = (152, 182, 242)  # halfway to white
+    assert rgba(static_values(chunks["/world/series/arm_tip_deflection_mm/arm3"], "SeriesLines:colors")) == \
+        [light_blue, BLUE]
+    assert rgba(static_values(chunks["/world/series/blade_tip_deflection_mm/blade3a"], "SeriesLines:colors")) == \
+        [light_blue, BLUE]
+    assert rgba(static_values(chunks["/world/series/actuators"], "SeriesLines:colors"))[:4] == \
+        [RED, GREEN, BLUE, ORANGE]
+    north_east_down = rgba(static_values(chunks["/world/series/position_m"], "SeriesLines:colors"))
+    assert len(set(north_east_down)) == 3 and not set(north_east_down) & {RED, GREEN, BLUE, ORANGE}
+    for entity in ("arm_tip_deflection_mm/arm1", "blade_tip_deflection_mm/blade4b", "modal_coords_mm/arm2"):
+        assert static_values(chunks[f"/world/series/{entity}"], "SeriesLines:aggregation_policy") == [5]  # MinMax
+    with pytest.raises(AssertionError):
+        static_values(chunks["/world/series/position_m"], "SeriesLines:aggregation_policy")
+
+
+def test_blueprint_leaves_out_views_without_data(vehicle, tmp_path):
+    """A run recorded without actuator commands or IMU samples opens without those views."""
+    sim = rigid_sim(vehicle)
+    path = tmp_path / "bare.rrd"
+    with Recorder(sim, path) as recorder:
+        for _ in range(20):
+            recorder.log_state(sim.step(COMMANDS[:4], COMMANDS[4:], EXCHANGE_S))
+    found = views(read_blueprint(path))
+    assert "Thrust [N]" in found and "XSF, deflections x5" in found
+    assert not {"Actuators", "IMU specific force [m/s^2]", "IMU rate [rad/s]"} & set(found)
+
+
+def test_events_of_a_flight(vehicle, tmp_path):
+    """Spin-up, take-off, the waypoints reached in order, the peaks, touch-down and disarm of a rigid hop (motors
+    off, on, off), at the instants the states and commands show; a caller's event beside them."""
+    sim = rigid_sim(vehicle)
+    path = tmp_path / "hop.rrd"
+    states, commands = [], []
+    with Recorder(sim, path) as recorder:
+        recorder.log_waypoints([(0.0, 0.0, sim.state.position_ned_m[2]), (0.0, 0.0, -3.0), (0.0, 0.0, -1.0)])
+        for i in range(900):
+            motors = [0.0] * 4 if i < 50 or i >= 250 else [0.75] * 4
+            state = sim.step(motors, [0.0, 0.0], EXCHANGE_S)
+            recorder.log_state(state, actuators=[*motors, 0.0, 0.0])
+            states.append(state)
+            commands.append(motors)
+        recorder.log_event(0.1, "mode: mission")
+    times, texts = column(read_rrd(path)["/world/events"], "TextLog:text")
+    events: dict[str, float] = {}
+    for text, time_s in zip(texts, times):
+        events.setdefault(text[0], time_s)  # the first of each (the landing from 4 m bounces: a second take-off)
+    t = np.array([s.time_s for s in states])
+    height = states[0].position_ned_m[2] - np.array([s.position_ned_m[2] for s in states])
+    speed = np.array([s.rotor_speed_rad_s.max() for s in states])
+    assert events["spin-up"] == pytest.approx(t[np.argmax(speed > 1.0)], abs=1e-9)
+    assert events["take-off"] == pytest.approx(t[np.argmax(height > 0.02)], abs=1e-9)
+    top = int(np.argmax(height))
+    assert height[top] > 3.5 and height[-1] < 0.01  # the hop went above both waypoints and came down
+    assert events["touch-down"] == pytest.approx(t[top + np.argmax(height[top:] < 0.01)], abs=1e-9)
+    assert events["disarm: motor commands 0"] == pytest.approx(t[250], abs=1e-9)
+    down = np.array([s.position_ned_m[2] for s in states])
+    assert "wp1 reached" not in events  # stood on it at spin-up
+    assert events["wp2 reached"] == pytest.approx(t[np.argmax(np.abs(down + 3.0) < 0.5)], abs=1e-9)
+    on_the_way_down = top + np.argmax(np.abs(down[top:] + 1.0) < 0.5)  # passed on the way up, before wp2
+    assert events["wp3 reached"] == pytest.approx(t[on_the_way_down], abs=1e-9)
+    assert events["mode: mission"] == pytest.approx(0.1)
+    assert list(times) == sorted(times)
+    assert not any(k.startswith("peak") for k in events)  # the rigid model does not deflect
+
+
 # ---------------------------------------------------------------------------------------------- geometry
 def test_default_exaggeration():
     assert default_exaggeration(load_vehicle(ROOT / "vehicles" / "xsf.toml")) == 5.0

@@ -244,7 +244,8 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
         from ..recording.recorder import Recorder
 
         recorder = Recorder(sim, **record)
-        observers.append(recorder.log_state)
+        observers.append(lambda s: recorder.log_state(  # the commands answering s and the IMU sample sent for it
+            s, actuators=[*endpoint.motors, *endpoint.swivels], imu=endpoint.imu_sample))
         recorder.log_waypoints(flight.path_ned + flight.start_ned)
     _wait_until_bound(hil_port, firmware)
     config = SitlConfig(transport="udp", port=hil_port, speed=speed, autopilot_timeout_s=30.0, free_run=False)

@@ -137,6 +137,7 @@ class RecordingSession:
         self._closed = False
         self._path = None if path is None else Path(path)
         self.prefixes, self.exaggeration = list(prefixes), exaggeration
+        self._file_only = not (spawn or connect is not None or serve_web)
         self.recording = rr.RecordingStream(application_id)
         try:
             sinks, self._web_process, self.web_url = open_sinks(
@@ -157,15 +158,15 @@ class RecordingSession:
         self, time_selection: tuple[float, float] | None = None, actuators: bool = True, imu: bool = True
     ) -> None:
         """Send the default layout again, now that the run is known (:func:`build_blueprint`): ``time_selection``
-        the span the time panel opens on and loops, ``actuators``/``imu`` whether those views have data.  A viewer
-        that has the recording open keeps its current layout (this one becomes its default, "reset" restores it); a
-        file opened later shows this one."""
+        the span the time panel opens on and loops, ``actuators``/``imu`` whether those views have data.  To a file
+        alone it is also the active layout, the one a viewer opens the file with; a live viewer keeps the layout
+        it shows (this one becomes its default, which the viewer's "reset to default blueprint" restores)."""
         self.recording.send_blueprint(
             build_blueprint(
                 self.prefixes, exaggeration=self.exaggeration, time_selection=time_selection, actuators=actuators,
                 imu=imu,
             ),
-            make_active=False,
+            make_active=self._file_only,
             make_default=True,
         )
 

@@ -40,7 +40,7 @@ from ..wire.hil import (  # noqa: E402
     hil_sensor_fields,
     hil_state_quaternion_fields,
 )
-from .sensors import SensorSuite  # noqa: E402
+from .sensors import ImuSample, SensorSuite  # noqa: E402
 from ..dynamics.simulation import Simulation, SimulationError, State  # noqa: E402
 
 TCP_BASE_PORT = 4560
@@ -257,6 +257,7 @@ class SitlVehicle:
         self.mav.robust_parsing = True
         self.motors = [0.0] * 4
         self.swivels = [0.0, 0.0]
+        self.imu_sample: ImuSample | None = None  # the IMU sample of the latest exchange, for observers to read
         self.state_interval_s = 0.0  # HIL_STATE_QUATERNION off until asked for
         self._stop = False
         self._next = {"mag": 0.0, "baro": 0.0, "state": 0.0}
@@ -364,7 +365,7 @@ class SitlVehicle:
         t = state.time_s
         time_usec = int(round(t * 1e6))
         self._sensor_usec = time_usec
-        imu = self.sensors.imu(state, self.period_s)
+        imu = self.imu_sample = self.sensors.imu(state, self.period_s)
         mag = self.sensors.mag(state) if self._due("mag", t, 1.0 / MAG_RATE_HZ) else None
         baro = self.sensors.baro(state) if self._due("baro", t, 1.0 / BARO_RATE_HZ) else None
         # HIL_SENSOR goes out first, on its own: the autopilot starts on it while the rest is computed (sending the
