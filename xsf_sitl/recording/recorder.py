@@ -86,7 +86,6 @@ _XYZW = [7, 8, 9, 6]  # the quaternion's columns in Rerun's (x, y, z, w) order
 _SCALARS = rr.Scalars.descriptor_scalars()
 
 
-
 @dataclass(frozen=True)
 class Series:
     """One time-series entity under ``P/series/``: its series' names and colours, and how to compute its values from
@@ -674,6 +673,10 @@ def _info_text(sim: Simulation, recorder: Recorder) -> str:
             " (simulated seconds).",
             "- World NED (x north, y east, z down) from home; vehicle frame FRD (x forward, y right, z down).",
             "- Arm deflections (lateral, vertical) in the arm's axes (z down); blade deflections (lag, flap).",
+            "- The close-up view follows the vehicle; the faint grey lines are the arms and blades undeformed.",
+            "- One colour per rotor (1 red, 2 green, 3 blue, 4 orange); lateral and lag series lighter.",
+            "- Events (spin-up, take-off, waypoints reached, peak deflections, touch-down, disarm): the Events view;"
+            " click a time to go there. A file opens with spin-up to take-off selected, looped at 1/4 speed.",
         ]
     )
 
