@@ -374,6 +374,39 @@ def test_events_of_a_flight(vehicle, tmp_path):
     assert not any(k.startswith("peak") for k in events)  # the rigid model does not deflect
 
 
+def test_landing_gear_and_undeformed_reference(flexible_run, vehicle):
+    """The legs go from the body's bottom rim to the feet; the undeformed arms are straight from the root to the tip
+    (at the arm length along the arm) and then up the mast, whatever the arms' bending."""
+    chunks, body = flexible_run.chunks, vehicle.central_body
+    legs = np.array(static_values(chunks["/world/vehicle/landing_gear"], "LineStrips3D:strips"))
+    np.testing.assert_allclose(legs[:, 1], vehicle.landing_gear.feet_m)
+    np.testing.assert_allclose(np.linalg.norm(legs[:, 0, :2], axis=1), body.radius_m)
+    np.testing.assert_allclose(legs[:, 0, 2], 0.5 * body.height_m)  # the body's bottom (z down)
+    top, foot = legs[:, 0, :2], legs[:, 1, :2]
+    np.testing.assert_allclose(top[:, 0] * foot[:, 1] - top[:, 1] * foot[:, 0], 0.0, atol=1e-12)  # towards its foot
+    tables, _, _ = build_tables(vehicle)
+    _, undeformed = column(chunks["/world/vehicle/undeformed"], "LineStrips3D:strips")
+    _, arms = column(chunks["/world/vehicle/arms"], "LineStrips3D:strips")
+    last = undeformed[-1]
+    assert len(last) == 12
+    for j in range(4):
+        tip = tables.arm_root[j] + tables.arm_frame[j] @ [vehicle.arm.length_m, 0.0, 0.0]
+        np.testing.assert_allclose(last[j][-2], tip, atol=1e-6)
+        assert np.linalg.norm(np.array(arms[-1][j][-2]) - tip) > 0.02  # the drawn arm is bent away from it (x5)
+
+
+def test_yaw_is_unwrapped_across_sends():
+    """Yaw from 170 deg to 190 deg over two sends reads 170..190, not 170..180 then -180..-170."""
+    from xsf_sitl.recording.recorder import _QUAT, _Attitude
+
+    attitude = _Attitude()
+    yaw = np.radians(np.linspace(170.0, 190.0, 21))
+    rows = np.zeros((21, 10))
+    rows[:, _QUAT] = np.column_stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)])
+    degrees = np.concatenate([attitude(rows[:11])[:, 2], attitude(rows[11:])[:, 2]])
+    np.testing.assert_allclose(degrees, np.linspace(170.0, 190.0, 21), atol=1e-9)
+
+
 # ---------------------------------------------------------------------------------------------- geometry
 def test_default_exaggeration():
     assert default_exaggeration(load_vehicle(ROOT / "vehicles" / "xsf.toml")) == 5.0
