@@ -149,7 +149,8 @@ def test_entity_tree(flexible_run):
     ]
     expected = {
         "/world", "/world/info", "/world/vehicle", "/world/vehicle/body", "/world/vehicle/landing_gear",
-        "/world/vehicle/arms", "/world/vehicle/blades", "/world/vehicle/undeformed", "/world/trail",
+        "/world/vehicle/arms", "/world/vehicle/blades", "/world/vehicle/undeformed/arms",
+        "/world/vehicle/undeformed/blades", "/world/trail",
         "/world/waypoints", "/world/events", *(f"/world/series/{s}" for s in series),
     }
     found = set(flexible_run.chunks)
@@ -385,10 +386,11 @@ def test_landing_gear_and_undeformed_reference(flexible_run, vehicle):
     top, foot = legs[:, 0, :2], legs[:, 1, :2]
     np.testing.assert_allclose(top[:, 0] * foot[:, 1] - top[:, 1] * foot[:, 0], 0.0, atol=1e-12)  # towards its foot
     tables, _, _ = build_tables(vehicle)
-    _, undeformed = column(chunks["/world/vehicle/undeformed"], "LineStrips3D:strips")
+    _, undeformed = column(chunks["/world/vehicle/undeformed/arms"], "LineStrips3D:strips")
     _, arms = column(chunks["/world/vehicle/arms"], "LineStrips3D:strips")
+    _, blades = column(chunks["/world/vehicle/undeformed/blades"], "LineStrips3D:strips")
     last = undeformed[-1]
-    assert len(last) == 12
+    assert len(last) == 4 and len(blades[-1]) == 8
     for j in range(4):
         tip = tables.arm_root[j] + tables.arm_frame[j] @ [vehicle.arm.length_m, 0.0, 0.0]
         np.testing.assert_allclose(last[j][-2], tip, atol=1e-6)

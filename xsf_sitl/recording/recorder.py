@@ -338,11 +338,14 @@ class Recorder:
             ),
             static=True,
         )
-        rec.log(
-            f"{p}/vehicle/undeformed",
-            rr.LineStrips3D.from_fields(radii=rr.Radius.ui_points([REFERENCE_RADIUS_UI]), colors=[UNDEFORMED_COLOR]),
-            static=True,
-        )
+        for part in ("arms", "blades"):
+            rec.log(
+                f"{p}/vehicle/undeformed/{part}",
+                rr.LineStrips3D.from_fields(
+                    radii=rr.Radius.ui_points([REFERENCE_RADIUS_UI]), colors=[UNDEFORMED_COLOR]
+                ),
+                static=True,
+            )
         rec.log(
             f"{p}/trail",
             rr.LineStrips3D.from_fields(radii=rr.Radius.ui_points([TRAIL_RADIUS_UI]), colors=[[250, 200, 0]]),
@@ -539,15 +542,12 @@ class Recorder:
         )
         arms, blades = self._strips(rows[:, _MODAL:], rows[:, _AZIMUTH], rows[:, _SWIVEL])
         still_arms, still_blades = self._strips(np.zeros_like(rows[:, _MODAL:]), rows[:, _AZIMUTH], rows[:, _SWIVEL])
-        undeformed = [*still_arms.reshape(4 * n, -1, 3), *still_blades.reshape(8 * n, -1, 3)]
-        order = np.concatenate([np.arange(4 * n).reshape(n, 4), 4 * n + np.arange(8 * n).reshape(n, 8)], axis=1)
-        rec.send_columns(
-            f"{p}/vehicle/undeformed",
-            indexes=index,
-            columns=rr.LineStrips3D.columns(strips=[undeformed[i] for i in order.reshape(-1)]).partition(
-                np.full(n, 12)
-            ),
-        )
+        for part, strips, count in (("arms", still_arms, 4), ("blades", still_blades, 8)):
+            rec.send_columns(
+                f"{p}/vehicle/undeformed/{part}",
+                indexes=index,
+                columns=rr.LineStrips3D.columns(strips=strips.reshape(count * n, -1, 3)).partition(np.full(n, count)),
+            )
         rec.send_columns(
             f"{p}/vehicle/arms",
             indexes=index,
