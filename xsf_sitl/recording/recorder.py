@@ -12,8 +12,8 @@ The recorder is a pure reader: it takes the vehicle, the coordinate layout and t
 :class:`~xsf_sitl.dynamics.simulation.State` values it is given; it never steps or changes the simulation.
 Everything goes on the ``sim_time`` timeline (simulated seconds, not wall time), sent with ``send_columns`` in
 batches of ``batch_s`` simulated seconds (and on :meth:`Recorder.flush` / :meth:`Recorder.close`): the scalars at
-every state, the 3D scene (``scene.py``) decimated to ``scene_rate_hz``.  The entity tree, units and frames are in
-``docs/recording.md``.
+every state, the 3D scene (``scene.py``) decimated to ``scene_rate_hz``, and the flight's events (``events.py``).
+The entity tree, units, frames and colours are in ``docs/recording.md``.
 
 Sinks (``sinks.py``, any combination): an ``.rrd`` file, a native viewer spawned for the run, a running viewer
 reached by URL, and a gRPC server with a headless web viewer, both bound to 127.0.0.1 only.  A file is complete
