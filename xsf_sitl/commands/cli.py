@@ -168,7 +168,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
         recorder = Recorder(sim, **options)
     try:
-        observers = (recorder.log_state,) if recorder is not None else ()
+        observers = () if recorder is None else (lambda s: recorder.log_state(  # the commands answering s, its IMU
+            s, actuators=[*rig.endpoint.motors, *rig.endpoint.swivels], imu=rig.endpoint.imu_sample),)
         _say(f"xsf-sitl: {vehicle.name} ({args.model}), step {sim.step_s * 1e6:.2f} us, exchange {args.rate:g} Hz, "
              f"seed {args.seed}, home {home.latitude_deg:.6f}, {home.longitude_deg:.6f}, {home.altitude_m:.1f} m")
         with build_rig(vehicle, args.model, config, seed=args.seed, noise=not args.no_noise, home=home, sim=sim,

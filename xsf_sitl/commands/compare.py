@@ -299,9 +299,11 @@ def compare_mission(vehicle: Vehicle, mission_file: str | Path, seed: int = 0, s
     session = None
     if record is not None:
         from ..recording.recorder import RecordingSession
+        from ..recording.scene import default_exaggeration
 
         session = RecordingSession(**record, prefixes=[f"{PREFIX}/{m}" for m in MODELS],
-                                   name=f"{vehicle.name} flexible vs rigid, {Path(mission_file).stem}")
+                                   name=f"{vehicle.name} flexible vs rigid, {Path(mission_file).stem}",
+                                   exaggeration=default_exaggeration(vehicle))
     summaries: dict[str, FlySummary] = {}
     runs: dict[str, RunData] = {}
     try:

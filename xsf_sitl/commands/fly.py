@@ -218,7 +218,8 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
         from ..recording.recorder import Recorder
 
         recorder = Recorder(sim, **record)
-        observers.append(recorder.log_state)
+        observers.append(lambda s: recorder.log_state(  # the commands answering s and the IMU sample sent for it
+            s, actuators=[*endpoint.motors, *endpoint.swivels], imu=endpoint.imu_sample))
         recorder.log_waypoints(flight.path_ned + flight.start_ned)
     firmware_args = [a for address in gcs_outputs for a in ("--gcs-output", address)]
     if ground_truth:

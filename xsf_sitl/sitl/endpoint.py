@@ -39,7 +39,7 @@ from ..wire.hil import (
     wait_readable,
 )
 from ..wire.mavlink import mavlink as mavlink2
-from .sensors import SensorSuite
+from .sensors import ImuSample, SensorSuite
 from ..dynamics.simulation import Simulation, SimulationError, State
 
 TCP_BASE_PORT = 4560
@@ -252,6 +252,7 @@ class SitlVehicle:
         self.mav.robust_parsing = True
         self.motors = [0.0] * 4
         self.swivels = [0.0, 0.0]
+        self.imu_sample: ImuSample | None = None  # the IMU sample of the latest exchange, for observers to read
         self.state_interval_s = 0.0  # HIL_STATE_QUATERNION off until asked for
         self._stop = False
         self._next = {"mag": 0.0, "baro": 0.0, "state": 0.0}
@@ -360,7 +361,7 @@ class SitlVehicle:
         t = state.time_s
         time_usec = int(round(t * 1e6))
         self._sensor_usec = time_usec
-        imu = self.sensors.imu(state, self.period_s)
+        imu = self.imu_sample = self.sensors.imu(state, self.period_s)
         mag = self.sensors.mag(state) if self._due("mag", t, 1.0 / MAG_RATE_HZ) else None
         baro = self.sensors.baro(state) if self._due("baro", t, 1.0 / BARO_RATE_HZ) else None
         # HIL_SENSOR goes out first, on its own: the autopilot starts on it while the rest is computed (sending the
