@@ -32,7 +32,7 @@ from pathlib import Path
 
 from xsf_sitl.wire.geodesy import Home
 from xsf_sitl.wire.hil import EXCHANGE_PERIOD_S
-from xsf_sitl.vehicle import Vehicle, VehicleError, default_vehicle_path, load_vehicle
+from xsf_sitl.vehicle import Vehicle, VehicleError, default_vehicle_path, find_vehicle, load_vehicle
 
 from .airframe import airframe_from_vehicle
 from .commander import Commander
@@ -245,7 +245,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, _frame: stop_requested.append(signum))
     try:
-        vehicle = load_vehicle(args.vehicle)
+        vehicle = load_vehicle(find_vehicle(args.vehicle))
         overrides = _overrides(args.param)
         key = load_signing_key(args.signing_key)
         transport, host, port = args.hil

@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from . import find_shipped, shipped_folder
+
 GRAVITY_M_S2 = 9.80665
 BASE_KEY = "base"  # a vehicle file's base file, relative to it
 
@@ -387,9 +389,20 @@ def _chain_note(chain: list[Path]) -> str:
     return f" (base chain: {' -> '.join(map(str, chain))})" if len(chain) > 1 else ""
 
 
+VEHICLE_SUFFIXES = (".toml",)
+
+
 def default_vehicle_path() -> Path:
-    """The shipped vehicle with the paper's values, ``vehicles/xsf.toml``."""
-    return Path(__file__).resolve().parent.parent / "vehicles" / "xsf.toml"
+    """The shipped vehicle with the paper's values, ``xsf.toml`` in the package data (``vehicles/xsf.toml`` in a
+    checkout)."""
+    return shipped_folder("vehicles") / "xsf.toml"
+
+
+def find_vehicle(name_or_path: str | os.PathLike[str]) -> Path:
+    """The vehicle file a user names (``--vehicle``): a path is that path; a bare name that is not an existing
+    file is a shipped vehicle, ``xsf_carbon`` or ``xsf_carbon.toml``.  An unknown name is a VehicleError listing
+    the shipped vehicles (see :func:`xsf_sitl.find_shipped`)."""
+    return find_shipped(name_or_path, "vehicles", VEHICLE_SUFFIXES, VehicleError)
 
 
 class _Section:

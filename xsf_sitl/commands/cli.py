@@ -10,7 +10,8 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from ..vehicle import VehicleError, default_vehicle_path, load_vehicle
+from ..vehicle import VehicleError, default_vehicle_path, find_vehicle, load_vehicle
+from ..wire.mission_file import find_mission
 
 
 def _floats(text: str, count: int, name: str) -> list[float]:
@@ -61,7 +62,8 @@ def _check_speed(speed: float) -> None:
 
 def _add_mission_flight(p: argparse.ArgumentParser, seed_help: str) -> None:
     """The arguments of a command that flies a mission with the built-in firmware (fly, compare)."""
-    p.add_argument("mission", help="mission file (.waypoints or .plan), e.g. missions/urban_square.plan")
+    p.add_argument("mission", help="mission file (.plan or .waypoints), or the name of a shipped "
+                                   "mission, e.g. urban_square")
     _add_vehicle(p)
     p.add_argument("--seed", type=int, default=0, help=seed_help)
     p.add_argument("--speed", type=float, default=0.0, help="0: as fast as possible (default); X: X times real time")
@@ -69,7 +71,8 @@ def _add_mission_flight(p: argparse.ArgumentParser, seed_help: str) -> None:
 
 
 def _add_vehicle(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--vehicle", default=str(default_vehicle_path()), help="vehicle TOML file (default: %(default)s)")
+    p.add_argument("--vehicle", default=str(default_vehicle_path()),
+                   help="vehicle TOML file, or the name of a shipped vehicle, e.g. xsf_carbon (default: %(default)s)")
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
@@ -77,7 +80,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     from .openloop import run_open_loop
 
-    vehicle = load_vehicle(args.vehicle)
+    vehicle = load_vehicle(find_vehicle(args.vehicle))
     motors = _floats(args.throttle, 4, "--throttle")
     swivels = _floats(args.swivel, 2, "--swivel")
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM ends the run like Ctrl-C: files closed
@@ -92,7 +95,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _cmd_modes(args: argparse.Namespace) -> int:
     from ..dynamics.modes import modes_report, modes_table
 
-    vehicle = load_vehicle(args.vehicle)
+    vehicle = load_vehicle(find_vehicle(args.vehicle))
     speeds = args.rotor_speed if args.rotor_speed else [0.0, vehicle.rotor.hover_speed_rad_s]
     report = modes_report(vehicle, speeds)
     print(json.dumps(report, indent=2) if args.json else modes_table(report))
@@ -117,7 +120,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     from ..sitl.endpoint import SitlConfig, SitlVehicle
     from ..dynamics.structure import default_step_s
 
-    vehicle = load_vehicle(args.vehicle)
+    vehicle = load_vehicle(find_vehicle(args.vehicle))
     if not args.rate > 0:
         raise ValueError(f"--rate must be positive, got {args.rate}")
     _check_speed(args.speed)
@@ -180,10 +183,10 @@ def _cmd_fly(args: argparse.Namespace) -> int:
 
     from .fly import INTERRUPTED, fly_mission
 
-    vehicle = load_vehicle(args.vehicle)
+    vehicle = load_vehicle(find_vehicle(args.vehicle))
     _check_speed(args.speed)
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM ends the flight like Ctrl-C
-    summary = fly_mission(vehicle, args.mission, args.model, args.seed, args.speed, args.csv,
+    summary = fly_mission(vehicle, find_mission(args.mission), args.model, args.seed, args.speed, args.csv,
                           _recording_options(args), args.quiet, args.ground_truth, gcs_outputs=args.gcs_output)
     print(summary.text(), flush=True)
     if summary.reason == INTERRUPTED:
@@ -196,11 +199,11 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
     from .compare import compare_mission
 
-    vehicle = load_vehicle(args.vehicle)
+    vehicle = load_vehicle(find_vehicle(args.vehicle))
     _check_speed(args.speed)
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM ends the flights like Ctrl-C
     record = {"path": args.record} if args.record else None
-    result = compare_mission(vehicle, args.mission, args.seed, args.speed, record, args.png, args.quiet)
+    result = compare_mission(vehicle, find_mission(args.mission), args.seed, args.speed, record, args.png, args.quiet)
     print(result.text(), flush=True)
     if args.record:
         print(f"recording written to {args.record} (world/flexible, world/rigid)")
@@ -218,7 +221,7 @@ def _cmd_upload(args: argparse.Namespace) -> int:
 def _cmd_px4_params(args: argparse.Namespace) -> int:
     from firmware_bridge.px4.params import px4_parameter_lines
 
-    print(px4_parameter_lines(load_vehicle(args.vehicle)))
+    print(px4_parameter_lines(load_vehicle(find_vehicle(args.vehicle))))
     return 0
 
 

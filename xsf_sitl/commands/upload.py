@@ -11,7 +11,7 @@ import sys
 from typing import Sequence
 
 from ..wire.ground_station import DEFAULT_CONNECTION, UploadError, UploadTimeout, upload_mission
-from ..wire.mission_file import GLOBAL_FRAMES, MissionFileError, MissionItem, command_name, load_mission
+from ..wire.mission_file import GLOBAL_FRAMES, MissionFileError, MissionItem, command_name, find_mission, load_mission
 
 
 def _positive(text: str) -> float:
@@ -34,7 +34,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "upload_mission.py") -> 
     """``upload_mission.py MISSION_FILE [--connect URL] [--no-verify] [--start] [--timeout S] [--keep-home]``."""
     parser = argparse.ArgumentParser(prog=prog, description="Upload a .waypoints or .plan mission to a MAVLink "
                                      "vehicle, read it back to verify it, and optionally arm and start it.")
-    parser.add_argument("mission_file", metavar="MISSION_FILE", help="QGC WPL 110 .waypoints or QGroundControl .plan")
+    parser.add_argument("mission_file", metavar="MISSION_FILE", help="QGC WPL 110 .waypoints or QGroundControl .plan, "
+                        "or the name of a shipped mission, e.g. urban_square")
     parser.add_argument("--connect", default=DEFAULT_CONNECTION, metavar="URL",
                         help="pymavlink connection: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
                              "tcpin:HOST:PORT (default %(default)s)")
@@ -46,7 +47,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "upload_mission.py") -> 
                         help="send the home line as item 0 (MAVProxy's wp load) instead of skipping it (QGC, PX4)")
     args = parser.parse_args(argv)
     try:
-        mission = load_mission(args.mission_file)
+        mission = load_mission(find_mission(args.mission_file))
         result = upload_mission(args.connect, mission, timeout_s=args.timeout, verify=not args.no_verify,
                                 arm_and_start=args.start, skip_home=not args.keep_home)
     except UploadTimeout as exc:

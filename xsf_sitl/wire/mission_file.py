@@ -29,6 +29,7 @@ import os
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
+from .. import find_shipped
 from .mavlink import mavlink
 
 WPL_HEADERS = ("QGC WPL 110", "QGC WPL 100")
@@ -123,6 +124,17 @@ def _check_nav_position(item: MissionItem) -> str | None:
 
 
 # --------------------------------------------------------------------------------------------------------- load
+MISSION_SUFFIXES = (".plan", ".waypoints")  # a shipped mission's name means its .plan, failing that its .waypoints
+
+
+def find_mission(name_or_path: str | os.PathLike[str]) -> Path:
+    """The mission file a user names (``fly``, ``compare``, ``upload``): a path is that path; a bare name that is
+    not an existing file is a shipped mission, ``urban_square`` (its ``.plan``, else its ``.waypoints``) or
+    ``urban_square.waypoints``.  An unknown name is a MissionFileError listing the shipped missions (see
+    :func:`xsf_sitl.find_shipped`)."""
+    return find_shipped(name_or_path, "missions", MISSION_SUFFIXES, MissionFileError)
+
+
 def load_mission(path: str | os.PathLike[str]) -> Mission:
     """Read a ``.waypoints`` or ``.plan`` file, chosen by its content (a JSON object or a QGC WPL header) or,
     failing that, by its extension."""
