@@ -64,7 +64,8 @@ def test_a_path_is_a_path_and_a_file_in_the_folder_wins_over_a_name(tmp_path: Pa
 def test_a_path_to_nothing_with_a_shipped_name_says_to_give_the_name(tmp_path: Path,
                                                                        monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)  # outside the checkout, the README's missions/... path names nothing
-    with pytest.raises(MissionFileError, match=r"^missions/urban_square\.plan: no such file .*alone: urban_square"):
+    expected = r"^missions/urban_square\.plan: no such file \(.*give its name alone: urban_square\.plan\)$"
+    with pytest.raises(MissionFileError, match=expected):
         find_mission("missions/urban_square.plan")
 
 

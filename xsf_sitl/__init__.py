@@ -30,20 +30,19 @@ def find_shipped(name_or_path: str | os.PathLike[str], kind: str, suffixes: tupl
     that exists, or ``NAME`` itself when it already ends in one of them.
 
     An unknown bare name raises ``error`` listing the shipped names; so does a path to no file whose name is a
-    shipped one (``missions/hover.plan`` outside a checkout), saying to give the name alone.
+    shipped file (``missions/hover.plan`` outside a checkout), saying to give that name alone.
     """
     text = os.fspath(name_or_path)
     path = Path(text)
-    separators = [s for s in (os.sep, os.altsep) if s]
-    names = shipped_names(kind, suffixes)
-    singular = kind.removesuffix("s")
-    if any(s in text for s in separators) or path.exists():
-        if not path.exists() and path.suffix in suffixes and path.stem in names:
-            raise error(f"{text}: no such file (for the shipped {singular}, give its name alone: {path.stem})")
-        return path
     folder = shipped_folder(kind)
+    singular = kind.removesuffix("s")
+    if any(s in text for s in (os.sep, os.altsep) if s) or path.exists():
+        if not path.exists() and path.suffix in suffixes and (folder / path.name).is_file():
+            raise error(f"{text}: no such file (for the shipped {singular}, give its name alone: {path.name})")
+        return path
     candidates = [folder / text] if path.suffix in suffixes else [folder / (text + s) for s in suffixes]
     for candidate in candidates:
         if candidate.is_file():
             return candidate
-    raise error(f"{text}: neither a file nor a shipped {singular} (shipped: {', '.join(names)})")
+    shipped = ", ".join(shipped_names(kind, suffixes))
+    raise error(f"{text}: neither a file nor a shipped {singular} (shipped: {shipped})")
