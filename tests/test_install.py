@@ -58,6 +58,9 @@ def test_a_path_is_a_path_and_a_file_in_the_folder_wins_over_a_name(tmp_path: Pa
     assert find_mission("hover") == Path("hover")  # an existing file is that file
     assert find_mission(ROOT / "missions" / "hover.waypoints") == ROOT / "missions" / "hover.waypoints"
     assert find_mission("elsewhere/nothing.plan") == Path("elsewhere/nothing.plan")  # read (and refused) later
+    assert find_mission("nothing.plan") == Path("nothing.plan")  # a file name, not a shipped one: as a path
+    with pytest.raises(MissionFileError, match=r"^nothing\.plan: cannot read: No such file"):
+        load_mission(find_mission("nothing.plan"))
     assert find_vehicle(str(ROOT / "vehicles" / "xsf.toml")) == ROOT / "vehicles" / "xsf.toml"
 
 

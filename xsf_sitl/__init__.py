@@ -26,11 +26,12 @@ def shipped_names(kind: str, suffixes: tuple[str, ...]) -> list[str]:
 def find_shipped(name_or_path: str | os.PathLike[str], kind: str, suffixes: tuple[str, ...],
                  error: type[Exception]) -> Path:
     """The file a user means by ``name_or_path``: a path (it holds a folder separator, or names an existing file)
-    is that path; a bare name is the shipped file of ``kind`` of that name, ``NAME`` plus the first of ``suffixes``
-    that exists, or ``NAME`` itself when it already ends in one of them.
+    is that path.  Otherwise a name ``NAME`` is the shipped file of ``kind`` ``NAME`` plus the first of ``suffixes``
+    that exists, and a file name (``NAME`` ending in one of ``suffixes``) the shipped file of that name if there is
+    one, else the path, for the loader to refuse.
 
-    An unknown bare name raises ``error`` listing the shipped names; so does a path to no file whose name is a
-    shipped file (``missions/hover.plan`` outside a checkout), saying to give that name alone.
+    An unknown name raises ``error`` listing the shipped names; so does a path to no file whose file name is a
+    shipped one (``missions/hover.plan`` outside a checkout), saying to give that name alone.
     """
     text = os.fspath(name_or_path)
     path = Path(text)
@@ -40,8 +41,9 @@ def find_shipped(name_or_path: str | os.PathLike[str], kind: str, suffixes: tupl
         if not path.exists() and path.suffix in suffixes and (folder / path.name).is_file():
             raise error(f"{text}: no such file (for the shipped {singular}, give its name alone: {path.name})")
         return path
-    candidates = [folder / text] if path.suffix in suffixes else [folder / (text + s) for s in suffixes]
-    for candidate in candidates:
+    if path.suffix in suffixes:  # a file name: the shipped file, else that (missing) file for the loader to refuse
+        return folder / text if (folder / text).is_file() else path
+    for candidate in (folder / (text + suffix) for suffix in suffixes):
         if candidate.is_file():
             return candidate
     shipped = ", ".join(shipped_names(kind, suffixes))
