@@ -27,7 +27,6 @@ import numpy as np
 from numba import njit
 
 from ..dynamics.linalg import block_arrow_solve
-from ..dynamics.models import assemble_model
 from ..dynamics.simulation import Simulation
 from ..vehicle import Vehicle, default_vehicle_path, load_vehicle
 
@@ -48,15 +47,15 @@ class BenchResult:
     realtime_factor: float
     steps_per_s: float
     us_per_step: float
-    assembly_us: float  # M, f, K_t, C_t at one state (``assemble_model``)
+    assembly_us: float  # M, f, K_t, C_t at one state (the model's ``assemble_kernel``)
     solve_us: float  # the block-arrow Cholesky solve of the iteration matrix
     rest_us: float  # us_per_step less the two: predictor, residual, Newmark update, rotors and servos
 
 
 @njit
-def _time_assembly(n, model, flex, rigid, x, u, rotor, mass, rhs, kt, ct, work):
+def _time_assembly(n, assemble, tables, x, u, rotor, mass, rhs, kt, ct, work):
     for _ in range(n):
-        assemble_model(model, flex, rigid, x[0:3], x[3:7], u[0:3], u[3:6], x[7:], u[6:], rotor, mass, rhs, kt, ct, work)
+        assemble(x[0:3], x[3:7], u[0:3], u[3:6], x[7:], u[6:], rotor, tables, mass, rhs, kt, ct, work)
     return rhs[0]
 
 
@@ -87,16 +86,18 @@ def hovering(vehicle: Vehicle, model: str) -> tuple[Simulation, list[float]]:
 def step_split(sim: Simulation, repeats: int = 3) -> tuple[float, float]:
     """Microseconds of one assembly and of one block solve at ``sim``'s current state, each timed in a compiled
     loop (no Python call per evaluation); best of ``repeats``."""
-    n = sim.layout.total
-    mass, rhs, kt, ct = np.zeros((n, n)), np.zeros(n), np.zeros((n, n)), np.zeros((n, n))
-    args = (sim._model, sim._flex_tables, sim._rigid_tables, sim._x, sim._u, sim._rotor, mass, rhs, kt, ct, sim._jac)
+    model, context = sim.system, sim.context
+    work = model.workspace()
+    mass, kt, ct, _ = work.matrices
+    rhs = np.zeros(sim.layout.total)
+    args = (model.assemble_kernel, model.tables, context.x, context.u, context.rotor, mass, rhs, kt, ct,
+            work.scratch)
     _time_assembly(1, *args)
     h = sim.step_s
     s0 = mass + 0.5 * h * ct + 0.25 * h * h * kt  # the iteration matrix (Newmark gamma h, beta h^2)
     r0 = rhs.copy()
     s, r = np.empty_like(s0), np.empty_like(r0)
-    layout = sim.layout
-    sizes = (layout.per_rotor, layout.arm_dofs, layout.blade_lag_modes, layout.blade_modes)
+    sizes = model.blocks
     _time_solve(1, s0, s, r0, r, *sizes, False)
     count = SPLIT_EVALUATIONS
     assembly = solve = math.inf

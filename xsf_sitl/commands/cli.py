@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import socket
 import sys
 from pathlib import Path
@@ -115,15 +114,13 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     from ..sitl.sensors import SensorSuite
     from ..dynamics.simulation import Simulation
     from ..sitl.endpoint import SitlConfig, SitlVehicle
-    from ..dynamics.structure import default_step_s
 
     vehicle = load_vehicle(args.vehicle)
     if not args.rate > 0:
         raise ValueError(f"--rate must be positive, got {args.rate}")
     _check_speed(args.speed)
     period = 1.0 / args.rate
-    step = default_step_s(vehicle, period) if args.model == "flexible" else period / math.ceil(period / 1e-3 - 1e-9)
-    sim = Simulation(vehicle, args.model, step)
+    sim = Simulation(vehicle, args.model, exchange_period_s=period)
     home = args.home or DEFAULT_HOME
     sensors = SensorSuite(vehicle, home, seed=args.seed, noise=not args.no_noise)
     config = SitlConfig(

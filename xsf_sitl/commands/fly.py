@@ -29,7 +29,6 @@ from ..wire.geodesy import DEFAULT_HOME, Home, geodetic_to_ned
 from ..sitl.sensors import SensorSuite
 from ..dynamics.simulation import Simulation, State
 from ..sitl.endpoint import SitlConfig, SitlVehicle
-from ..dynamics.structure import default_step_s
 from ..recording.trajectory import TrajectoryWriter
 from ..vehicle import Vehicle
 
@@ -216,9 +215,7 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
 
     log = log or (lambda line: print(line, file=sys.stderr, flush=True))
     mission = load_mission(mission_path_file)
-    period = 0.004
-    step = default_step_s(vehicle, period) if model == "flexible" else 1e-3
-    sim = Simulation(vehicle, model, step)
+    sim = Simulation(vehicle, model)
     sensors = SensorSuite(vehicle, DEFAULT_HOME, seed=seed)
     hil_port, gcs_port = free_port(), free_port()
     firmware = start_firmware(vehicle.source, f"udp:127.0.0.1:{hil_port}", gcs_port, ground_truth=ground_truth,

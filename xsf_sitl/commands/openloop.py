@@ -13,8 +13,7 @@ import numpy as np
 from ..dynamics.simulation import Simulation
 from ..recording.trajectory import TrajectoryWriter
 from ..vehicle import Vehicle
-
-EXCHANGE_PERIOD_S = 0.004  # the SITL exchange period: commands are held this long, CSV rows at most this often
+from ..wire.hil import EXCHANGE_PERIOD_S  # commands are held this long, CSV rows at most this often
 
 
 @dataclass(frozen=True)

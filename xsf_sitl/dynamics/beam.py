@@ -188,7 +188,8 @@ class ModalTable:
 
     x and weights have shape (n_points,), the weights sum to L, and an integral int f dx is approximated by
     sum(weights * f(x)).  phi, dphi and ddphi (shape (n_modes, n_points)) are the mode values, slopes and
-    curvatures at x; phi_tip and dphi_tip (shape (n_modes,)) are the values and slopes at x = L.
+    curvatures at x; phi_tip and dphi_tip (shape (n_modes,)) are the values and slopes at x = L; ``shapes`` the
+    modes themselves (for values elsewhere on the span).
     """
 
     length_m: float
@@ -199,6 +200,7 @@ class ModalTable:
     ddphi: np.ndarray
     phi_tip: np.ndarray
     dphi_tip: np.ndarray
+    shapes: ModeShapes
 
     @property
     def n_modes(self) -> int:
@@ -221,6 +223,7 @@ def modal_table(shapes: ModeShapes, n_points: int) -> ModalTable:
         ddphi=shapes.curvatures(x),
         phi_tip=shapes.values(length)[:, 0],
         dphi_tip=shapes.slopes(length)[:, 0],
+        shapes=shapes,
     )
 
 

@@ -794,3 +794,63 @@ def assemble_flexible(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct,
         return
     ground_contact(pos, vel, omega, att, T.feet, T.scalars, rhs, kt, ct,
                    work[W_SCRATCH], work[W_SCRATCH + 1], work[W_SCRATCH + 2])
+
+
+# ---------------------------------------------------------------- the deformed shapes, by the same kinematics
+@kernel
+def deformed_points(T, arm_first, blade_first, q, azimuth, swivel, arm_x, arm_phi, blade_r, blade_phi, arms,
+                    blades, centres, axes):
+    """Points of the deformed vehicle in body axes relative to O_c, by the kinematic chain of the assembly
+    (``_arm_tip``, ``_rotor_offset``, ``_tip_point``; module docstring).
+
+    ``arm_first`` (4,) and ``blade_first`` (4, 2): the first index in ``q`` (modal coordinates) of each arm and
+    blade (``DofLayout``); ``arm_x`` (Sa,) the arm stations' distances from the root and ``arm_phi`` (nam, Sa) the
+    arm modes there; ``blade_r`` (Sb,) the blade stations' distances from the rotor axis and ``blade_phi``
+    (nbm, Sb) the blade modes there.  Writes ``arms`` (4, Sa, 3),
+    ``blades`` (4, 2, Sb, 3), ``centres`` (4, 3) the rotor centres H and ``axes`` (4, 3) the rotor axes
+    R_u R_x(beta) e_z (unit, down when not swivelled).
+    """
+    nam = T.arm_phi.shape[0]
+    nbm = T.blade_phi.shape[0]
+    nbl = int(T.scalars[S_LAG_MODES])
+    mast = T.scalars[S_MAST]
+    rates = np.zeros(q.shape[0])
+    for j in range(arm_first.shape[0]):
+        frame = T.arm_frame[j]
+        root = (T.arm_root[j, 0], T.arm_root[j, 1], T.arm_root[j, 2])
+        o = arm_first[j]
+        for i in range(arms.shape[1]):
+            lat = ver = 0.0
+            for k in range(nam):
+                lat += arm_phi[k, i] * q[o + k]
+                ver += arm_phi[k, i] * q[o + nam + k]
+            p = _to_body(frame, (arm_x[i], lat, ver))
+            for r in range(3):
+                arms[j, i, r] = root[r] + p[r]
+        tip, tipd, ru, ey1, omu, omub = _arm_tip(T.arm_phi_tip, T.arm_dphi_tip, q, rates, o, nam,
+                                                 T.scalars[S_ARM_LENGTH])
+        beta = swivel[j]
+        cb, sbeta = math.cos(beta), math.sin(beta)
+        w, _, _ = _rotor_offset(ZERO3, ZERO3, 1.0, 0.0, 0.0, 0.0, cb, sbeta, 0.0, 0.0, mast)
+        big_w, _, _ = _tip_point(tipd, ru, omu, omub, w, ZERO3, ZERO3)
+        c = _to_body(frame, _axpy(1.0, tip, big_w))
+        n = _to_body(frame, _matvec(ru, (0.0, -sbeta, cb)))
+        for r in range(3):
+            centres[j, r] = root[r] + c[r]
+            axes[j, r] = n[r]
+        for b in range(blade_first.shape[1]):
+            psi = azimuth[j] + 2.0 * math.pi * b / blade_first.shape[1]
+            cpsi, spsi = math.cos(psi), math.sin(psi)
+            ob = blade_first[j, b]
+            for i in range(blade_r.shape[0]):
+                lag = flap = 0.0
+                for k in range(nbl):
+                    lag += blade_phi[k, i] * q[ob + k]
+                for k in range(nbm):
+                    flap += blade_phi[k, i] * q[ob + nbl + k]
+                w, _, _ = _rotor_offset((blade_r[i], lag, flap), ZERO3, cpsi, spsi, 0.0, 0.0, cb, sbeta, 0.0, 0.0,
+                                        mast)
+                big_w, _, _ = _tip_point(tipd, ru, omu, omub, w, ZERO3, ZERO3)
+                p = _to_body(frame, _axpy(1.0, tip, big_w))
+                for r in range(3):
+                    blades[j, b, i, r] = root[r] + p[r]

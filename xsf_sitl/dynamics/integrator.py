@@ -16,6 +16,9 @@ arrow only and S is solved by block Cholesky, blade directions eliminated onto t
 onto the rigid block (``linalg.block_arrow_solve``).  Unconditionally stable and energy-conserving for the linear part,
 second order.  The prescribed rotor spin and swivel (motor and servo models, ``actuators.py``) are advanced
 exactly over the step before the solve.
+
+``newmark_steps`` is the compiled loop, generic in the model's assembly and the linear solve; ``advance`` steps a
+model (``models.py``) from a context (``context.py``).
 """
 
 from __future__ import annotations
@@ -23,13 +26,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from .jit import kernel
+from .jit import generic_kernel, kernel
 
 from .actuators import advance_rotors
-from .linalg import block_arrow_solve, cholesky_solve
-from .models import MODEL_FLEXIBLE_REFERENCE, assemble_model
+from .linalg import block_arrow_solve
 from .rotation import quat_mul_exp, quat_to_matrix
-from .structure import S_LAG_MODES
 
 NEWMARK_BETA = 0.25
 NEWMARK_GAMMA = 0.5
@@ -55,16 +56,13 @@ def _configure(x, u, a, anew, h, nq, pos, quat, vel, omega, q, qd, d):
 
 
 @kernel
-def _iteration_system(mass, rhs, kt, ct, d, c1, c2, nb, dense, r, s):
+def _iteration_system(mass, rhs, kt, ct, d, c1, c2, nb, r, s):
     """r = f - M d and the lower triangle of S = M + c1 C_t + c2 K_t, on the block-arrow pattern only.
 
-    Rows 0:6 couple to everything; rotor block rows o:o+nb to the rigid columns and to their own block.  ``dense``:
-    the whole lower triangle instead (for the dense solve, whose factor fills in outside the arrow).
+    Rows 0:6 couple to everything; rotor block rows o:o+nb to the rigid columns and to their own block.
     """
     n = rhs.shape[0]
     n0 = min(n, 6)
-    if dense:
-        n0 = n
     for i in range(n0):
         acc = rhs[i]
         for k in range(n):
@@ -88,20 +86,31 @@ def _iteration_system(mass, rhs, kt, ct, d, c1, c2, nb, dense, r, s):
 
 
 @kernel
-def run_steps(model, flex, rigid, x, u, a, a_prev, rotor, command, actuator, h, n_steps, n_corrections, work, scratch):
+def block_arrow_iteration(mass, rhs, kt, ct, d, c1, c2, blocks, r, s):
+    """One Newton correction's linear solve: r = f - M d, S = M + c1 C_t + c2 K_t on the block arrow, r <- S^-1 r
+    (``linalg.block_arrow_solve``; ``blocks`` = (rotor block, arm, blade lag, blade flap) sizes).  False if S is
+    not positive definite."""
+    nb, n_arm, n_lag, n_flap = blocks
+    _iteration_system(mass, rhs, kt, ct, d, c1, c2, nb, r, s)
+    return block_arrow_solve(s, r, nb, n_arm, n_lag, n_flap)
+
+
+@generic_kernel
+def newmark_steps(assemble, iterate, tables, blocks, x, u, a, a_prev, rotor, command, actuator, h, n_steps,
+                  n_corrections, work, scratch):
     """Advance the state (x = [pos, quat, q], u = [v_NED, omega_body, qdot], a = du/dt) by n_steps of h.
 
-    ``model`` selects the kernel (``models.MODEL_*``, with both models' tables; the reference one is solved densely,
-    the others by ``block_arrow_solve``), ``command`` the 4 motor + 2 swivel
-    commands held over the steps; ``work`` holds four n x n arrays (M, K_t, C_t, S) that are zero outside the block
-    arrow, ``scratch`` the assembly's workspace (``flexible.workspace``).  Returns (code, steps done): code OK,
-    NON_FINITE (state blew up) or NOT_POSITIVE_DEFINITE.
+    ``assemble(pos, quat, vel, omega, q, qd, rotor, tables, mass, rhs, kt, ct, scratch)`` fills the model's
+    system (``flexible.assemble_flexible``); ``iterate(mass, rhs, kt, ct, d, c1, c2, blocks, r, s)`` forms the
+    residual r = f - M d and the iteration matrix S = M + c1 C_t + c2 K_t and overwrites r with S^-1 r
+    (``block_arrow_iteration``), returning False if S is not positive definite.  Both are compiled functions,
+    passed in by a model's entry kernel (``models.flexible_steps``) so that each pair compiles into one plain
+    function.  ``command``: the 4 motor + 2 swivel commands held over the steps; ``work``: four n x n arrays
+    (M, K_t, C_t, S) that are zero where the assembly does not write; ``scratch``: the assembly's workspace.
+    Returns (code, steps done): code OK, NON_FINITE (state blew up) or NOT_POSITIVE_DEFINITE.
     """
     nq = x.shape[0] - 7
     n = 6 + nq
-    nb = nq // 4  # coordinates per rotor block: the arm's, then one block per blade direction
-    n_arm = 2 * flex.arm_phi.shape[0]
-    n_lag, n_flap = int(flex.scalars[S_LAG_MODES]), flex.blade_phi.shape[0]  # a blade's two leaf blocks
     mass, kt, ct, s = work[0], work[1], work[2], work[3]
     rhs = np.empty(n)
     anew = np.empty(n)
@@ -122,20 +131,14 @@ def run_steps(model, flex, rigid, x, u, a, a_prev, rotor, command, actuator, h, 
             anew[i] = 2.0 * a[i] - a_prev[i]
         for _ in range(n_corrections):
             _configure(x, u, a, anew, h, nq, pos, quat, vel, omega, q, qd, d)
-            assemble_model(model, flex, rigid, pos, quat, vel, omega, q, qd, rotor, mass, rhs, kt, ct, scratch)
+            assemble(pos, quat, vel, omega, q, qd, rotor, tables, mass, rhs, kt, ct, scratch)
             quat_to_matrix(quat, att)
             # the kernel's translational unknown is A^T dv/dt (body components): r = f - M [A^T a_v, a_w, a_q]
             for i in range(3):
                 d[i] = att[0, i] * anew[0] + att[1, i] * anew[1] + att[2, i] * anew[2]
             for i in range(3, n):
                 d[i] = anew[i]
-            reference = model == MODEL_FLEXIBLE_REFERENCE  # the plain path the tests compare with
-            _iteration_system(mass, rhs, kt, ct, d, c1, c2, nb, reference, r, s)
-            if reference:
-                ok = cholesky_solve(s, r, n)
-            else:
-                ok = block_arrow_solve(s, r, nb, n_arm, n_lag, n_flap)
-            if not ok:
+            if not iterate(mass, rhs, kt, ct, d, c1, c2, blocks, r, s):
                 return NOT_POSITIVE_DEFINITE, step
             for i in range(3):
                 anew[i] += att[i, 0] * r[0] + att[i, 1] * r[1] + att[i, 2] * r[2]
@@ -161,3 +164,19 @@ def run_steps(model, flex, rigid, x, u, a, a_prev, rotor, command, actuator, h, 
             a_prev[i] = a[i]
             a[i] = anew[i]
     return OK, n_steps
+
+
+def advance(model, context, step_s: float, n_steps: int, corrections: int = 1, workspace=None) -> int:
+    """Advance ``context`` in place by ``n_steps`` of ``step_s`` under ``model`` (``models.FlexibleModel`` or
+    ``RigidModel``), its command held; ``workspace``: ``model.workspace()``, made here if not given.
+
+    Returns the code of ``newmark_steps`` (OK, NON_FINITE, NOT_POSITIVE_DEFINITE); ``context.steps`` and
+    ``context.time_s`` count the steps done (on a failure: those before the failed one, whose state is kept).
+    """
+    work = workspace if workspace is not None else model.workspace()
+    code, done = model.steps_kernel(model.tables, model.blocks, context.x, context.u, context.a, context.a_prev,
+                                    context.rotor, context.command, model.actuator, step_s, n_steps, corrections,
+                                    work.matrices, work.scratch)
+    context.steps += done
+    context.time_s = context.steps * step_s
+    return code

@@ -38,3 +38,7 @@ if "NUMBA_CACHE_DIR" not in os.environ:
     numba.config.CACHE_DIR = _cache_dir()
 
 kernel = njit(cache=True, fastmath=FASTMATH)
+# a kernel that takes compiled functions as arguments (``integrator.newmark_steps``): inlined into its caller at
+# numba's IR level, so that the functions are resolved at compile time and no pointer to a Python object is left in
+# the compiled code (such a pointer would make the caller uncacheable)
+generic_kernel = njit(cache=True, fastmath=FASTMATH, inline="always")

@@ -1,31 +1,245 @@
-"""The two vehicle models behind one compiled entry point, so the integrator calls a plain (cacheable) function.
+"""The two vehicle models (Drake's Systems): what does not change in time, and the rules that use it.
 
-``MODEL_FLEXIBLE``: the floating-frame flexible multibody model (``flexible.py``); ``MODEL_RIGID``: the
-Newton-Euler rigid body (``rigid.py``); ``MODEL_FLEXIBLE_REFERENCE``: the flexible model by its plain point-wise
-assembly (``flexible_reference.py``), which the integrator then solves densely: for the tests only.  Both fill the same (M, f, K_t, C_t) system.
+A model is built from a :class:`~xsf_sitl.vehicle.Vehicle` and holds its kernel tables, its coordinate layout
+(``structure.DofLayout``), its actuator parameters and its own integration step for an exchange period; it
+assembles its equations of motion at a :class:`~xsf_sitl.dynamics.context.Context` and tells the integrator which
+compiled kernel advances it (``steps_kernel``: the Newmark loop of ``integrator.newmark_steps`` specialised to the
+model's assembly, so that it compiles and caches as one plain function).
+
+``FlexibleModel``: the floating-frame flexible multibody model (``flexible.py``, paper section 2).
+``RigidModel``: the Newton-Euler rigid body with the same mass properties, rotors and ground (``rigid.py``).
 """
 
 from __future__ import annotations
 
-from .flexible import assemble_flexible
-from .flexible_reference import assemble_flexible_reference
-from .jit import kernel
-from .rigid import assemble_rigid
+import math
+from typing import NamedTuple
 
-MODEL_FLEXIBLE, MODEL_RIGID = 0, 1
-MODEL_FLEXIBLE_REFERENCE = 2  # the flexible model by the point-wise reference assembly and a dense solve (tests)
+import numpy as np
+
+from .actuators import actuator_parameters
+from .context import Context
+from .flexible import R_AZIMUTH, R_SWIVEL, assemble_flexible, workspace
+from .integrator import block_arrow_iteration, newmark_steps
+from .jit import kernel
+from .kinematics import DeformedShapes, deformed_shapes
+from .rigid import assemble_rigid, build_rigid_tables
+from .rotation import quat_to_matrix
+from .structure import (
+    S_GRAVITY,
+    S_KD,
+    S_KL,
+    DofLayout,
+    FlexibleTables,
+    body_names,
+    build_tables,
+    discretise,
+    retained_frequencies_hz,
+    structural_stiffness,
+)
+from ..vehicle import Vehicle
+
+RIGID_MAX_STEP_S = 0.001  # no structural modes to resolve: the rigid model's step is set by the motor and the ground
+
+
+class System(NamedTuple):
+    """The equations of motion at one state: M udot = f, with the tangent stiffness K_t and damping C_t of the
+    iteration matrix (``integrator``); the translational unknown is A^T dv/dt (body components)."""
+
+    mass: np.ndarray
+    rhs: np.ndarray
+    kt: np.ndarray
+    ct: np.ndarray
+
+
+class Workspace(NamedTuple):
+    """Scratch of the integrator for one layout: M, K_t, C_t and S (n x n, zero outside the block arrow) and the
+    assembly's own scratch (``flexible.workspace``)."""
+
+    matrices: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    scratch: np.ndarray
 
 
 @kernel
-def assemble_model(model, flex, rigid, pos, quat, vel, omega, q, qd, rotor, mass, rhs, kt, ct, work):
-    """Assemble the selected model's equations of motion at one state (see ``flexible.assemble_flexible``).
+def flexible_steps(tables, blocks, x, u, a, a_prev, rotor, command, actuator, h, n_steps, n_corrections, work,
+                   scratch):
+    """``integrator.newmark_steps`` with the flexible assembly and the block-arrow solve."""
+    return newmark_steps(assemble_flexible, block_arrow_iteration, tables, blocks, x, u, a, a_prev, rotor, command,
+                         actuator, h, n_steps, n_corrections, work, scratch)
 
-    ``work``: ``flexible.workspace(layout)``.  Both models write only the block-arrow pattern of M, K_t
-    and C_t (the rigid one only the 6 x 6): pass arrays that are zero elsewhere.
+
+@kernel
+def rigid_steps(tables, blocks, x, u, a, a_prev, rotor, command, actuator, h, n_steps, n_corrections, work, scratch):
+    """``integrator.newmark_steps`` with the Newton-Euler assembly (its 6 x 6 system by the same solve)."""
+    return newmark_steps(assemble_rigid, block_arrow_iteration, tables, blocks, x, u, a, a_prev, rotor, command,
+                         actuator, h, n_steps, n_corrections, work, scratch)
+
+
+class _Model:
+    """What both models share: tables, layout, actuators, assembly at a context, the state read-outs."""
+
+    name: str
+    vehicle: Vehicle
+    tables: NamedTuple
+    layout: DofLayout
+    flexible_tables: FlexibleTables  # the flexible model's tables (the rigid model's mass properties come from them)
+    discretisation: object
+    actuator: np.ndarray
+    stiffness: np.ndarray
+    steps_kernel: object  # compiled: (tables, blocks, x, u, a, a_prev, rotor, command, actuator, h, n, corrections,
+    #                                  work, scratch) -> (code, steps done), see ``integrator.newmark_steps``
+    assemble_kernel: object  # compiled: (pos, quat, vel, omega, q, qd, rotor, tables, mass, rhs, kt, ct, scratch)
+
+    def _common(self, vehicle: Vehicle, fixed_base: bool, gravity: bool, aerodynamics: bool,
+                centrifugal_stiffening: bool) -> None:
+        flex, layout, disc = build_tables(vehicle, fixed_base=fixed_base)
+        if not gravity:
+            flex.scalars[S_GRAVITY] = 0.0
+        if not aerodynamics:
+            flex.scalars[S_KL] = flex.scalars[S_KD] = 0.0
+        if not centrifugal_stiffening:
+            flex.arm_kg[:] = 0.0
+            flex.blade_kg[:] = 0.0
+        self.vehicle = vehicle
+        self.fixed_base = fixed_base
+        self.flexible_tables = flex
+        self.flexible_layout = layout
+        self.discretisation = disc
+        self.actuator = actuator_parameters(vehicle)
+
+    @property
+    def blocks(self) -> tuple[int, int, int, int]:
+        """The block-arrow sizes of the iteration matrix (``linalg.block_arrow_solve``): coordinates per rotor
+        block, of its arm, of a blade's lag and of its flap direction (all 0 without flexible coordinates)."""
+        lay = self.layout
+        return lay.per_rotor, lay.arm_dofs, lay.blade_lag_modes, lay.blade_modes
+
+    def new_context(self) -> Context:
+        """At the origin, level, undeformed, at rest, rotors stopped, at t = 0."""
+        return Context.at_rest(self.layout.flexible_dofs)
+
+    def workspace(self) -> Workspace:
+        n = self.layout.total
+        return Workspace(tuple(np.zeros((n, n)) for _ in range(4)), workspace(self.layout))
+
+    def assemble(self, context: Context) -> System:
+        """M, f, K_t and C_t at the context's state (fresh arrays)."""
+        n = self.layout.total
+        out = System(np.zeros((n, n)), np.zeros(n), np.zeros((n, n)), np.zeros((n, n)))
+        x, u = context.x, context.u
+        self.assemble_kernel(x[0:3], x[3:7], u[0:3], u[3:6], x[7:], u[6:], context.rotor, self.tables, *out,
+                             workspace(self.layout))
+        return out
+
+    def tip_deflections(self, context: Context) -> tuple[np.ndarray, np.ndarray]:
+        """Arm tips (4, 2) (lateral, vertical) and blade tips (4, 2, 2) (lag, flap), m (``State``)."""
+        layout, disc = self.layout, self.discretisation
+        q = context.x[7:]
+        arm_tip = np.zeros((4, 2))
+        blade_tip = np.zeros((4, 2, 2))
+        for j in range(4):
+            if layout.arm_modes:
+                o, n = layout.arm(j) - 6, layout.arm_modes
+                phi = disc.arm_table.phi_tip
+                arm_tip[j] = (phi @ q[o : o + n], phi @ q[o + n : o + 2 * n])
+            if layout.blade_modes:
+                nl, nf = layout.blade_lag_modes, layout.blade_modes
+                phi = disc.blade_table.phi_tip
+                for b in range(2):
+                    o = layout.blade(j, b) - 6
+                    blade_tip[j, b] = (phi[:nl] @ q[o : o + nl], phi @ q[o + nl : o + nl + nf])
+        return arm_tip, blade_tip
+
+    def deformed_shapes(self, context: Context, stations_per_beam: int = 8) -> DeformedShapes:
+        """The deformed arms and blades and the rotor centres and axes at the context's state, by the flexible
+        kinematic chain (``kinematics.deformed_shapes``; body FRD axes, relative to O_c, m).  The rigid model's
+        shapes are the undeformed ones at its swivels and azimuths."""
+        if stations_per_beam < 2:
+            raise ValueError(f"stations_per_beam must be at least 2 (root and tip), got {stations_per_beam}")
+        q = context.x[7:] if self.layout.flexible_dofs else np.zeros(self.flexible_layout.flexible_dofs)
+        vehicle = self.vehicle
+        hub = vehicle.blade.hub_radius_m
+        return deformed_shapes(self.flexible_tables, self.flexible_layout, self.discretisation, q,
+                               context.rotor[:, R_AZIMUTH], context.rotor[:, R_SWIVEL],
+                               np.linspace(0.0, vehicle.arm.length_m, stations_per_beam),
+                               np.linspace(hub, hub + vehicle.blade.length_m, stations_per_beam))
+
+    @property
+    def flexible_bodies(self) -> list[tuple[str, str, int, tuple[int, int]]]:
+        """(name, kind, first coordinate index, modes in each of its two directions) of every flexible body."""
+        return body_names(self.layout)
+
+    def body_velocity(self, context: Context) -> np.ndarray:
+        """u with its translational part in body components (A^T v): the speeds M multiplies."""
+        u = context.u.copy()
+        att = np.empty((3, 3))
+        quat_to_matrix(context.x[3:7], att)
+        u[0:3] = att.T @ u[0:3]
+        return u
+
+
+class FlexibleModel(_Model):
+    """The floating-frame flexible multibody XSF (``flexible.py``; docs/model.md).
+
+    ``fixed_base`` clamps the central body (a test stand); ``gravity``, ``aerodynamics`` and
+    ``centrifugal_stiffening`` switch those terms off for validation runs.
     """
-    if model == MODEL_FLEXIBLE:
-        assemble_flexible(pos, quat, vel, omega, q, qd, rotor, flex, mass, rhs, kt, ct, work)
-    elif model == MODEL_FLEXIBLE_REFERENCE:
-        assemble_flexible_reference(pos, quat, vel, omega, q, qd, rotor, flex, mass, rhs, kt, ct, work)
-    else:
-        assemble_rigid(pos, quat, vel, omega, q, qd, rotor, rigid, mass, rhs, kt, ct, work)
+
+    name = "flexible"
+
+    def __init__(self, vehicle: Vehicle, *, fixed_base: bool = False, gravity: bool = True,
+                 aerodynamics: bool = True, centrifugal_stiffening: bool = True) -> None:
+        self._common(vehicle, fixed_base, gravity, aerodynamics, centrifugal_stiffening)
+        self.tables = self.flexible_tables
+        self.layout = self.flexible_layout
+        self.stiffness = structural_stiffness(self.tables, self.layout)
+        self.steps_kernel = flexible_steps
+        self.assemble_kernel = assemble_flexible
+
+    def step_s(self, exchange_period_s: float) -> float:
+        """Step that resolves every retained mode and the blade azimuth, dividing the exchange period evenly.
+
+        h <= T_min / steps_per_period, T_min the period of the highest retained mode at the maximum rotor speed (or
+        at rest, whichever is higher), and h <= max_azimuth_step / w_max; then h = exchange / ceil(exchange / h).
+        The vehicle's ``numerics.step_s``, if set, is taken as it is.
+        """
+        vehicle = self.vehicle
+        num = vehicle.numerics
+        if num.step_s > 0.0:
+            return num.step_s
+        f_max = 0.0
+        disc = discretise(vehicle)
+        for speed in (0.0, vehicle.rotor.max_speed_rad_s):
+            for freqs in retained_frequencies_hz(vehicle, speed, disc).values():
+                if freqs:
+                    f_max = max(f_max, max(freqs))
+        h = math.radians(num.max_azimuth_step_deg) / vehicle.rotor.max_speed_rad_s
+        if f_max > 0.0:
+            h = min(h, 1.0 / (f_max * num.steps_per_period))
+        return exchange_period_s / math.ceil(exchange_period_s / h - 1e-9)
+
+
+class RigidModel(_Model):
+    """The Newton-Euler rigid XSF (``rigid.py``), with the flexible model's undeformed mass properties.
+
+    ``fixed_base``, ``gravity`` and ``aerodynamics`` as for :class:`FlexibleModel`.
+    """
+
+    name = "rigid"
+
+    def __init__(self, vehicle: Vehicle, *, fixed_base: bool = False, gravity: bool = True,
+                 aerodynamics: bool = True) -> None:
+        self._common(vehicle, fixed_base, gravity, aerodynamics, True)
+        self.tables = build_rigid_tables(vehicle, self.flexible_tables)
+        self.layout = DofLayout(0, 0, 0)
+        self.stiffness = np.zeros((0, 0))
+        self.steps_kernel = rigid_steps
+        self.assemble_kernel = assemble_rigid
+
+    def step_s(self, exchange_period_s: float) -> float:
+        """The largest step of at most RIGID_MAX_STEP_S that divides the exchange period evenly."""
+        return exchange_period_s / math.ceil(exchange_period_s / RIGID_MAX_STEP_S - 1e-9)
+
+
+Model = FlexibleModel | RigidModel
+MODELS = {"flexible": FlexibleModel, "rigid": RigidModel}

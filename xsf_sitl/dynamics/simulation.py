@@ -15,26 +15,15 @@ from typing import Sequence
 
 import numpy as np
 
-from .actuators import N_COMMANDS, actuator_parameters
-from .flexible import R_AZIMUTH, R_SPEED, R_SWIVEL, workspace
-from .integrator import NON_FINITE, NOT_POSITIVE_DEFINITE, run_steps
-from .models import MODEL_FLEXIBLE, MODEL_RIGID, assemble_model
-from .rigid import build_rigid_tables
+from .actuators import A_MAX_SPEED, N_COMMANDS
+from .flexible import R_AZIMUTH, R_SPEED, R_SPEED_DOT, R_SWIVEL
+from .integrator import NON_FINITE, NOT_POSITIVE_DEFINITE, advance
+from .kinematics import DeformedShapes
+from .models import MODELS, Model
 from .rotation import euler_from_quat, quat_to_matrix
-from .structure import (
-    S_GRAVITY,
-    S_KD,
-    S_KL,
-    DofLayout,
-    body_names,
-    build_tables,
-    default_step_s,
-    structural_stiffness,
-)
 from ..vehicle import GRAVITY_M_S2, Vehicle
+from ..wire.hil import EXCHANGE_PERIOD_S
 
-MODELS = ("flexible", "rigid")
-RIGID_STEP_S = 0.001  # no structural modes to resolve: the rigid model's step is set by the motor and the ground
 LINEAR_BEAM_LIMIT = 0.25  # tip deflection / length beyond which the linear beam model is meaningless
 
 
@@ -82,22 +71,28 @@ class State:
 
 
 class Simulation:
-    """Steps one vehicle model with fixed-step Newmark; see ``docs/model.md``.
+    """Steps one vehicle model with fixed-step Newmark (``integrator.advance``); see ``docs/model.md``.
 
-    ``model``: "flexible" (floating-frame flexible multibody model) or "rigid" (Newton-Euler).  ``step_s``: the
-    integration step (default: from the vehicle's modes and rotor speed, ``structure.default_step_s``).
-    ``fixed_base`` clamps the central body in place (a test stand).  ``on_ground``: start resting on the landing
-    gear with the arms sagging under their weight (else at the origin, undeformed, in free fall).  ``gravity``,
-    ``aerodynamics`` and ``centrifugal_stiffening`` switch those terms off for validation runs; ``corrections`` is the number of Newton
-    corrections per step (docs/model.md, "Time integration").
+    A thin loop around a model (``system``: :class:`~xsf_sitl.dynamics.models.FlexibleModel` or
+    :class:`~xsf_sitl.dynamics.models.RigidModel`) and its :class:`~xsf_sitl.dynamics.context.Context`
+    (``context``), as Drake's Simulator around its System and Context.
+
+    ``model``: "flexible" (floating-frame flexible multibody model), "rigid" (Newton-Euler), or a model object
+    built by the caller.  ``step_s``: the integration step (default: the model's own step for
+    ``exchange_period_s``, ``model.step_s``).  ``fixed_base`` clamps the central body in place (a test stand).
+    ``on_ground``: start resting on the landing gear with the arms sagging under their weight (else at the origin,
+    undeformed, in free fall).  ``gravity``, ``aerodynamics`` and ``centrifugal_stiffening`` switch those terms off
+    for validation runs (with a model name only); ``corrections`` is the number of Newton corrections per step
+    (docs/model.md, "Time integration").
     """
 
     def __init__(
         self,
         vehicle: Vehicle,
-        model: str = "flexible",
+        model: str | Model = "flexible",
         step_s: float | None = None,
         *,
+        exchange_period_s: float = EXCHANGE_PERIOD_S,
         fixed_base: bool = False,
         on_ground: bool = True,
         gravity: bool = True,
@@ -105,52 +100,42 @@ class Simulation:
         centrifugal_stiffening: bool = True,
         corrections: int = 1,
     ) -> None:
-        if model not in MODELS:
-            raise ValueError(f"unknown model {model!r}: choose one of {', '.join(MODELS)}")
-        self.vehicle = vehicle
-        self.model = model
-        flex_tables, layout, self.discretisation = build_tables(vehicle, fixed_base=fixed_base)
-        if not gravity:
-            flex_tables.scalars[S_GRAVITY] = 0.0
-        if not aerodynamics:
-            flex_tables.scalars[S_KL] = flex_tables.scalars[S_KD] = 0.0
-        if not centrifugal_stiffening:
-            flex_tables.arm_kg[:] = 0.0
-            flex_tables.blade_kg[:] = 0.0
-        self._flex_tables = flex_tables
-        self._rigid_tables = build_rigid_tables(vehicle, flex_tables)
-        if model == "flexible":
-            self.layout = layout
-            self._model = MODEL_FLEXIBLE
-            self._stiffness = structural_stiffness(flex_tables, layout)
-            default = default_step_s(vehicle)
+        if isinstance(model, str):
+            if model not in MODELS:
+                raise ValueError(f"unknown model {model!r}: choose one of {', '.join(MODELS)}")
+            options = {"fixed_base": fixed_base, "gravity": gravity, "aerodynamics": aerodynamics}
+            if model == "flexible":
+                options["centrifugal_stiffening"] = centrifugal_stiffening
+            system = MODELS[model](vehicle, **options)
         else:
-            self.layout = DofLayout(0, 0, 0)
-            self._model = MODEL_RIGID
-            self._stiffness = np.zeros((0, 0))
-            default = RIGID_STEP_S
-        self.step_s = float(step_s) if step_s is not None else default
+            if not (gravity and aerodynamics and centrifugal_stiffening) or fixed_base:
+                raise ValueError("fixed_base, gravity, aerodynamics and centrifugal_stiffening are options of a "
+                                 "model built here: build the model object with them instead")
+            if model.vehicle is not vehicle:
+                raise ValueError("the model was built from another vehicle")
+            system = model
+        self.vehicle = vehicle
+        self.system = system
+        self.model = system.name
+        self.layout = system.layout
+        self.discretisation = system.discretisation
+        if step_s is None:
+            if not (exchange_period_s > 0.0 and math.isfinite(exchange_period_s)):
+                raise ValueError(f"exchange_period_s must be positive, got {exchange_period_s!r}")
+            step_s = system.step_s(exchange_period_s)
+        self.step_s = float(step_s)
         if not (self.step_s > 0.0 and math.isfinite(self.step_s)):
             raise ValueError(f"step_s must be positive, got {step_s!r}")
         self.corrections = int(corrections)
-        self._actuator = actuator_parameters(vehicle)
-        n = self.layout.total
-        nq = self.layout.flexible_dofs
-        self._x = np.zeros(7 + nq)
-        self._x[3] = 1.0
-        self._u = np.zeros(n)
-        self._a = np.zeros(n)
-        self._a_prev = np.zeros(n)
-        self._rotor = np.zeros((4, 6))
-        self._command = np.zeros(N_COMMANDS)
-        self._work = (np.zeros((n, n)), np.zeros((n, n)), np.zeros((n, n)), np.zeros((n, n)))
-        self._jac = workspace(self.layout)
-        self._steps = 0
-        self.time_s = 0.0
-        self._names = body_names(self.layout)
-        if on_ground and not fixed_base:
+        self.context = system.new_context()
+        self._workspace = system.workspace()
+        if on_ground and not system.fixed_base:
             self._rest_on_ground()
         self._initial_acceleration()
+
+    @property
+    def time_s(self) -> float:
+        return self.context.time_s
 
     # ------------------------------------------------------------------ set-up
     def set_state(
@@ -166,46 +151,37 @@ class Simulation:
     ) -> None:
         """Overwrite parts of the state (tests, initial conditions); accelerations are made consistent."""
         nq = self.layout.flexible_dofs
+        c = self.context
         if position_ned_m is not None:
-            self._x[0:3] = _vector(position_ned_m, 3, "position_ned_m")
+            c.x[0:3] = _vector(position_ned_m, 3, "position_ned_m")
         if attitude_wxyz is not None:
             quat = _vector(attitude_wxyz, 4, "attitude_wxyz")
-            self._x[3:7] = quat / np.linalg.norm(quat)
+            c.x[3:7] = quat / np.linalg.norm(quat)
         if modal_coords is not None:
-            self._x[7:] = _vector(modal_coords, nq, "modal_coords")
+            c.x[7:] = _vector(modal_coords, nq, "modal_coords")
         if velocity_ned_m_s is not None:
-            self._u[0:3] = _vector(velocity_ned_m_s, 3, "velocity_ned_m_s")
+            c.u[0:3] = _vector(velocity_ned_m_s, 3, "velocity_ned_m_s")
         if angular_velocity_frd_rad_s is not None:
-            self._u[3:6] = _vector(angular_velocity_frd_rad_s, 3, "angular_velocity_frd_rad_s")
+            c.u[3:6] = _vector(angular_velocity_frd_rad_s, 3, "angular_velocity_frd_rad_s")
         if modal_rates is not None:
-            self._u[6:] = _vector(modal_rates, nq, "modal_rates")
+            c.u[6:] = _vector(modal_rates, nq, "modal_rates")
         if rotor_speed_rad_s is not None:
             speeds = _vector(rotor_speed_rad_s, 4, "rotor_speed_rad_s")
-            self._rotor[:, R_SPEED] = speeds
-            self._rotor[:, 1] = 0.0
-            self._command[:4] = speeds / self._actuator[0]
+            c.rotor[:, R_SPEED] = speeds
+            c.rotor[:, R_SPEED_DOT] = 0.0
+            c.command[:4] = speeds / self.system.actuator[A_MAX_SPEED]
         self._initial_acceleration()
-
-    def _evaluate(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        n = self.layout.total
-        mass, rhs = np.zeros((n, n)), np.zeros(n)
-        kt, ct = np.zeros((n, n)), np.zeros((n, n))
-        x, u = self._x, self._u
-        assemble_model(
-            self._model, self._flex_tables, self._rigid_tables,
-            x[0:3], x[3:7], u[0:3], u[3:6], x[7:], u[6:], self._rotor, mass, rhs, kt, ct, self._jac,
-        )
-        return mass, rhs, kt
 
     def _initial_acceleration(self) -> None:
         """a_0 from M(r_0) a_0 = f(r_0, u_0): Newmark needs a consistent starting acceleration."""
-        mass, rhs, _ = self._evaluate()
-        a_body = np.linalg.solve(mass, rhs)
+        c = self.context
+        system = self.system.assemble(c)
+        a_body = np.linalg.solve(system.mass, system.rhs)
         att = np.empty((3, 3))
-        quat_to_matrix(self._x[3:7], att)
-        self._a[0:3] = att @ a_body[0:3]
-        self._a[3:] = a_body[3:]
-        self._a_prev[:] = self._a
+        quat_to_matrix(c.x[3:7], att)
+        c.a[0:3] = att @ a_body[0:3]
+        c.a[3:] = a_body[3:]
+        c.a_prev[:] = c.a
 
     def _rest_on_ground(self) -> None:
         """Start on the landing gear: static sag of the flexible bodies under gravity, feet compressed by m g/(4k)."""
@@ -213,14 +189,13 @@ class Simulation:
         lowest = max(f[2] for f in gear.feet_m)
         n_down = sum(1 for f in gear.feet_m if abs(f[2] - lowest) < 1e-9)
         squeeze = self.vehicle.total_mass_kg * GRAVITY_M_S2 / (n_down * gear.stiffness_n_m)
-        self._x[0:3] = (0.0, 0.0, -lowest + squeeze)
-        nq = self.layout.flexible_dofs
-        if nq == 0:
+        c = self.context
+        c.x[0:3] = (0.0, 0.0, -lowest + squeeze)
+        if self.layout.flexible_dofs == 0:
             return
         for _ in range(4):  # K q = Q_gravity(q): the coupling through the tip rotation is weak, a few passes do
-            _, rhs, kt = self._evaluate()
-            k = kt[6:, 6:]
-            self._x[7:] += np.linalg.solve(k, rhs[6:])
+            system = self.system.assemble(c)
+            c.x[7:] += np.linalg.solve(system.kt[6:, 6:], system.rhs[6:])
 
     # ------------------------------------------------------------------ stepping
     def step(self, motors: Sequence[float], swivels: Sequence[float], dt: float) -> State:
@@ -238,27 +213,9 @@ class Simulation:
         steps = round(dt / self.step_s)
         if steps < 1 or abs(steps * self.step_s - dt) > 1e-9 * max(1.0, dt):
             raise ValueError(f"dt = {dt} s is not a whole number of {self.step_s:.6g} s steps")
-        self._command[:] = command
-        before = (self._x.copy(), self._u.copy(), self._a.copy(), self._a_prev.copy(), self._rotor.copy(), self._steps)
-        code, done = run_steps(
-            self._model,
-            self._flex_tables,
-            self._rigid_tables,
-            self._x,
-            self._u,
-            self._a,
-            self._a_prev,
-            self._rotor,
-            self._command,
-            self._actuator,
-            self.step_s,
-            steps,
-            self.corrections,
-            self._work,
-            self._jac,
-        )
-        self._steps += done
-        self.time_s = self._steps * self.step_s
+        self.context.command[:] = command
+        before = self.context.copy()
+        code = advance(self.system, self.context, self.step_s, steps, self.corrections, self._workspace)
         if code == NON_FINITE:
             raise SimulationError(f"non-finite state at t = {self.time_s + self.step_s:.6f} s"
                                   f"{self._most_deflected()}; last good state kept")
@@ -270,8 +227,7 @@ class Simulation:
             return state
         for body, deflection, limit in self._tip_deflections(state):
             if deflection > limit:  # the state is meaningless: back to the one before this call
-                self._x[:], self._u[:], self._a[:], self._a_prev[:], self._rotor[:], self._steps = before
-                self.time_s = self._steps * self.step_s
+                self.context.restore(before)
                 raise SimulationError(
                     f"{body} tip deflection {deflection:.3f} m exceeds the linear-beam range ({limit:.3f} m) "
                     f"at t = {state.time_s:.6f} s; last good state kept (t = {self.time_s:.6f} s)"
@@ -307,39 +263,26 @@ class Simulation:
     # ------------------------------------------------------------------ reading
     @property
     def state(self) -> State:
-        layout, disc = self.layout, self.discretisation
-        x, u, a = self._x, self._u, self._a
-        q = x[7:].copy()
-        arm_tip = np.zeros((4, 2))
-        blade_tip = np.zeros((4, 2, 2))
-        for j in range(4):
-            if layout.arm_modes:
-                o, n = layout.arm(j) - 6, layout.arm_modes
-                phi = disc.arm_table.phi_tip
-                arm_tip[j] = (phi @ q[o : o + n], phi @ q[o + n : o + 2 * n])
-            if layout.blade_modes:
-                nl, nf = layout.blade_lag_modes, layout.blade_modes
-                phi = disc.blade_table.phi_tip
-                for b in range(2):
-                    o = layout.blade(j, b) - 6
-                    blade_tip[j, b] = (phi[:nl] @ q[o : o + nl], phi @ q[o + nl : o + nl + nf])
-        speed = self._rotor[:, R_SPEED].copy()
+        c = self.context
+        x, u, a = c.x, c.u, c.a
+        arm_tip, blade_tip = self.system.tip_deflections(c)
+        speed = c.rotor[:, R_SPEED].copy()
         rotor = self.vehicle.rotor
         return State(
-            time_s=self.time_s,
+            time_s=c.time_s,
             position_ned_m=x[0:3].copy(),
             velocity_ned_m_s=u[0:3].copy(),
             acceleration_ned_m_s2=a[0:3].copy(),
             attitude_wxyz=x[3:7].copy(),
             angular_velocity_frd_rad_s=u[3:6].copy(),
             angular_acceleration_frd_rad_s2=a[3:6].copy(),
-            modal_coords=q,
+            modal_coords=x[7:].copy(),
             modal_rates=u[6:].copy(),
             arm_tip_deflection_m=arm_tip,
             blade_tip_deflection_m=blade_tip,
             rotor_speed_rad_s=speed,
-            rotor_azimuth_rad=self._rotor[:, R_AZIMUTH].copy(),
-            swivel_rad=self._rotor[:, R_SWIVEL].copy(),
+            rotor_azimuth_rad=c.rotor[:, R_AZIMUTH].copy(),
+            swivel_rad=c.rotor[:, R_SWIVEL].copy(),
             rotor_thrust_n=rotor.lift_coefficient_n_s2 * speed**2,
             rotor_torque_nm=rotor.drag_coefficient_nm_s2 * speed**2,
         )
@@ -347,30 +290,30 @@ class Simulation:
     @property
     def flexible_bodies(self) -> list[tuple[str, str, int, tuple[int, int]]]:
         """(name, kind, first coordinate index, modes in each of its two directions) of every flexible body."""
-        return list(self._names)
+        return self.system.flexible_bodies
+
+    def deformed_shapes(self, stations_per_beam: int = 8) -> DeformedShapes:
+        """The current deformed arms, blades, rotor centres and axes (``models.FlexibleModel.deformed_shapes``)."""
+        return self.system.deformed_shapes(self.context, stations_per_beam)
 
     def energy(self) -> dict[str, float]:
         """Kinetic energy 1/2 u^T M u and elastic energy 1/2 q^T K q (structural K, paper eq. 25-26).
 
         Meant for the conservation checks with rotors stopped (then the kinetic energy is exactly 1/2 u^T M u)."""
-        mass, _, _ = self._evaluate()
-        u = self._u.copy()
-        att = np.empty((3, 3))
-        quat_to_matrix(self._x[3:7], att)
-        u[0:3] = att.T @ u[0:3]
-        q = self._x[7:]
-        return {"kinetic": 0.5 * float(u @ mass @ u), "elastic": 0.5 * float(q @ self._stiffness @ q)}
+        mass = self.system.assemble(self.context).mass
+        u = self.system.body_velocity(self.context)
+        q = self.context.x[7:]
+        return {"kinetic": 0.5 * float(u @ mass @ u), "elastic": 0.5 * float(q @ self.system.stiffness @ q)}
 
     def momentum(self) -> tuple[np.ndarray, np.ndarray]:
         """Linear momentum and angular momentum about the inertial origin, NED (rotors stopped: M's points)."""
-        mass, _, _ = self._evaluate()
-        u = self._u.copy()
+        mass = self.system.assemble(self.context).mass
+        u = self.system.body_velocity(self.context)
         att = np.empty((3, 3))
-        quat_to_matrix(self._x[3:7], att)
-        u[0:3] = att.T @ u[0:3]
+        quat_to_matrix(self.context.x[3:7], att)
         g = mass @ u  # generalised momenta in body components: [p_body, h_Oc_body, ...]
         p_ned = att @ g[0:3]
-        h_ned = att @ g[3:6] + np.cross(self._x[0:3], p_ned)
+        h_ned = att @ g[3:6] + np.cross(self.context.x[0:3], p_ned)
         return p_ned, h_ned
 
 

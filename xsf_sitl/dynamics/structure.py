@@ -36,6 +36,8 @@ from ..vehicle import GRAVITY_M_S2, Vehicle
 
 ARM_DIRECTIONS = ("lateral", "vertical")
 BLADE_DIRECTIONS = ("lag", "flap")
+ROTORS = 4  # arms, each with one rotor
+BLADES_PER_ROTOR = 2
 HUB_RING_POINTS = 4  # the spinning hub as 4 equal masses on a ring: isotropic in its plane
 
 
@@ -153,6 +155,7 @@ class Discretisation:
     blade_kg1: np.ndarray
     arm_tip_mass_kg: float
     arm_tip_inertia_kg_m2: float
+    blade_hub_radius_m: float  # the blade root's distance from the rotor axis
 
 
 def tip_rotary_inertia(vehicle: Vehicle) -> float:
@@ -222,6 +225,7 @@ def discretise(vehicle: Vehicle) -> Discretisation:
         blade_kg1=blade_kg1,
         arm_tip_mass_kg=tip_mass,
         arm_tip_inertia_kg_m2=tip_inertia,
+        blade_hub_radius_m=blade.hub_radius_m,
     )
 
 
@@ -407,27 +411,6 @@ def retained_frequencies_hz(
 def blade_direction_modes(vehicle: Vehicle) -> dict[str, int]:
     """Retained blade modes by direction (``BLADE_DIRECTIONS``)."""
     return {"lag": vehicle.blade.lag_modes, "flap": vehicle.blade.modes}
-
-
-def default_step_s(vehicle: Vehicle, exchange_period_s: float = 0.004) -> float:
-    """Step that resolves every retained mode and the blade azimuth, dividing the exchange period evenly.
-
-    h <= T_min / steps_per_period, T_min the period of the highest retained mode at the maximum rotor speed (or at
-    rest, whichever is higher), and h <= max_azimuth_step / w_max; then h = exchange_period / ceil(exchange / h).
-    """
-    num = vehicle.numerics
-    if num.step_s > 0.0:
-        return num.step_s
-    f_max = 0.0
-    disc = discretise(vehicle)
-    for speed in (0.0, vehicle.rotor.max_speed_rad_s):
-        for freqs in retained_frequencies_hz(vehicle, speed, disc).values():
-            if freqs:
-                f_max = max(f_max, max(freqs))
-    h = math.radians(num.max_azimuth_step_deg) / vehicle.rotor.max_speed_rad_s
-    if f_max > 0.0:
-        h = min(h, 1.0 / (f_max * num.steps_per_period))
-    return exchange_period_s / math.ceil(exchange_period_s / h - 1e-9)
 
 
 def structural_stiffness(tables: FlexibleTables, layout: DofLayout) -> np.ndarray:

@@ -1,0 +1,67 @@
+"""The deformed shapes of the vehicle at a state, from the dynamics' own kinematic chain (for the recorder).
+
+``deformed_shapes`` evaluates the chain of ``flexible.py`` (its module docstring: linear beams, exact tip-section
+rotation R_u, swivel R_x(beta), azimuth R_z(psi), mast m0) at stations along every arm and blade, with the same
+compiled functions the assembly uses (``flexible.deformed_points``).  Everything is in body FRD axes, relative
+to O_c, in metres; no exaggeration (a viewer scales the deflections itself).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .flexible import deformed_points
+from .structure import BLADES_PER_ROTOR, ROTORS, Discretisation, DofLayout, FlexibleTables
+
+
+@dataclass(frozen=True)
+class DeformedShapes:
+    """Centre lines and rotor frames of the deformed vehicle, body FRD axes relative to O_c (m).
+
+    ``arm_stations_m`` (Sa,): distance of each arm station from the arm root along the undeformed arm;
+    ``blade_stations_m`` (Sb,): distance of each blade station from the rotor axis (the first is the blade root);
+    ``arms`` (4, Sa, 3): arm centre-line points of rotors 1..4; ``blades`` (4, 2, Sb, 3): blade a (azimuth psi) and
+    blade b (psi + pi) of each rotor; ``rotor_centres`` (4, 3): the hub centres H; ``rotor_axes`` (4, 3): the unit
+    rotor axes (the flap direction, along the body's z (down) when neither the arm bends nor the rotor swivels).
+    """
+
+    arm_stations_m: np.ndarray
+    blade_stations_m: np.ndarray
+    arms: np.ndarray
+    blades: np.ndarray
+    rotor_centres: np.ndarray
+    rotor_axes: np.ndarray
+
+
+def deformed_shapes(
+    tables: FlexibleTables,
+    layout: DofLayout,
+    disc: Discretisation,
+    modal_coords: np.ndarray,
+    azimuth_rad: np.ndarray,
+    swivel_rad: np.ndarray,
+    arm_stations_m: np.ndarray,
+    blade_stations_m: np.ndarray,
+) -> DeformedShapes:
+    """The shapes at modal coordinates (``layout``'s order), azimuths and swivels (4 each), at the given stations:
+    arm stations from the root (0 .. arm length), blade stations from the rotor axis (hub radius .. hub radius +
+    blade length)."""
+    arm_x = np.ascontiguousarray(arm_stations_m, dtype=float)
+    blade_r = np.ascontiguousarray(blade_stations_m, dtype=float)
+    hub = disc.blade_hub_radius_m
+    arm_phi = disc.arm_table.shapes.values(arm_x) if disc.arm_table is not None else np.zeros((0, arm_x.size))
+    blade_phi = (disc.blade_table.shapes.values(blade_r - hub) if disc.blade_table is not None
+                 else np.zeros((0, blade_r.size)))
+    arms = np.zeros((ROTORS, arm_x.size, 3))
+    blades = np.zeros((ROTORS, BLADES_PER_ROTOR, blade_r.size, 3))
+    centres, axes = np.zeros((ROTORS, 3)), np.zeros((ROTORS, 3))
+    arm_first = np.array([layout.arm(j) - 6 for j in range(ROTORS)], dtype=np.int64)
+    blade_first = np.array([[layout.blade(j, b) - 6 for b in range(BLADES_PER_ROTOR)] for j in range(ROTORS)],
+                           dtype=np.int64)
+    deformed_points(tables, arm_first, blade_first, np.ascontiguousarray(modal_coords, dtype=float),
+                    np.ascontiguousarray(azimuth_rad, dtype=float), np.ascontiguousarray(swivel_rad, dtype=float),
+                    arm_x, np.ascontiguousarray(arm_phi[: layout.arm_modes]), blade_r,
+                    np.ascontiguousarray(blade_phi[: layout.blade_modes]), arms, blades, centres, axes)
+    return DeformedShapes(arm_x, blade_r, arms, blades, centres, axes)
