@@ -1,12 +1,13 @@
-"""The fast dynamics kernels against their plain references (project issue #6).
+"""The fast dynamics kernels against their plain references.
 
-``flexible.assemble_flexible`` (mass moments per rotor) against ``flexible_reference.assemble_flexible_reference``
-(m P^T P point by point), ``linalg.block_arrow_solve`` against the dense ``cholesky_solve``, and a hover run
-through the integrator with each pair.  Both assemblies add the same terms in a different order (and with
-fast-math reassociation), so they agree to round-off: measured 2e-15 (M), 8e-16 (f), 1e-16 (K_t), 0 (C_t) of each
-matrix's scale.  The tolerances
-below, 1e-12, leave three orders of margin and are still far below any modelling term (a dropped term or a sign
-error shows at 1e-4 or more).
+``flexible.assemble_flexible`` (mass moments per rotor, closed forms) against ``tests/reference``'s
+``assemble_reference`` (m P^T P point by point, with its own kinematics: rotation matrices differentiated by the
+chain rule), ``linalg.block_arrow_solve`` against the dense ``cholesky_solve``, and a hover run through the
+integrator with each pair (the reference injected as a model object into ``Simulation``).  Both assemblies
+compute the same terms by different operations (and with fast-math reassociation), so they agree to round-off:
+measured 2e-15 (M), 1e-15 (f), 2e-16 (K_t), 0 (C_t) of each matrix's scale.  The tolerances below, 1e-12, leave
+three orders of margin and are still far below any modelling term (a dropped term or a sign error shows at 1e-4
+or more).
 """
 
 from __future__ import annotations
@@ -16,12 +17,12 @@ import math
 import numpy as np
 import pytest
 
-from xsf_sitl.dynamics.flexible import assemble_flexible, workspace
-from xsf_sitl.dynamics.flexible_reference import assemble_flexible_reference
 from xsf_sitl.dynamics.linalg import block_arrow_solve, cholesky_solve
-from xsf_sitl.dynamics.models import MODEL_FLEXIBLE_REFERENCE
+from xsf_sitl.dynamics.models import FlexibleModel
 from xsf_sitl.dynamics.simulation import Simulation
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle
+
+from .reference.flexible_reference import ReferenceModel
 
 ASSEMBLY_TOL = 1e-12  # relative to each matrix's scale (see the module docstring)
 SOLVE_TOL = 1e-10  # relative, x = S^-1 r: round-off times the condition number of S (2.4e4 here); measured 1e-15
@@ -31,8 +32,6 @@ H = 4e-3 / 74
 @pytest.fixture(scope="module")
 def xsf():
     return load_vehicle(default_vehicle_path())
-
-
 
 
 def random_state(rng, nq, on_ground=False):
@@ -53,11 +52,16 @@ def random_state(rng, nq, on_ground=False):
             rng.normal(size=nq) * 0.5, np.ascontiguousarray(rotor))
 
 
-def assemble(kernel, sim, state):
-    n = sim.layout.total
+def assemble(model, state):
+    """M, f, K_t, C_t of ``model`` at ``state`` (``random_state``), by its compiled assembly."""
+    n = model.layout.total
     out = (np.zeros((n, n)), np.zeros(n), np.zeros((n, n)), np.zeros((n, n)))
-    kernel(*state, sim._flex_tables, *out, workspace(sim.layout))
+    model.assemble_kernel(*state, model.tables, *out, model.workspace().scratch)
     return out
+
+
+def models(vehicle, **options):
+    return ReferenceModel(vehicle, **options), FlexibleModel(vehicle, **options)
 
 
 def assert_same_system(ref, fast, tol=ASSEMBLY_TOL):
@@ -77,23 +81,23 @@ def assert_same_system(ref, fast, tol=ASSEMBLY_TOL):
 
 @pytest.mark.parametrize("modes, lag_modes", [(1, 1), (2, 2), (3, 3), (4, 4), (2, 1), (3, 1), (2, 0)])
 def test_fast_assembly_matches_reference(xsf, modes, lag_modes):
-    sim = Simulation(xsf.with_modes(modes, lag_modes), "flexible", on_ground=False)
+    ref, fast = models(xsf.with_modes(modes, lag_modes))
     rng = np.random.default_rng(10 * modes + lag_modes)
     for on_ground in (False, False, False, False, True):
-        state = random_state(rng, sim.layout.flexible_dofs, on_ground)
-        assert_same_system(assemble(assemble_flexible_reference, sim, state), assemble(assemble_flexible, sim, state))
+        state = random_state(rng, fast.layout.flexible_dofs, on_ground)
+        assert_same_system(assemble(ref, state), assemble(fast, state))
 
 
 def test_fast_assembly_matches_reference_fixed_base(xsf):
-    sim = Simulation(xsf, "flexible", fixed_base=True)
-    state = random_state(np.random.default_rng(7), sim.layout.flexible_dofs)
-    assert_same_system(assemble(assemble_flexible_reference, sim, state), assemble(assemble_flexible, sim, state))
+    ref, fast = models(xsf, fixed_base=True)
+    state = random_state(np.random.default_rng(7), fast.layout.flexible_dofs)
+    assert_same_system(assemble(ref, state), assemble(fast, state))
 
 
 def test_fast_assembly_writes_only_the_block_arrow(xsf):
     """Entries outside the arrow stay untouched (the kernel relies on them being zero and does not clear them)."""
-    sim = Simulation(xsf, "flexible", on_ground=False)
-    layout = sim.layout
+    model = FlexibleModel(xsf)
+    layout = model.layout
     n, nb = layout.total, layout.per_rotor
     arrow = np.zeros((n, n), bool)
     arrow[:6, :] = arrow[:, :6] = True
@@ -102,25 +106,24 @@ def test_fast_assembly_writes_only_the_block_arrow(xsf):
         arrow[o:o + nb, o:o + nb] = True
     mats = [np.where(arrow, 0.0, np.nan) for _ in range(3)]
     state = random_state(np.random.default_rng(3), layout.flexible_dofs, on_ground=True)
-    assemble_flexible(*state, sim._flex_tables, mats[0], np.zeros(n), mats[1], mats[2], workspace(layout))
+    model.assemble_kernel(*state, model.tables, mats[0], np.zeros(n), mats[1], mats[2], model.workspace().scratch)
     for mat in mats:
         assert np.all(np.isnan(mat[~arrow])) and np.all(np.isfinite(mat[arrow]))
 
 
 @pytest.mark.parametrize("modes, lag_modes", [(1, 1), (2, 2), (4, 4), (2, 1), (2, 0)])
 def test_block_arrow_solve_matches_dense(xsf, modes, lag_modes):
-    sim = Simulation(xsf.with_modes(modes, lag_modes), "flexible", on_ground=False)
+    model = FlexibleModel(xsf.with_modes(modes, lag_modes))
     rng = np.random.default_rng(10 + modes + 5 * lag_modes)
     for on_ground in (False, True):
-        mass, f, kt, ct = assemble(assemble_flexible, sim, random_state(rng, sim.layout.flexible_dofs, on_ground))
+        mass, f, kt, ct = assemble(model, random_state(rng, model.layout.flexible_dofs, on_ground))
         s = mass + 0.5 * H * ct + 0.25 * H * H * kt
         x_dense, s_dense = f.copy(), s.copy()
         assert cholesky_solve(s_dense, x_dense, s.shape[0])
-        layout = sim.layout
-        nested = (layout.arm_dofs, layout.blade_lag_modes, layout.blade_modes)
+        nb, *nested = model.blocks
         for hub, leaf, leaf2 in (nested, (0, 0, 0)):  # nested, and rotor blocks kept whole
             x_block, s_block = f.copy(), s.copy()
-            assert block_arrow_solve(s_block, x_block, layout.per_rotor, hub, leaf, leaf2)
+            assert block_arrow_solve(s_block, x_block, nb, hub, leaf, leaf2)
             assert np.max(np.abs(x_block - x_dense)) < SOLVE_TOL * np.max(np.abs(x_dense))
             assert np.allclose(s @ x_block, f, rtol=0.0, atol=1e-9 * np.max(np.abs(f)))
 
@@ -135,13 +138,11 @@ def test_block_arrow_solve_detects_indefinite():
 def test_hover_run_fast_matches_reference(xsf):
     """0.5 s of hover with differential thrust and swivels (the body turns at up to 2 rad/s): fast assembly + block
     solve against reference assembly + dense solve.  They differ by round-off each step, which the dynamics carries
-    over the 9,250 steps without amplifying much: measured 3e-16 m, 4e-15 in the quaternion, 3e-14 rad/s and
+    over the 3,250 steps without amplifying much: measured 3e-16 m, 4e-15 in the quaternion, 3e-14 rad/s and
     6e-17 m in the modal coordinates.  Tolerances 1e-9 (relative for the modal coordinates)."""
     runs = []
-    for reference in (False, True):
-        sim = Simulation(xsf, "flexible", on_ground=False)
-        if reference:
-            sim._model = MODEL_FLEXIBLE_REFERENCE
+    for model in ("flexible", ReferenceModel(xsf)):
+        sim = Simulation(xsf, model, on_ground=False)
         hover = xsf.rotor.hover_speed_rad_s
         sim.set_state(position_ned_m=[0.0, 0.0, -20.0], rotor_speed_rad_s=[hover] * 4)
         u = hover / xsf.rotor.max_speed_rad_s

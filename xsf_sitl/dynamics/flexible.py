@@ -72,9 +72,9 @@ W_ATT, W_SCRATCH, WORK_ROWS = 0, 3, 6
 
 
 def workspace(layout: DofLayout) -> np.ndarray:
-    """Scratch of ``assemble_flexible`` (and of the reference's J columns) for this layout: per rotor, the arm's
-    per-mode moments (2 rows per arm mode) and each blade's (2 rows per flap mode), or the rotor block's J columns."""
-    return np.zeros((WORK_ROWS + max(1, 2 * layout.arm_modes + 4 * layout.blade_modes, layout.per_rotor), 3))
+    """Scratch of ``assemble_flexible`` for this layout: per rotor, the arm's per-mode moments (2 rows per arm mode)
+    and each blade's (2 rows per flap mode)."""
+    return np.zeros((WORK_ROWS + max(1, 2 * layout.arm_modes + 4 * layout.blade_modes), 3))
 
 
 # ---------------------------------------------------------------- 3-vectors as tuples (stay in registers)

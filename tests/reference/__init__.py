@@ -1,0 +1,1 @@
+"""Test-only references the production kernels are checked against (the production code does not import them)."""

@@ -1,0 +1,320 @@
+"""The flexible XSF assembled point by point with its own kinematics: the reference ``flexible.py`` is checked
+against (tests/test_kernels.py).
+
+Same model as ``xsf_sitl.dynamics.flexible`` (its module docstring, paper section 2), written independently: it
+reads the same tables (``structure.build_tables``) but shares no kinematics code.  Rotations are 3 x 3 matrices and
+their time derivatives are taken by the chain rule on the angles (dR/dt = R'(theta) thetadot), not by angular
+velocities.  For rotor j, in arm axes, a point carried by the arm tip is
+
+    p = t(q) + R_u(q) w,   R_u = R_z(theta_z) R_y(theta_y),  theta_z = sum phi_k'(L) q_lat,k,
+                                                              theta_y = -sum phi_k'(L) q_vert,k
+    w = R_x(beta) (m0 + R_z(psi) rho)   (hub ring and blade points; stator points: w constant)
+
+so pdot = tdot + Rdot_u w + R_u wdot and the acceleration at qddot = 0 is Rddot_u w + 2 Rdot_u wdot + R_u wddot
+(t is linear in q).  In body axes s = root + C p, and with P = [I, -[s]x, ds/dq] each point adds m P^T P to M and
+P^T (F - m a_b) to f, a_b = omega x (omega x s) + 2 omega x sdot + sddot|qddot=0 (Kane's equations).  Every entry
+of the n x n arrays is written (a dense system), and ``reference_steps`` integrates it by the production Newmark
+loop with a dense Cholesky solve of the full iteration matrix.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from xsf_sitl.dynamics.ground import ground_contact
+from xsf_sitl.dynamics.integrator import newmark_steps
+from xsf_sitl.dynamics.jit import kernel
+from xsf_sitl.dynamics.linalg import cholesky_solve
+from xsf_sitl.dynamics.models import FlexibleModel
+from xsf_sitl.dynamics.rotation import quat_to_matrix
+from xsf_sitl.dynamics.structure import (
+    S_ARM_LENGTH,
+    S_BODY_MASS,
+    S_FIXED_BASE,
+    S_GRAVITY,
+    S_KD,
+    S_KL,
+    S_MAST,
+    FlexibleTables,
+)
+
+
+class ReferenceTables(NamedTuple):
+    """The flexible model's tables and where each body's coordinates start (global indices, from DofLayout)."""
+
+    flex: FlexibleTables
+    arm_first: np.ndarray  # (4,)
+    blade_first: np.ndarray  # (4, 2)
+    arm_modes: int
+    lag_modes: int
+    flap_modes: int
+
+
+# ---------------------------------------------------------------- rotations and their angle derivatives
+@kernel
+def _rot(axis, angle, order):
+    """d^order/dangle^order of the rotation by ``angle`` about body axis ``axis`` (0 x, 1 y, 2 z), order 0..2."""
+    c, s = math.cos(angle), math.sin(angle)
+    # derivatives of (c, s): order 1 -> (-s, c), order 2 -> (-c, -s); the axis' own entry is 1, 0, 0
+    if order == 0:
+        dc, ds, one = c, s, 1.0
+    elif order == 1:
+        dc, ds, one = -s, c, 0.0
+    else:
+        dc, ds, one = -c, -s, 0.0
+    r = np.zeros((3, 3))
+    i, k = (axis + 1) % 3, (axis + 2) % 3
+    r[axis, axis] = one
+    r[i, i] = dc
+    r[k, k] = dc
+    r[k, i] = ds
+    r[i, k] = -ds
+    return r
+
+
+@kernel
+def _vee(m):
+    """The vector of the skew part of m: (m21, m02, m10)."""
+    return np.array([m[2, 1], m[0, 2], m[1, 0]])
+
+
+@kernel
+def _cross3(a, b):
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+# ---------------------------------------------------------------- Kane's terms of one point
+@kernel
+def _add_point(m, s, sd, sb, force, jac, idx, omega, mass, rhs):
+    """M += m P^T P, f += P^T (F - m a_b) for a point at s (body axes) moving at sd with bias acceleration sb;
+    ``jac`` (3, nl) its modal columns, at the global indices ``idx``."""
+    a_b = _cross3(omega, _cross3(omega, s)) + 2.0 * _cross3(omega, sd) + sb
+    e = force - m * a_b
+    nl = jac.shape[1]
+    p = np.zeros((3, 6 + nl))
+    for r in range(3):
+        p[r, r] = 1.0
+    # -[s]x: column k is -(s x e_k) = e_k x s
+    for k in range(3):
+        ek = np.zeros(3)
+        ek[k] = 1.0
+        col = _cross3(ek, s)
+        for r in range(3):
+            p[r, 3 + k] = col[r]
+    p[:, 6:] = jac
+    gidx = np.empty(6 + nl, dtype=np.int64)
+    for k in range(6):
+        gidx[k] = k
+    gidx[6:] = idx
+    for a in range(6 + nl):
+        rhs[gidx[a]] += p[0, a] * e[0] + p[1, a] * e[1] + p[2, a] * e[2]
+        for b in range(6 + nl):
+            mass[gidx[a], gidx[b]] += m * (p[0, a] * p[0, b] + p[1, a] * p[1, b] + p[2, a] * p[2, b])
+
+
+@kernel
+def _elastic(first, n, k_mat, kg_mat, c_mat, rate2, q, qd, kt, ct, rhs):
+    """K_t = K + rate2 K_g, C_t = C on coordinates first..first+n and f -= K_t q + C qdot."""
+    for k in range(n):
+        for l in range(n):
+            kk = k_mat[k, l] + rate2 * kg_mat[k, l]
+            kt[first + k, first + l] = kk
+            ct[first + k, first + l] = c_mat[k, l]
+            rhs[first + k] -= kk * q[first - 6 + l] + c_mat[k, l] * qd[first - 6 + l]
+
+
+@kernel
+def assemble_reference(pos, quat, vel, omega, q, qd, rotor, R, mass, rhs, kt, ct, work):
+    """Fill M, f, K_t and C_t of the flexible XSF at one state, point by point (module docstring)."""
+    T = R.flex
+    sc = T.scalars
+    mass[:, :] = 0.0
+    kt[:, :] = 0.0
+    ct[:, :] = 0.0
+    rhs[:] = 0.0
+    att = np.empty((3, 3))
+    quat_to_matrix(quat, att)
+    g_body = sc[S_GRAVITY] * att[2, :].copy()  # A^T (0, 0, g)
+    om = omega.copy()
+    # central body
+    for i in range(3):
+        mass[i, i] += sc[S_BODY_MASS]
+        rhs[i] += sc[S_BODY_MASS] * g_body[i]
+    mass[3:6, 3:6] += T.body_inertia
+    rhs[3:6] -= _cross3(om, T.body_inertia @ om)
+
+    nam, nbl, nbm = R.arm_modes, R.lag_modes, R.flap_modes
+    length, mast = sc[S_ARM_LENGTH], sc[S_MAST]
+    ey, ez = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+    for j in range(R.arm_first.shape[0]):
+        c = T.arm_frame[j].copy()
+        root = T.arm_root[j].copy()
+        oa = R.arm_first[j]
+        speed, speed_dot = rotor[j, 0], rotor[j, 1]
+        psi, beta, betad, betadd = rotor[j, 2], rotor[j, 3], rotor[j, 4], rotor[j, 5]
+        sgn = T.spin_sign[j]
+        psid, psidd = sgn * speed, sgn * speed_dot
+        arm_idx = np.arange(oa, oa + 2 * nam)
+        # ---- arm points
+        for i in range(T.arm_x.shape[0]):
+            p = np.array([T.arm_x[i], 0.0, 0.0])
+            pd = np.zeros(3)
+            jac = np.zeros((3, 2 * nam))
+            for k in range(nam):
+                ph = T.arm_phi[k, i]
+                p += ph * (q[oa - 6 + k] * ey + q[oa - 6 + nam + k] * ez)
+                pd += ph * (qd[oa - 6 + k] * ey + qd[oa - 6 + nam + k] * ez)
+                jac[:, k] = ph * ey
+                jac[:, nam + k] = ph * ez
+            mi = T.arm_m[i]
+            _add_point(mi, root + c @ p, c @ pd, np.zeros(3), mi * g_body, c @ jac, arm_idx, om, mass, rhs)
+        # ---- the tip section: t, R_u and their rates
+        t = np.array([length, 0.0, 0.0])
+        td = np.zeros(3)
+        thz = thy = thzd = thyd = 0.0
+        for k in range(nam):
+            a, b = T.arm_phi_tip[k], T.arm_dphi_tip[k]
+            t += a * (q[oa - 6 + k] * ey + q[oa - 6 + nam + k] * ez)
+            td += a * (qd[oa - 6 + k] * ey + qd[oa - 6 + nam + k] * ez)
+            thz += b * q[oa - 6 + k]
+            thzd += b * qd[oa - 6 + k]
+            thy -= b * q[oa - 6 + nam + k]
+            thyd -= b * qd[oa - 6 + nam + k]
+        rz0, rz1, rz2 = _rot(2, thz, 0), _rot(2, thz, 1), _rot(2, thz, 2)
+        ry0, ry1, ry2 = _rot(1, thy, 0), _rot(1, thy, 1), _rot(1, thy, 2)
+        ru = rz0 @ ry0
+        ru_z, ru_y = rz1 @ ry0, rz0 @ ry1  # dR_u/dtheta_z, dR_u/dtheta_y
+        rud = ru_z * thzd + ru_y * thyd
+        rudd = (rz2 @ ry0) * thzd * thzd + 2.0 * (rz1 @ ry1) * thzd * thyd + (rz0 @ ry2) * thyd * thyd
+        rx0, rx1, rx2 = _rot(0, beta, 0), _rot(0, beta, 1), _rot(0, beta, 2)
+        m0 = np.array([0.0, 0.0, -mast])
+
+        # a point carried by the tip at w (arm axes before R_u), its rate and bias; blade columns jw (3, nb)
+        def carried(w, wd, wb, jw, idx, mi, force):
+            p = t + ru @ w
+            pd = td + rud @ w + ru @ wd
+            pb = rudd @ w + 2.0 * rud @ wd + ru @ wb
+            jac = np.zeros((3, 2 * nam + jw.shape[1]))
+            for k in range(nam):
+                b = T.arm_dphi_tip[k]
+                a = T.arm_phi_tip[k]
+                jac[:, k] = a * ey + b * (ru_z @ w)
+                jac[:, nam + k] = a * ez - b * (ru_y @ w)
+            jac[:, 2 * nam:] = ru @ jw
+            _add_point(mi, root + c @ p, c @ pd, c @ pb, force, c @ jac, idx, om, mass, rhs)
+
+        none = np.zeros((3, 0))
+        for i in range(T.stator_m.shape[0]):
+            mi = T.stator_m[i]
+            carried(T.stator_offset[i].copy(), np.zeros(3), np.zeros(3), none, arm_idx, mi, mi * g_body)
+        # a point at rho in the rotor plane at azimuth ps: w = R_x(beta) (m0 + R_z(ps) rho)
+        for i in range(T.hub_m.shape[0]):
+            rho = T.hub_offset[i].copy()
+            w, wd, wb, _ = _rotor_point(rx0, rx1, rx2, m0, psi, psid, psidd, beta, betad, betadd, rho, np.zeros(3))
+            mi = T.hub_m[i]
+            carried(w, wd, wb, none, arm_idx, mi, mi * g_body)
+        thrust_blade = 0.5 * sc[S_KL] * speed * speed
+        drag_blade = 0.5 * sc[S_KD] * speed * speed
+        n_blades = R.blade_first.shape[1]
+        flap_axis = ru @ rx0 @ ez  # arm axes
+        for bl in range(n_blades):
+            ob = R.blade_first[j, bl]
+            ps = psi + 2.0 * math.pi * bl / n_blades
+            rz = _rot(2, ps, 0)
+            lag_axis = ru @ rx0 @ rz @ ey
+            idx = np.concatenate((arm_idx, np.arange(ob, ob + nbl + nbm)))
+            for i in range(T.blade_r.shape[0]):
+                rho = np.array([T.blade_r[i], 0.0, 0.0])
+                rhod = np.zeros(3)
+                jw = np.zeros((3, nbl + nbm))
+                for k in range(nbm):
+                    ph = T.blade_phi[k, i]
+                    if k < nbl:
+                        rho[1] += ph * q[ob - 6 + k]
+                        rhod[1] += ph * qd[ob - 6 + k]
+                        jw[:, k] = ph * (rx0 @ rz @ ey)
+                    rho[2] += ph * q[ob - 6 + nbl + k]
+                    rhod[2] += ph * qd[ob - 6 + nbl + k]
+                    jw[:, nbl + k] = ph * (rx0 @ rz @ ez)
+                w, wd, wb, _ = _rotor_point(rx0, rx1, rx2, m0, ps, psid, psidd, beta, betad, betadd, rho, rhod)
+                mi = T.blade_m[i]
+                aero = -thrust_blade * T.blade_thrust_w[i] * flap_axis - sgn * drag_blade * T.blade_drag_w[i] * lag_axis
+                carried(w, wd, wb, jw, idx, mi, mi * g_body + c @ aero)
+            # centrifugal stiffening by the rotor frame's rate perpendicular to the span
+            rot = ru @ rx0 @ rz
+            rot_d = rud @ rx0 @ rz + ru @ (rx1 * betad) @ rz + ru @ rx0 @ (_rot(2, ps, 1) * psid)
+            rate = c.T @ om + _vee(rot_d @ rot.T)
+            span = rot[:, 0].copy()
+            rate2 = rate @ rate - (rate @ span) ** 2
+            _elastic(ob, nbl, T.blade_k[0], T.blade_kg, T.blade_c[0], rate2, q, qd, kt, ct, rhs)
+            _elastic(ob + nbl, nbm, T.blade_k[1], T.blade_kg, T.blade_c[1], rate2, q, qd, kt, ct, rhs)
+        axis = c[:, 0].copy()
+        rate2 = om @ om - (om @ axis) ** 2
+        for d in range(2):
+            _elastic(oa + d * nam, nam, T.arm_k, T.arm_kg, T.arm_c[d], rate2, q, qd, kt, ct, rhs)
+    if sc[S_FIXED_BASE] > 0.0:
+        for i in range(6):
+            rhs[i] = 0.0
+            mass[i, :] = 0.0
+            mass[:, i] = 0.0
+            mass[i, i] = 1.0
+        return
+    ground_contact(pos, vel, omega, att, T.feet, sc, rhs, kt, ct, np.empty(3), np.empty(3), np.empty(3))
+
+
+@kernel
+def _rotor_point(rx0, rx1, rx2, m0, ps, psid, psidd, beta, betad, betadd, rho, rhod):
+    """w = R_x(beta) g, g = m0 + R_z(ps) rho, its rate and its acceleration at rhoddot = 0 (chain rule)."""
+    rz0, rz1, rz2 = _rot(2, ps, 0), _rot(2, ps, 1), _rot(2, ps, 2)
+    g = m0 + rz0 @ rho
+    gd = psid * (rz1 @ rho) + rz0 @ rhod
+    gb = psid * psid * (rz2 @ rho) + psidd * (rz1 @ rho) + 2.0 * psid * (rz1 @ rhod)
+    w = rx0 @ g
+    wd = betad * (rx1 @ g) + rx0 @ gd
+    wb = betad * betad * (rx2 @ g) + betadd * (rx1 @ g) + 2.0 * betad * (rx1 @ gd) + rx0 @ gb
+    return w, wd, wb, g
+
+
+@kernel
+def dense_iteration(mass, rhs, kt, ct, d, c1, c2, blocks, r, s):
+    """r = f - M d and S = M + c1 C_t + c2 K_t in full, r <- S^-1 r by the dense Cholesky solve."""
+    n = rhs.shape[0]
+    for i in range(n):
+        acc = rhs[i]
+        for k in range(n):
+            acc -= mass[i, k] * d[k]
+        r[i] = acc
+        for k in range(i + 1):
+            s[i, k] = mass[i, k] + c1 * ct[i, k] + c2 * kt[i, k]
+    return cholesky_solve(s, r, n)
+
+
+@kernel
+def reference_steps(tables, blocks, x, u, a, a_prev, rotor, command, actuator, h, n_steps, n_corrections, work,
+                    scratch):
+    """The production Newmark loop with the reference assembly and the dense solve."""
+    return newmark_steps(assemble_reference, dense_iteration, tables, blocks, x, u, a, a_prev, rotor, command,
+                         actuator, h, n_steps, n_corrections, work, scratch)
+
+
+class ReferenceModel(FlexibleModel):
+    """The flexible model with the reference assembly (module docstring): pass it to ``Simulation``."""
+
+    name = "flexible reference"
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        layout = self.layout
+        self.tables = ReferenceTables(
+            flex=self.flexible_tables,
+            arm_first=np.array([layout.arm(j) for j in range(4)], dtype=np.int64),
+            blade_first=np.array([[layout.blade(j, b) for b in range(2)] for j in range(4)], dtype=np.int64),
+            arm_modes=layout.arm_modes,
+            lag_modes=layout.blade_lag_modes,
+            flap_modes=layout.blade_modes,
+        )
+        self.assemble_kernel = assemble_reference
+        self.steps_kernel = reference_steps
