@@ -326,3 +326,53 @@ def test_step_size_convergence(xsf):
     d1 = np.linalg.norm(ends[0] - ends[1])
     d2 = np.linalg.norm(ends[1] - ends[2])
     assert 3.0 < d1 / d2 < 5.5, (d1, d2)
+
+
+def test_deformed_shapes_match_the_recorders_geometry(xsf):
+    """``deformed_shapes`` (the kernels' kinematic chain) against the recorder's own numpy rebuild of the chain
+    (``recording.recorder.SceneGeometry`` at exaggeration 1), at the recorder's stations, on a deformed, swivelled,
+    spinning state: the arm and blade centre lines, rotor centres and rotor axes agree to 1e-12 m (the two evaluate
+    the same closed-form chain in a different order: round-off on lengths of ~0.3 m is ~1e-16 m)."""
+    from xsf_sitl.dynamics.kinematics import deformed_shapes
+    from xsf_sitl.recording.recorder import SceneGeometry
+
+    sim = Simulation(xsf, on_ground=False)
+    hover = xsf.rotor.hover_speed_rad_s
+    sim.set_state(position_ned_m=[0.0, 0.0, -20.0], rotor_speed_rad_s=[hover] * 4)
+    u = hover / xsf.rotor.max_speed_rad_s
+    sim.step([u + 0.05, u, u - 0.05, u], [0.9, -0.6], 0.1)  # rotors at different speeds and azimuths, swivelled
+    rng = np.random.default_rng(5)
+    sim.set_state(modal_coords=rng.normal(size=sim.layout.flexible_dofs) * 0.02)
+    state = sim.state
+    assert np.all(np.abs(state.swivel_rad[[0, 2]]) > 0.05) and np.all(state.rotor_speed_rad_s > 100.0)
+    scene = SceneGeometry(sim, 1.0)
+    arms, blades = scene.strips(state.modal_coords[None], state.rotor_azimuth_rad[None], state.swivel_rad[None])
+    model = sim.system
+    shapes = deformed_shapes(model.tables, model.layout, model.discretisation, state.modal_coords,
+                             state.rotor_azimuth_rad, state.swivel_rad, scene.arm_x, scene.blade_r[1:])
+    tol = 1e-12
+    assert np.max(np.abs(shapes.arms - arms[0, :, :-1])) < tol
+    assert np.max(np.abs(shapes.rotor_centres - arms[0, :, -1])) < tol
+    assert np.max(np.abs(shapes.blades.reshape(8, -1, 3) - blades[0, :, 1:])) < tol
+    assert np.max(np.abs(shapes.rotor_centres.repeat(2, axis=0) - blades[0, :, 0])) < tol
+    axes = (arms[0, :, -2] - arms[0, :, -1]) / xsf.rotor.mast_height_m
+    assert np.max(np.abs(shapes.rotor_axes - axes)) < tol
+    # not a comparison of undeformed shapes: the blade tips are far from their rigid positions
+    rigid = deformed_shapes(model.tables, model.layout, model.discretisation, 0.0 * state.modal_coords,
+                            state.rotor_azimuth_rad, state.swivel_rad, scene.arm_x, scene.blade_r[1:])
+    assert np.max(np.abs(rigid.blades - shapes.blades)) > 1e-3
+
+
+def test_deformed_shapes_from_the_simulation(xsf):
+    """``Simulation.deformed_shapes``: evenly spaced stations from the arm root and the blade root to the tips."""
+    sim = Simulation(xsf)
+    shapes = sim.deformed_shapes(5)
+    assert shapes.arms.shape == (4, 5, 3) and shapes.blades.shape == (4, 2, 5, 3)
+    assert shapes.arm_stations_m[-1] == pytest.approx(xsf.arm.length_m)
+    assert shapes.blade_stations_m[0] == pytest.approx(xsf.blade.hub_radius_m)
+    assert np.allclose(np.linalg.norm(shapes.rotor_axes, axis=1), 1.0, rtol=0.0, atol=1e-14)
+    # each rotor centre sits a mast height from its arm tip along its axis
+    tips = shapes.arms[:, -1]
+    assert np.allclose(np.linalg.norm(shapes.rotor_centres - tips, axis=1), xsf.rotor.mast_height_m, atol=1e-12)
+    with pytest.raises(ValueError, match="stations_per_beam"):
+        sim.deformed_shapes(1)

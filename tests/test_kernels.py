@@ -5,7 +5,7 @@
 chain rule), ``linalg.block_arrow_solve`` against the dense ``cholesky_solve``, and a hover run through the
 integrator with each pair (the reference injected as a model object into ``Simulation``).  Both assemblies
 compute the same terms by different operations (and with fast-math reassociation), so they agree to round-off:
-measured 2e-15 (M), 1e-15 (f), 2e-16 (K_t), 0 (C_t) of each matrix's scale.  The tolerances below, 1e-12, leave
+measured 1.1e-15 (M), 1.0e-15 (f), 1.5e-16 (K_t), 0 (C_t) of each matrix's scale.  The tolerances below, 1e-12, leave
 three orders of margin and are still far below any modelling term (a dropped term or a sign error shows at 1e-4
 or more).
 """
@@ -138,7 +138,7 @@ def test_block_arrow_solve_detects_indefinite():
 def test_hover_run_fast_matches_reference(xsf):
     """0.5 s of hover with differential thrust and swivels (the body turns at up to 2 rad/s): fast assembly + block
     solve against reference assembly + dense solve.  They differ by round-off each step, which the dynamics carries
-    over the 3,250 steps without amplifying much: measured 3e-16 m, 4e-15 in the quaternion, 3e-14 rad/s and
+    over the 3,250 steps without amplifying much: measured 8e-16 m, 4e-15 in the quaternion, 4e-14 rad/s and
     6e-17 m in the modal coordinates.  Tolerances 1e-9 (relative for the modal coordinates)."""
     runs = []
     for model in ("flexible", ReferenceModel(xsf)):
