@@ -20,8 +20,6 @@ loop with a dense Cholesky solve of the full iteration matrix.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
-
 import numpy as np
 
 from xsf_sitl.dynamics.ground import ground_contact
@@ -30,27 +28,6 @@ from xsf_sitl.dynamics.jit import kernel
 from xsf_sitl.dynamics.linalg import cholesky_solve
 from xsf_sitl.dynamics.models import FlexibleModel
 from xsf_sitl.dynamics.rotation import quat_to_matrix
-from xsf_sitl.dynamics.structure import (
-    S_ARM_LENGTH,
-    S_BODY_MASS,
-    S_FIXED_BASE,
-    S_GRAVITY,
-    S_KD,
-    S_KL,
-    S_MAST,
-    FlexibleTables,
-)
-
-
-class ReferenceTables(NamedTuple):
-    """The flexible model's tables and where each body's coordinates start (global indices, from DofLayout)."""
-
-    flex: FlexibleTables
-    arm_first: np.ndarray  # (4,)
-    blade_first: np.ndarray  # (4, 2)
-    arm_modes: int
-    lag_modes: int
-    flap_modes: int
 
 
 # ---------------------------------------------------------------- rotations and their angle derivatives
@@ -127,27 +104,27 @@ def _elastic(first, n, k_mat, kg_mat, c_mat, rate2, q, qd, kt, ct, rhs):
 
 
 @kernel
-def assemble_reference(pos, quat, vel, omega, q, qd, rotor, R, mass, rhs, kt, ct, work):
-    """Fill M, f, K_t and C_t of the flexible XSF at one state, point by point (module docstring)."""
-    T = R.flex
-    sc = T.scalars
+def assemble_reference(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct, work):
+    """Fill M, f, K_t and C_t of the flexible XSF at one state, point by point (module docstring); ``T``:
+    ``structure.FlexibleTables``."""
+    R = T.layout
     mass[:, :] = 0.0
     kt[:, :] = 0.0
     ct[:, :] = 0.0
     rhs[:] = 0.0
     att = np.empty((3, 3))
     quat_to_matrix(quat, att)
-    g_body = sc[S_GRAVITY] * att[2, :].copy()  # A^T (0, 0, g)
+    g_body = T.gravity * att[2, :].copy()  # A^T (0, 0, g)
     om = omega.copy()
     # central body
     for i in range(3):
-        mass[i, i] += sc[S_BODY_MASS]
-        rhs[i] += sc[S_BODY_MASS] * g_body[i]
+        mass[i, i] += T.body_mass
+        rhs[i] += T.body_mass * g_body[i]
     mass[3:6, 3:6] += T.body_inertia
     rhs[3:6] -= _cross3(om, T.body_inertia @ om)
 
     nam, nbl, nbm = R.arm_modes, R.lag_modes, R.flap_modes
-    length, mast = sc[S_ARM_LENGTH], sc[S_MAST]
+    length, mast = T.arm_length, T.mast
     ey, ez = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
     for j in range(R.arm_first.shape[0]):
         c = T.arm_frame[j].copy()
@@ -216,8 +193,8 @@ def assemble_reference(pos, quat, vel, omega, q, qd, rotor, R, mass, rhs, kt, ct
             w, wd, wb, _ = _rotor_point(rx0, rx1, rx2, m0, psi, psid, psidd, beta, betad, betadd, rho, np.zeros(3))
             mi = T.hub_m[i]
             carried(w, wd, wb, none, arm_idx, mi, mi * g_body)
-        thrust_blade = 0.5 * sc[S_KL] * speed * speed
-        drag_blade = 0.5 * sc[S_KD] * speed * speed
+        thrust_blade = 0.5 * T.lift_coefficient * speed * speed
+        drag_blade = 0.5 * T.drag_coefficient * speed * speed
         n_blades = R.blade_first.shape[1]
         flap_axis = ru @ rx0 @ ez  # arm axes
         for bl in range(n_blades):
@@ -255,14 +232,14 @@ def assemble_reference(pos, quat, vel, omega, q, qd, rotor, R, mass, rhs, kt, ct
         rate2 = om @ om - (om @ axis) ** 2
         for d in range(2):
             _elastic(oa + d * nam, nam, T.arm_k, T.arm_kg, T.arm_c[d], rate2, q, qd, kt, ct, rhs)
-    if sc[S_FIXED_BASE] > 0.0:
+    if T.fixed_base > 0.0:
         for i in range(6):
             rhs[i] = 0.0
             mass[i, :] = 0.0
             mass[:, i] = 0.0
             mass[i, i] = 1.0
         return
-    ground_contact(pos, vel, omega, att, T.feet, sc, rhs, kt, ct, np.empty(3), np.empty(3), np.empty(3))
+    ground_contact(pos, vel, omega, att, T.ground, rhs, kt, ct, np.empty(3), np.empty(3), np.empty(3))
 
 
 @kernel
@@ -307,14 +284,5 @@ class ReferenceModel(FlexibleModel):
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
-        layout = self.layout
-        self.tables = ReferenceTables(
-            flex=self.flexible_tables,
-            arm_first=np.array([layout.arm(j) for j in range(4)], dtype=np.int64),
-            blade_first=np.array([[layout.blade(j, b) for b in range(2)] for j in range(4)], dtype=np.int64),
-            arm_modes=layout.arm_modes,
-            lag_modes=layout.blade_lag_modes,
-            flap_modes=layout.blade_modes,
-        )
         self.assemble_kernel = assemble_reference
         self.steps_kernel = reference_steps

@@ -43,17 +43,7 @@ from .jit import kernel
 
 from .ground import ground_contact
 from .rotation import quat_to_matrix
-from .structure import (
-    S_ARM_LENGTH,
-    S_BODY_MASS,
-    S_FIXED_BASE,
-    S_GRAVITY,
-    S_KD,
-    S_KL,
-    S_LAG_MODES,
-    S_MAST,
-    DofLayout,
-)
+from .structure import DofLayout
 
 # columns of the rotor state array (4, 6)
 R_SPEED, R_SPEED_DOT, R_AZIMUTH, R_SWIVEL, R_SWIVEL_RATE, R_SWIVEL_ACC = 0, 1, 2, 3, 4, 5
@@ -258,7 +248,7 @@ def _arm_perp_rate2(frame, omega):
 @kernel
 def _central_body(omega, g_body, T, mass, rhs):
     """The rigid central body (O_c at its centre of mass): assigns M[0:6, 0:6] and f[0:6]."""
-    mc = T.scalars[S_BODY_MASS]
+    mc = T.body_mass
     ic = T.body_inertia
     for i in range(6):
         for k in range(6):
@@ -535,8 +525,8 @@ def _blade_columns(T, frame, base, bo, rb, nbl, nj, rot, c0, ey1, mom, mass, rhs
     M_theta,k = (sum m phi_k c0 + F_k) x u, M_arm c,k = (sum m phi_k) a_c u.d_c + u.(B_c x F_k), f_k = u.L_k and
     the constant modal mass sum m phi_k phi_l within one direction (lag and flap are orthogonal), body axes for the
     rigid rows."""
-    nam = T.arm_phi.shape[0]
-    nbm = T.blade_phi.shape[0]
+    nam = T.layout.arm_modes
+    nbm = T.layout.flap_modes
     na = 2 * nam
     for dd in range(2):
         u = (rot[0][1], rot[1][1], rot[2][1]) if dd == 0 else (rot[0][2], rot[1][2], rot[2][2])
@@ -566,14 +556,13 @@ def _blade_columns(T, frame, base, bo, rb, nbl, nj, rot, c0, ey1, mom, mass, rhs
 @kernel
 def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
     """Rotor j's contribution to M, f, K_t and C_t by mass moments (see ``assemble_flexible``)."""
-    sc = T.scalars
-    nam = T.arm_phi.shape[0]
-    nbm = T.blade_phi.shape[0]  # flap modes
-    nbl = int(sc[S_LAG_MODES])  # lag modes (at most nbm)
+    lay = T.layout
+    nam = lay.arm_modes
+    nbm = lay.flap_modes
+    nbl = lay.lag_modes  # at most nbm
     na = 2 * nam
-    nb = nbl + nbm
-    nj = na + 2 * nb
-    base = 6 + j * nj
+    nj = lay.per_rotor
+    base = lay.arm_first[j]
     o = base - 6
     frame = T.arm_frame[j]
     ra = _to_arm(frame, T.arm_root[j])
@@ -581,8 +570,8 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
     ga = _to_arm(frame, g_body)
     sgn = T.spin_sign[j]
     speed, psid, psidd, psi, beta, betad, betadd, cb, sbeta = _rotor_motion(rotor, j, sgn)
-    mast = sc[S_MAST]
-    tip, tipd, ru, ey1, omu, omub = _arm_tip(T.arm_phi_tip, T.arm_dphi_tip, q, qd, o, nam, sc[S_ARM_LENGTH])
+    mast = T.mast
+    tip, tipd, ru, ey1, omu, omub = _arm_tip(T.arm_phi_tip, T.arm_dphi_tip, q, qd, o, nam, T.arm_length)
     c0 = (ra[0] + tip[0], ra[1] + tip[1], ra[2] + tip[2])
     # ---- the arm's points in closed form (``_beam_add``): beam axes = arm axes, origin the root (fixed in the body)
     go = _axpy(-1.0, _cross(om, _cross(om, ra)), ga)
@@ -617,11 +606,11 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
     car = _cloud_add(car, mh, w_h, (mh * go[0], mh * go[1], mh * go[2]), sd, om_h, al_h)
     # ---- the blades in closed form: blade b's axes R_u R_x(beta) R_z(psi + pi b) (x span, y lag, z flap), origin
     # the rotor centre H, the rotor frame's motion (om_h, al_h)
-    thrust_blade = 0.5 * sc[S_KL] * speed * speed
-    drag_blade = -sgn * 0.5 * sc[S_KD] * speed * speed  # against the spin
+    thrust_blade = 0.5 * T.lift_coefficient * speed * speed
+    drag_blade = -sgn * 0.5 * T.drag_coefficient * speed * speed  # against the spin
     # the blades' centrifugal stiffening: K + w_perp^2 K_g1, w_perp the rotor frame's rate om_h off the span axis
-    for bl in range(2):
-        bo = na + bl * nb  # local index of this blade's first coordinate (its lag, then its flap modes)
+    for bl in range(lay.blade_first.shape[1]):
+        bo = lay.blade_first[j, bl] - base  # local index of this blade's first coordinate (its lag, then flap modes)
         rb = na + 2 * nbm * bl  # its rows of ``mom``: sum m phi_k W, then sum phi_k e, for k < nbm
         # R_z(psi + pi) = R_z(psi) diag(-1, -1, 1): blade b's axes are the rotor plane's, x and y flipped for b = 1
         f = 1.0 if bl == 0 else -1.0
@@ -778,7 +767,7 @@ def assemble_flexible(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct,
     """
     att = work[W_ATT:W_ATT + 3]
     quat_to_matrix(quat, att)
-    grav = T.scalars[S_GRAVITY]
+    grav = T.gravity
     g_body = (grav * att[2, 0], grav * att[2, 1], grav * att[2, 2])  # A^T (0, 0, g)
     om = (omega[0], omega[1], omega[2])
     for i in range(6):
@@ -789,36 +778,33 @@ def assemble_flexible(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct,
     mom = work[WORK_ROWS:]
     for j in range(4):
         _rotor_block(j, q, qd, rotor, T, om, g_body, mass, rhs, kt, ct, mom)
-    if T.scalars[S_FIXED_BASE] > 0.0:
+    if T.fixed_base > 0.0:
         _clamp_base(mass, rhs)
         return
-    ground_contact(pos, vel, omega, att, T.feet, T.scalars, rhs, kt, ct,
+    ground_contact(pos, vel, omega, att, T.ground, rhs, kt, ct,
                    work[W_SCRATCH], work[W_SCRATCH + 1], work[W_SCRATCH + 2])
 
 
 # ---------------------------------------------------------------- the deformed shapes, by the same kinematics
 @kernel
-def deformed_points(T, arm_first, blade_first, q, azimuth, swivel, arm_x, arm_phi, blade_r, blade_phi, arms,
-                    blades, centres, axes):
+def deformed_points(T, q, azimuth, swivel, arm_x, arm_phi, blade_r, blade_phi, arms, blades, centres, axes):
     """Points of the deformed vehicle in body axes relative to O_c, by the kinematic chain of the assembly
     (``_arm_tip``, ``_rotor_offset``, ``_tip_point``; module docstring).
 
-    ``arm_first`` (4,) and ``blade_first`` (4, 2): the first index in ``q`` (modal coordinates) of each arm and
-    blade (``DofLayout``); ``arm_x`` (Sa,) the arm stations' distances from the root and ``arm_phi`` (nam, Sa) the
+    ``q``: the modal coordinates (``T.layout``'s order, less the 6 rigid ones); ``arm_x`` (Sa,) the arm stations' distances from the root and ``arm_phi`` (nam, Sa) the
     arm modes there; ``blade_r`` (Sb,) the blade stations' distances from the rotor axis and ``blade_phi``
     (nbm, Sb) the blade modes there.  Writes ``arms`` (4, Sa, 3),
     ``blades`` (4, 2, Sb, 3), ``centres`` (4, 3) the rotor centres H and ``axes`` (4, 3) the rotor axes
     R_u R_x(beta) e_z (unit, down when not swivelled).
     """
-    nam = T.arm_phi.shape[0]
-    nbm = T.blade_phi.shape[0]
-    nbl = int(T.scalars[S_LAG_MODES])
-    mast = T.scalars[S_MAST]
+    lay = T.layout
+    nam, nbl, nbm = lay.arm_modes, lay.lag_modes, lay.flap_modes
+    mast = T.mast
     rates = np.zeros(q.shape[0])
-    for j in range(arm_first.shape[0]):
+    for j in range(lay.arm_first.shape[0]):
         frame = T.arm_frame[j]
         root = (T.arm_root[j, 0], T.arm_root[j, 1], T.arm_root[j, 2])
-        o = arm_first[j]
+        o = lay.arm_first[j] - 6
         for i in range(arms.shape[1]):
             lat = ver = 0.0
             for k in range(nam):
@@ -827,8 +813,7 @@ def deformed_points(T, arm_first, blade_first, q, azimuth, swivel, arm_x, arm_ph
             p = _to_body(frame, (arm_x[i], lat, ver))
             for r in range(3):
                 arms[j, i, r] = root[r] + p[r]
-        tip, tipd, ru, ey1, omu, omub = _arm_tip(T.arm_phi_tip, T.arm_dphi_tip, q, rates, o, nam,
-                                                 T.scalars[S_ARM_LENGTH])
+        tip, tipd, ru, ey1, omu, omub = _arm_tip(T.arm_phi_tip, T.arm_dphi_tip, q, rates, o, nam, T.arm_length)
         beta = swivel[j]
         cb, sbeta = math.cos(beta), math.sin(beta)
         w, _, _ = _rotor_offset(ZERO3, ZERO3, 1.0, 0.0, 0.0, 0.0, cb, sbeta, 0.0, 0.0, mast)
@@ -838,10 +823,11 @@ def deformed_points(T, arm_first, blade_first, q, azimuth, swivel, arm_x, arm_ph
         for r in range(3):
             centres[j, r] = root[r] + c[r]
             axes[j, r] = n[r]
-        for b in range(blade_first.shape[1]):
-            psi = azimuth[j] + 2.0 * math.pi * b / blade_first.shape[1]
+        n_blades = lay.blade_first.shape[1]
+        for b in range(n_blades):
+            psi = azimuth[j] + 2.0 * math.pi * b / n_blades
             cpsi, spsi = math.cos(psi), math.sin(psi)
-            ob = blade_first[j, b]
+            ob = lay.blade_first[j, b] - 6
             for i in range(blade_r.shape[0]):
                 lag = flap = 0.0
                 for k in range(nbl):

@@ -19,13 +19,15 @@ import numpy as np
 from .jit import kernel
 
 from .rotation import cross
-from .structure import S_GEAR_C, S_GEAR_K, S_GEAR_MU, S_GEAR_V
 
 
 @kernel
-def ground_contact(pos, vel, omega, att, feet, sc, rhs, kt, ct, tmp, fb, v):
-    """Landing-gear feet on the ground plane z_NED = 0: spring-damper normal force, regularised Coulomb friction."""
-    k, c, mu, vreg = sc[S_GEAR_K], sc[S_GEAR_C], sc[S_GEAR_MU], sc[S_GEAR_V]
+def ground_contact(pos, vel, omega, att, gear, rhs, kt, ct, tmp, fb, v):
+    """Landing-gear feet on the ground plane z_NED = 0: spring-damper normal force, regularised Coulomb friction.
+
+    ``gear``: ``structure.GroundTables``."""
+    feet = gear.feet
+    k, c, mu, vreg = gear.stiffness, gear.damping, gear.friction, gear.friction_speed
     for i in range(feet.shape[0]):
         sf = feet[i]
         depth = pos[2] + att[2, 0] * sf[0] + att[2, 1] * sf[1] + att[2, 2] * sf[2]

@@ -57,10 +57,7 @@ def deformed_shapes(
     arms = np.zeros((ROTORS, arm_x.size, 3))
     blades = np.zeros((ROTORS, BLADES_PER_ROTOR, blade_r.size, 3))
     centres, axes = np.zeros((ROTORS, 3)), np.zeros((ROTORS, 3))
-    arm_first = np.array([layout.arm(j) - 6 for j in range(ROTORS)], dtype=np.int64)
-    blade_first = np.array([[layout.blade(j, b) - 6 for b in range(BLADES_PER_ROTOR)] for j in range(ROTORS)],
-                           dtype=np.int64)
-    deformed_points(tables, arm_first, blade_first, np.ascontiguousarray(modal_coords, dtype=float),
+    deformed_points(tables, np.ascontiguousarray(modal_coords, dtype=float),
                     np.ascontiguousarray(azimuth_rad, dtype=float), np.ascontiguousarray(swivel_rad, dtype=float),
                     arm_x, np.ascontiguousarray(arm_phi[: layout.arm_modes]), blade_r,
                     np.ascontiguousarray(blade_phi[: layout.blade_modes]), arms, blades, centres, axes)

@@ -17,7 +17,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .actuators import actuator_parameters
+from .actuators import ActuatorTables, actuator_parameters
 from .context import Context
 from .flexible import R_AZIMUTH, R_SWIVEL, assemble_flexible, workspace
 from .integrator import block_arrow_iteration, newmark_steps
@@ -26,9 +26,6 @@ from .kinematics import DeformedShapes, deformed_shapes
 from .rigid import assemble_rigid, build_rigid_tables
 from .rotation import quat_to_matrix
 from .structure import (
-    S_GRAVITY,
-    S_KD,
-    S_KL,
     DofLayout,
     FlexibleTables,
     body_names,
@@ -84,7 +81,7 @@ class _Model:
     layout: DofLayout
     flexible_tables: FlexibleTables  # the flexible model's tables (the rigid model's mass properties come from them)
     discretisation: object
-    actuator: np.ndarray
+    actuator: ActuatorTables
     stiffness: np.ndarray
     steps_kernel: object  # compiled: (tables, blocks, x, u, a, a_prev, rotor, command, actuator, h, n, corrections,
     #                                  work, scratch) -> (code, steps done), see ``integrator.newmark_steps``
@@ -93,13 +90,15 @@ class _Model:
     def _common(self, vehicle: Vehicle, fixed_base: bool, gravity: bool, aerodynamics: bool,
                 centrifugal_stiffening: bool) -> None:
         flex, layout, disc = build_tables(vehicle, fixed_base=fixed_base)
+        changes = {}
         if not gravity:
-            flex.scalars[S_GRAVITY] = 0.0
+            changes["gravity"] = 0.0
         if not aerodynamics:
-            flex.scalars[S_KL] = flex.scalars[S_KD] = 0.0
+            changes["lift_coefficient"] = changes["drag_coefficient"] = 0.0
         if not centrifugal_stiffening:
-            flex.arm_kg[:] = 0.0
-            flex.blade_kg[:] = 0.0
+            changes["arm_kg"] = np.zeros_like(flex.arm_kg)
+            changes["blade_kg"] = np.zeros_like(flex.blade_kg)
+        flex = flex._replace(**changes)
         self.vehicle = vehicle
         self.fixed_base = fixed_base
         self.flexible_tables = flex

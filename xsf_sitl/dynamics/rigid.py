@@ -14,35 +14,38 @@ reaction to spinning the rotor up.  Same rotors, aerodynamics, gravity and groun
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
-
 import numpy as np
 from .jit import kernel
 
 from .flexible import R_SPEED, R_SPEED_DOT, R_SWIVEL, R_SWIVEL_RATE
 from .ground import ground_contact
 from .rotation import cross, quat_to_matrix
-from .structure import S_ARM_LENGTH, S_FIXED_BASE, S_GRAVITY, S_KD, S_KL, FlexibleTables, rotor_polar_inertia
+from .structure import FlexibleTables, Field, rotor_polar_inertia, table_type
 from ..vehicle import Vehicle
 
 
-class RigidTables(NamedTuple):
-    mass: np.ndarray  # (1,) total mass
-    com: np.ndarray  # (3,) centre of mass from O_c, body axes
-    inertia: np.ndarray  # (3, 3) about O_c, body axes
-    arm_frame: np.ndarray  # (4, 3, 3)
-    rotor_centre: np.ndarray  # (4, 3) rotor hub centre, body axes
-    spin_sign: np.ndarray  # (4,)
-    rotor_inertia: np.ndarray  # (1,) polar inertia of one rotor
-    feet: np.ndarray
-    scalars: np.ndarray  # same layout as FlexibleTables.scalars
+RIGID_FIELDS = (
+    Field("mass", "", "kg", "total mass"),
+    Field("com", "(3,)", "m", "centre of mass from O_c, body axes"),
+    Field("inertia", "(3, 3)", "kg m^2", "about O_c, body axes"),
+    Field("arm_frame", "(4, 3, 3)", "-", "columns: arm x, y, z in body axes"),
+    Field("rotor_centre", "(4, 3)", "m", "rotor hub centre, body axes"),
+    Field("spin_sign", "(4,)", "-", "+1 clockwise seen from above"),
+    Field("rotor_inertia", "", "kg m^2", "polar inertia of one rotor"),
+    Field("lift_coefficient", "", "N s^2", "rotor thrust per speed squared"),
+    Field("drag_coefficient", "", "N m s^2", "rotor drag torque per speed squared"),
+    Field("gravity", "", "m/s^2", "acceleration of gravity (0 switches it off)"),
+    Field("fixed_base", "", "-", "1 clamps the body (test stand), else 0"),
+    Field("ground", "GroundTables", "", "the landing gear"),
+)
+RigidTables = table_type("RigidTables", RIGID_FIELDS, "Everything the rigid kernel reads.")
 
 
 def _undeformed_points(t: FlexibleTables, mast: float) -> tuple[np.ndarray, np.ndarray]:
     """Positions (body axes) and masses of every point of the undeformed flexible model, rotors averaged over
     two azimuths 90 deg apart (which makes a two-blade rotor's inertia axisymmetric)."""
     pts, masses = [], []
-    length = t.scalars[S_ARM_LENGTH]
+    length = t.arm_length
     for j in range(4):
         frame, root = t.arm_frame[j], t.arm_root[j]
         tip = np.array([length, 0.0, 0.0])
@@ -80,25 +83,27 @@ def build_rigid_tables(vehicle: Vehicle, flex: FlexibleTables) -> RigidTables:
         [flex.arm_root[j] + flex.arm_frame[j] @ np.array([vehicle.arm.length_m, 0.0, -mast]) for j in range(4)]
     )
     return RigidTables(
-        mass=np.array([total]),
+        mass=float(total),
         com=com,
         inertia=inertia,
         arm_frame=flex.arm_frame.copy(),
         rotor_centre=centres,
         spin_sign=flex.spin_sign.copy(),
-        rotor_inertia=np.array([rotor_polar_inertia(vehicle)]),
-        feet=flex.feet.copy(),
-        scalars=flex.scalars.copy(),
+        rotor_inertia=rotor_polar_inertia(vehicle),
+        lift_coefficient=flex.lift_coefficient,
+        drag_coefficient=flex.drag_coefficient,
+        gravity=flex.gravity,
+        fixed_base=flex.fixed_base,
+        ground=flex.ground,
     )
 
 
 @kernel
 def assemble_rigid(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct, jac):
     """Fill the 6 x 6 Newton-Euler system (same interface as ``flexible.assemble_flexible``)."""
-    sc = T.scalars
     att = np.empty((3, 3))
     quat_to_matrix(quat, att)
-    m = T.mass[0]
+    m = T.mass
     c = T.com
     for i in range(6):
         rhs[i] = 0.0
@@ -124,7 +129,7 @@ def assemble_rigid(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct, ja
     tmp2 = np.empty(3)
     force = np.empty(3)
     for i in range(3):
-        force[i] = m * sc[S_GRAVITY] * att[2, i]
+        force[i] = m * T.gravity * att[2, i]
     cross(omega, c, tmp)
     cross(omega, tmp, tmp2)
     for i in range(3):
@@ -140,7 +145,7 @@ def assemble_rigid(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct, ja
     axis = np.empty(3)
     axis_rate = np.empty(3)
     h_rel = np.empty(3)
-    i_r = T.rotor_inertia[0]
+    i_r = T.rotor_inertia
     for j in range(4):
         frame = T.arm_frame[j]
         beta, betad = rotor[j, R_SWIVEL], rotor[j, R_SWIVEL_RATE]
@@ -150,8 +155,8 @@ def assemble_rigid(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct, ja
         for i in range(3):
             axis[i] = -math.sin(beta) * frame[i, 1] + math.cos(beta) * frame[i, 2]
             axis_rate[i] = betad * (-math.cos(beta) * frame[i, 1] - math.sin(beta) * frame[i, 2])
-        thrust = sc[S_KL] * w * w
-        drag = sc[S_KD] * w * w
+        thrust = T.lift_coefficient * w * w
+        drag = T.drag_coefficient * w * w
         for i in range(3):
             force[i] = -thrust * axis[i]
             rhs[i] += force[i]
@@ -162,11 +167,11 @@ def assemble_rigid(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct, ja
         cross(omega, h_rel, tmp)
         for i in range(3):
             rhs[3 + i] -= tmp[i]
-    if sc[S_FIXED_BASE] > 0.0:
+    if T.fixed_base > 0.0:
         for i in range(6):
             rhs[i] = 0.0
             for k in range(6):
                 mass[i, k] = 1.0 if i == k else 0.0
         return
-    ground_contact(pos, vel, omega, att, T.feet, sc, rhs, kt, ct, tmp, tmp2, axis)
+    ground_contact(pos, vel, omega, att, T.ground, rhs, kt, ct, tmp, tmp2, axis)
 

@@ -41,55 +41,96 @@ BLADES_PER_ROTOR = 2
 HUB_RING_POINTS = 4  # the spinning hub as 4 equal masses on a ring: isotropic in its plane
 
 
-class FlexibleTables(NamedTuple):
-    """Everything the flexible kernel reads; plain arrays so that numba takes them as one tuple."""
+class Field(NamedTuple):
+    """One entry of a kernel table: its name, shape (symbols: Na arm and Nb blade quadrature points, nam arm modes,
+    nbm blade flap modes, Ns stator and Nh hub points, Nf feet; "" for a float, "int" for an integer, or the name
+    of a nested table), units and meaning."""
 
-    arm_frame: np.ndarray  # (4, 3, 3) columns: arm x (along the arm), y, z (down) in body axes
-    arm_root: np.ndarray  # (4, 3) root of arm j in body axes
-    spin_sign: np.ndarray  # (4,) +1 clockwise seen from above (positive about +z_c)
-    arm_x: np.ndarray  # (Na,) quadrature abscissae along the arm
-    arm_m: np.ndarray  # (Na,) mass of each arm quadrature point
-    arm_phi: np.ndarray  # (nam, Na) arm mode shapes at the points
-    arm_phi_tip: np.ndarray  # (nam,)
-    arm_dphi_tip: np.ndarray  # (nam,)
-    arm_k: np.ndarray  # (nam, nam) modal stiffness, same both directions (round tube)
-    arm_kg: np.ndarray  # (nam, nam) centrifugal stiffening per (rad/s)^2
-    arm_c: np.ndarray  # (2, nam, nam) modal damping [lateral, vertical]
-    arm_mphi: np.ndarray  # (nam,) sum_i m_i phi_k(x_i) over the arm quadrature points (not the tip)
-    arm_mphiphi: np.ndarray  # (nam, nam) sum_i m_i phi_k phi_l over the arm quadrature points
-    arm_mxphi: np.ndarray  # (nam,) sum_i m_i x_i phi_k(x_i)
-    arm_sums: np.ndarray  # (3,) sum_i m_i, sum_i m_i x_i, sum_i m_i x_i^2 (x from the root)
-    stator_offset: np.ndarray  # (Ns, 3) non-spinning tip masses, arm axes, relative to the arm tip
-    stator_m: np.ndarray  # (Ns,)
-    hub_offset: np.ndarray  # (Nh, 3) spinning hub masses in the rotor plane, relative to the rotor centre
-    hub_m: np.ndarray  # (Nh,)
-    stator_moments: np.ndarray  # (10,) of the stator cloud, arm axes: ``cloud_moments`` (the fast kernel's closed form)
-    hub_moments: np.ndarray  # (10,) of the hub ring, rotor-plane axes: ``cloud_moments`` (centroid on the axis)
-    blade_r: np.ndarray  # (Nb,) distance of each blade quadrature point from the rotor axis
-    blade_m: np.ndarray  # (Nb,)
-    blade_phi: np.ndarray  # (nbm, Nb)
-    blade_k: np.ndarray  # (2, nbm, nbm) modal stiffness [lag, flap]
-    blade_kg: np.ndarray  # (nbm, nbm)
-    blade_c: np.ndarray  # (2, nbm, nbm) modal damping [lag, flap]
-    blade_mphi: np.ndarray  # (nbm,) sum_i m_i phi_k(r_i) over the blade points
-    blade_mphiphi: np.ndarray  # (nbm, nbm) sum_i m_i phi_k phi_l over the blade points: the blade's modal mass
-    blade_mxphi: np.ndarray  # (nbm,) sum_i m_i r_i phi_k(r_i)
-    blade_sums: np.ndarray  # (3,) sum_i m_i, sum_i m_i r_i, sum_i m_i r_i^2 (r from the rotor axis)
-    blade_thrust_w: np.ndarray  # (Nb,) share of one blade's thrust at each point, ~ w_i r_i^2, sums to 1
-    blade_drag_w: np.ndarray  # (Nb,) drag force per unit drag torque at each point, ~ w_i r_i^2 / sum w r^3
-    blade_load_sums: np.ndarray  # (4,) sum thrust_w, sum thrust_w r, sum drag_w, sum drag_w r
-    blade_thrust_phi: np.ndarray  # (nbm,) sum_i thrust_w_i phi_k(r_i)
-    blade_drag_phi: np.ndarray  # (nbm,) sum_i drag_w_i phi_k(r_i)
-    feet: np.ndarray  # (Nf, 3) landing-gear feet, body axes
-    body_inertia: np.ndarray  # (3, 3) central body about O_c
-    scalars: np.ndarray  # see SCALAR_* indices
+    name: str
+    shape: str
+    units: str
+    meaning: str
 
 
-# indices into FlexibleTables.scalars
-S_ARM_LENGTH, S_MAST, S_KL, S_KD, S_BODY_MASS, S_GRAVITY = 0, 1, 2, 3, 4, 5
-S_GEAR_K, S_GEAR_C, S_GEAR_MU, S_GEAR_V, S_FIXED_BASE = 6, 7, 8, 9, 10
-S_LAG_MODES = 11  # the blade's lag modes (its flap modes: blade_phi.shape[0])
-N_SCALARS = 12
+def table_type(name: str, fields: tuple[Field, ...], doc: str) -> type:
+    """The NamedTuple the kernels read, one member per declared field (arrays, or floats for shape "")."""
+    kinds = {"": float, "int": int}
+    cls = NamedTuple(name, [(f.name, kinds.get(f.shape, np.ndarray if f.shape.startswith("(") else tuple))
+                            for f in fields])
+    lines = [f"    {f.name} {f.shape or 'scalar'} [{f.units}]: {f.meaning}" for f in fields]
+    cls.__doc__ = doc + "\n\n" + "\n".join(lines)
+    return cls
+
+
+GROUND_FIELDS = (
+    Field("feet", "(Nf, 3)", "m", "landing-gear feet, body axes"),
+    Field("stiffness", "", "N/m", "normal stiffness of a foot"),
+    Field("damping", "", "N s/m", "normal damping of a foot"),
+    Field("friction", "", "-", "Coulomb friction coefficient"),
+    Field("friction_speed", "", "m/s", "regularisation speed of the friction (``ground.py``)"),
+)
+GroundTables = table_type("GroundTables", GROUND_FIELDS, "The landing gear on the ground plane (``ground.py``).")
+
+FLEXIBLE_FIELDS = (
+    Field("arm_frame", "(4, 3, 3)", "-", "columns: arm x (along the arm), y, z (down) in body axes"),
+    Field("arm_root", "(4, 3)", "m", "root of arm j in body axes"),
+    Field("spin_sign", "(4,)", "-", "+1 clockwise seen from above (positive about +z_c)"),
+    Field("arm_x", "(Na,)", "m", "quadrature abscissae along the arm, from the root"),
+    Field("arm_m", "(Na,)", "kg", "mass of each arm quadrature point"),
+    Field("arm_phi", "(nam, Na)", "-", "arm mode shapes at the points"),
+    Field("arm_phi_tip", "(nam,)", "-", "arm mode shapes at the tip"),
+    Field("arm_dphi_tip", "(nam,)", "1/m", "arm mode slopes at the tip"),
+    Field("arm_k", "(nam, nam)", "N/m", "modal stiffness, same both directions (round tube)"),
+    Field("arm_kg", "(nam, nam)", "kg", "centrifugal stiffening per (rad/s)^2"),
+    Field("arm_c", "(2, nam, nam)", "N s/m", "modal damping [lateral, vertical]"),
+    Field("arm_mphi", "(nam,)", "kg", "sum_i m_i phi_k(x_i) over the arm quadrature points (not the tip)"),
+    Field("arm_mphiphi", "(nam, nam)", "kg", "sum_i m_i phi_k phi_l over the arm quadrature points"),
+    Field("arm_mxphi", "(nam,)", "kg m", "sum_i m_i x_i phi_k(x_i)"),
+    Field("arm_sums", "(3,)", "kg, kg m, kg m^2", "sum_i m_i, sum_i m_i x_i, sum_i m_i x_i^2 (x from the root)"),
+    Field("stator_offset", "(Ns, 3)", "m", "non-spinning tip masses, arm axes, relative to the arm tip"),
+    Field("stator_m", "(Ns,)", "kg", "their masses"),
+    Field("hub_offset", "(Nh, 3)", "m", "spinning hub masses in the rotor plane, relative to the rotor centre"),
+    Field("hub_m", "(Nh,)", "kg", "their masses"),
+    Field("stator_moments", "(10,)", "kg, kg m, kg m^2", "of the stator cloud, arm axes: ``cloud_moments``"),
+    Field("hub_moments", "(10,)", "kg, kg m, kg m^2",
+          "of the hub ring, rotor-plane axes: ``cloud_moments`` (centroid on the axis)"),
+    Field("blade_r", "(Nb,)", "m", "distance of each blade quadrature point from the rotor axis"),
+    Field("blade_m", "(Nb,)", "kg", "mass of each blade quadrature point"),
+    Field("blade_phi", "(nbm, Nb)", "-", "blade mode shapes at the points"),
+    Field("blade_k", "(2, nbm, nbm)", "N/m", "modal stiffness [lag, flap]"),
+    Field("blade_kg", "(nbm, nbm)", "kg", "centrifugal stiffening per (rad/s)^2"),
+    Field("blade_c", "(2, nbm, nbm)", "N s/m", "modal damping [lag, flap]"),
+    Field("blade_mphi", "(nbm,)", "kg", "sum_i m_i phi_k(r_i) over the blade points"),
+    Field("blade_mphiphi", "(nbm, nbm)", "kg", "sum_i m_i phi_k phi_l over the blade points: the modal mass"),
+    Field("blade_mxphi", "(nbm,)", "kg m", "sum_i m_i r_i phi_k(r_i)"),
+    Field("blade_sums", "(3,)", "kg, kg m, kg m^2", "sum_i m_i, sum_i m_i r_i, sum_i m_i r_i^2 (r from the axis)"),
+    Field("blade_thrust_w", "(Nb,)", "-", "share of one blade's thrust at each point, ~ w_i r_i^2, sums to 1"),
+    Field("blade_drag_w", "(Nb,)", "1/m", "drag force per unit drag torque at each point, ~ w_i r_i^2 / sum w r^3"),
+    Field("blade_load_sums", "(4,)", "-, m, 1/m, -", "sum thrust_w, sum thrust_w r, sum drag_w, sum drag_w r"),
+    Field("blade_thrust_phi", "(nbm,)", "-", "sum_i thrust_w_i phi_k(r_i)"),
+    Field("blade_drag_phi", "(nbm,)", "1/m", "sum_i drag_w_i phi_k(r_i)"),
+    Field("body_inertia", "(3, 3)", "kg m^2", "central body about O_c"),
+    Field("arm_length", "", "m", "arm length, root to tip"),
+    Field("mast", "", "m", "height of the rotor plane above the arm's axis"),
+    Field("lift_coefficient", "", "N s^2", "rotor thrust per speed squared, k_L (paper eq. 39)"),
+    Field("drag_coefficient", "", "N m s^2", "rotor drag torque per speed squared, k_D (paper eq. 40)"),
+    Field("body_mass", "", "kg", "central body mass"),
+    Field("gravity", "", "m/s^2", "acceleration of gravity (0 switches it off)"),
+    Field("fixed_base", "", "-", "1 clamps the central body (test stand), else 0"),
+    Field("ground", "GroundTables", "", "the landing gear"),
+    Field("layout", "LayoutData", "", "where each body's coordinates sit (``DofLayout.data``)"),
+)
+FlexibleTables = table_type("FlexibleTables", FLEXIBLE_FIELDS,
+                            "Everything the flexible kernel reads; plain arrays and floats, one tuple for numba.")
+
+LAYOUT_FIELDS = (
+    Field("arm_first", "(4,)", "-", "generalised index of arm j's first coordinate"),
+    Field("blade_first", "(4, 2)", "-", "generalised index of blade (j, b)'s first coordinate (its lag modes)"),
+    Field("per_rotor", "int", "-", "coordinates per rotor block: its arm's, then each blade's"),
+    Field("arm_modes", "int", "-", "arm modes per direction"),
+    Field("lag_modes", "int", "-", "blade lag modes"),
+    Field("flap_modes", "int", "-", "blade flap modes"),
+)
 
 
 @dataclass(frozen=True)
@@ -126,6 +167,21 @@ class DofLayout:
 
     def blade(self, j: int, b: int) -> int:
         return self.arm(j) + self.arm_dofs + b * self.blade_dofs
+
+    def data(self) -> LayoutData:
+        """The layout as the kernels read it (``LAYOUT_FIELDS``)."""
+        return LayoutData(
+            arm_first=np.array([self.arm(j) for j in range(ROTORS)], dtype=np.int64),
+            blade_first=np.array([[self.blade(j, b) for b in range(BLADES_PER_ROTOR)] for j in range(ROTORS)],
+                                 dtype=np.int64),
+            per_rotor=self.per_rotor,
+            arm_modes=self.arm_modes,
+            lag_modes=self.blade_lag_modes,
+            flap_modes=self.blade_modes,
+        )
+
+
+LayoutData = table_type("LayoutData", LAYOUT_FIELDS, "Offsets and sizes of the generalised coordinates.")
 
 
 def body_names(layout: DofLayout) -> list[tuple[str, str, int, tuple[int, int]]]:
@@ -320,21 +376,7 @@ def build_tables(vehicle: Vehicle, fixed_base: bool = False) -> tuple[FlexibleTa
             n = blade.lag_modes if name == "lag" else nbm  # lag: the leading block of the same shapes
             blade_c[d, :n, :n] = _modal_damping(disc.blade_mass[:n, :n], blade_k[d, :n, :n], blade.damping_ratio[:n])
 
-    scalars = np.zeros(N_SCALARS)
-    scalars[S_ARM_LENGTH] = arm.length_m
-    scalars[S_MAST] = rotor.mast_height_m
-    scalars[S_KL] = rotor.lift_coefficient_n_s2
-    scalars[S_KD] = rotor.drag_coefficient_nm_s2
-    scalars[S_BODY_MASS] = vehicle.central_body_mass_kg
-    scalars[S_GRAVITY] = GRAVITY_M_S2
     gear = vehicle.landing_gear
-    scalars[S_GEAR_K] = gear.stiffness_n_m
-    scalars[S_GEAR_C] = gear.damping_n_s_m
-    scalars[S_GEAR_MU] = gear.friction_coefficient
-    scalars[S_GEAR_V] = gear.friction_speed_m_s
-    scalars[S_FIXED_BASE] = 1.0 if fixed_base else 0.0
-    scalars[S_LAG_MODES] = blade.lag_modes
-
     tables = FlexibleTables(
         arm_frame=frames,
         arm_root=roots,
@@ -372,9 +414,22 @@ def build_tables(vehicle: Vehicle, fixed_base: bool = False) -> tuple[FlexibleTa
         blade_load_sums=np.array([thrust_w.sum(), thrust_w @ blade_r, drag_w.sum(), drag_w @ blade_r]),
         blade_thrust_phi=np.ascontiguousarray(blade_phi @ thrust_w, dtype=float),
         blade_drag_phi=np.ascontiguousarray(blade_phi @ drag_w, dtype=float),
-        feet=np.array(gear.feet_m, dtype=float),
         body_inertia=np.diag(vehicle.central_body_inertia_kg_m2),
-        scalars=scalars,
+        arm_length=arm.length_m,
+        mast=rotor.mast_height_m,
+        lift_coefficient=rotor.lift_coefficient_n_s2,
+        drag_coefficient=rotor.drag_coefficient_nm_s2,
+        body_mass=vehicle.central_body_mass_kg,
+        gravity=GRAVITY_M_S2,
+        fixed_base=1.0 if fixed_base else 0.0,
+        ground=GroundTables(
+            feet=np.array(gear.feet_m, dtype=float),
+            stiffness=gear.stiffness_n_m,
+            damping=gear.damping_n_s_m,
+            friction=gear.friction_coefficient,
+            friction_speed=gear.friction_speed_m_s,
+        ),
+        layout=layout.data(),
     )
     return tables, layout, disc
 
