@@ -19,7 +19,7 @@ import math
 import numpy as np
 from .jit import kernel
 
-from .structure import Field, table_type
+from .structure import Field, flat_offsets, flat_size
 from ..vehicle import Vehicle
 
 ACTUATOR_FIELDS = (
@@ -32,66 +32,65 @@ ACTUATOR_FIELDS = (
     Field("tilt", "(4,)", "-", "sign making a positive swivel command tilt thrust forward; 0 if rotor j does not swivel"),
     Field("channel", "(4,)", "-", "index of rotor j's swivel command in the command vector, -1 if none"),
 )
-ActuatorTables = table_type("ActuatorTables", ACTUATOR_FIELDS, "What the compiled actuator model reads.")
+# the actuator model reads one flat vector (``actuator_parameters``): each field's first index, in declared order
+A_MAX_SPEED, A_TAU_MOTOR, A_SWIVEL_MAX, A_SWIVEL_RATE, A_TAU_SERVO, A_SPIN, A_TILT, A_CHANNEL = flat_offsets(
+    ACTUATOR_FIELDS)
+N_ACTUATOR = flat_size(ACTUATOR_FIELDS)
 
 N_COMMANDS = 6  # 4 motors (0..1) + swivels of rotors 1 and 3 (-1..1)
 
 
-def actuator_parameters(vehicle: Vehicle) -> ActuatorTables:
-    """The tables the compiled actuator model reads (``ACTUATOR_FIELDS``)."""
+def actuator_parameters(vehicle: Vehicle) -> np.ndarray:
+    """The vector the compiled actuator model reads (``ACTUATOR_FIELDS`` at the ``A_*`` offsets)."""
     r = vehicle.rotor
-    spin, tilt = np.zeros(4), np.zeros(4)
-    channels = np.full(4, -1, dtype=np.int64)
+    par = np.zeros(N_ACTUATOR)
+    par[A_MAX_SPEED] = r.max_speed_rad_s
+    par[A_TAU_MOTOR] = r.motor_time_constant_s
+    par[A_SWIVEL_MAX] = math.radians(r.swivel_max_deg)
+    par[A_SWIVEL_RATE] = math.radians(r.swivel_rate_max_deg_s)
+    par[A_TAU_SERVO] = r.swivel_time_constant_s
     channel = 4
     for j, placement in enumerate(sorted(vehicle.rotors, key=lambda p: p.number)):
-        spin[j] = placement.spin_sign
+        par[A_SPIN + j] = placement.spin_sign
+        par[A_CHANNEL + j] = -1.0
         if placement.swivels:
             # thrust after a swivel beta about the arm axis tilts along +y_arm (sin beta); +y_arm . x_c = -sin(az)
             y_arm_x = -math.sin(math.radians(placement.arm_azimuth_deg))
-            tilt[j] = 1.0 if y_arm_x >= 0.0 else -1.0
-            channels[j] = channel
+            par[A_TILT + j] = 1.0 if y_arm_x >= 0.0 else -1.0
+            par[A_CHANNEL + j] = float(channel)
             channel += 1
     if channel != N_COMMANDS:
         raise ValueError(f"{vehicle.source}: exactly two rotors must swivel (found {channel - 4})")
-    return ActuatorTables(
-        max_speed=r.max_speed_rad_s,
-        tau_motor=r.motor_time_constant_s,
-        swivel_max=math.radians(r.swivel_max_deg),
-        swivel_rate=math.radians(r.swivel_rate_max_deg_s),
-        tau_servo=r.swivel_time_constant_s,
-        spin=spin,
-        tilt=tilt,
-        channel=channels,
-    )
+    return par
 
 
 @kernel
 def advance_rotors(rotor, command, par, h):
     """Advance rotor speed, azimuth and swivel (columns of ``rotor``, see flexible.R_*) over one step h."""
-    tau = par.tau_motor
+    tau = par[A_TAU_MOTOR]
     decay = math.exp(-h / tau)
     for j in range(4):
         u = command[j]
         if not math.isfinite(u):
             u = 0.0
-        target = par.max_speed * min(1.0, max(0.0, u))
+        target = par[A_MAX_SPEED] * min(1.0, max(0.0, u))
         w0 = rotor[j, 0]
         w1 = target + (w0 - target) * decay
         turned = target * h + (w0 - target) * tau * (1.0 - decay)
-        psi = rotor[j, 2] + par.spin[j] * turned
+        psi = rotor[j, 2] + par[A_SPIN + j] * turned
         rotor[j, 0] = w1
         rotor[j, 1] = (target - w1) / tau
         rotor[j, 2] = psi - 2.0 * math.pi * math.floor(psi / (2.0 * math.pi))
-        ch = par.channel[j]
+        ch = int(par[A_CHANNEL + j])
         if ch < 0:
             continue
         c = command[ch]
         if not math.isfinite(c):
             c = 0.0
-        goal = par.tilt[j] * par.swivel_max * min(1.0, max(-1.0, c))
+        goal = par[A_TILT + j] * par[A_SWIVEL_MAX] * min(1.0, max(-1.0, c))
         beta, rate0 = rotor[j, 3], rotor[j, 4]
-        limit = par.swivel_rate
-        tau_s = par.tau_servo
+        limit = par[A_SWIVEL_RATE]
+        tau_s = par[A_TAU_SERVO]
         rate = (goal - beta) / tau_s
         if abs(rate) <= limit:
             beta = goal + (beta - goal) * math.exp(-h / tau_s)

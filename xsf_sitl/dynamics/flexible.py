@@ -37,6 +37,7 @@ point-by-point assembly of the same equations, kept to check this one against (t
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from .jit import kernel
@@ -50,11 +51,20 @@ R_SPEED, R_SPEED_DOT, R_AZIMUTH, R_SWIVEL, R_SWIVEL_RATE, R_SWIVEL_ACC = 0, 1, 2
 
 
 ZERO3 = (0.0, 0.0, 0.0)
-# the moments of a point set as one 16-tuple (``_cloud_add``, ``_beam_add``): [sum m, sum m x (3),
-# sum m x x^T (xx yy zz xy xz yz), sum e (3), sum x cross e (3)] with x a point's offset and e its load
-ZERO16 = (0.0,) * 16
 ZERO8 = (0.0,) * 8
 IDENTITY3 = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+class Moments(NamedTuple):
+    """The moments of a point set (``_cloud_add``, ``_beam_add``), x a point's offset and e its load."""
+
+    mass: float  # sum m
+    first: tuple  # sum m x (3)
+    second: tuple  # sum m x x^T as (xx, yy, zz, xy, xz, yz)
+    load: tuple  # sum e (3)
+    torque: tuple  # sum x cross e (3)
+
+
+NO_MOMENTS = Moments(0.0, ZERO3, (0.0,) * 6, ZERO3, ZERO3)
 
 # rows of the fast kernel's workspace (``workspace``): the attitude matrix, three scratch 3-vectors for the ground
 # contact, then the per-mode moments of a rotor block
@@ -309,7 +319,7 @@ def _congruence(r, h6):
 
 @kernel
 def _cloud_add(acc, m, wc, e, sd, omega, alpha):
-    """Add a rigid point cloud to the moments (``ZERO16``) in closed form.
+    """Add a rigid point cloud to the moments (``Moments``) in closed form.
 
     m: its mass; wc, e: the offset W_c of its centroid and the load of one point of mass m there (which is sum e, the
     load being affine in the position within the cloud); sd = R H R^T its second moment about the centroid in arm
@@ -324,23 +334,24 @@ def _cloud_add(acc, m, wc, e, sd, omega, alpha):
     sa = _sym_matvec(sd, alpha)
     tr = sd[0] + sd[1] + sd[2]
     gy = _cross(omega, sw)
-    return (
-        acc[0] + m,
-        acc[1] + m * wc[0],
-        acc[2] + m * wc[1],
-        acc[3] + m * wc[2],
-        acc[4] + m * wc[0] * wc[0] + sd[0],
-        acc[5] + m * wc[1] * wc[1] + sd[1],
-        acc[6] + m * wc[2] * wc[2] + sd[2],
-        acc[7] + m * wc[0] * wc[1] + sd[3],
-        acc[8] + m * wc[0] * wc[2] + sd[4],
-        acc[9] + m * wc[1] * wc[2] + sd[5],
-        acc[10] + e[0],
-        acc[11] + e[1],
-        acc[12] + e[2],
-        acc[13] + wc[1] * e[2] - wc[2] * e[1] + sa[0] - tr * alpha[0] + gy[0],
-        acc[14] + wc[2] * e[0] - wc[0] * e[2] + sa[1] - tr * alpha[1] + gy[1],
-        acc[15] + wc[0] * e[1] - wc[1] * e[0] + sa[2] - tr * alpha[2] + gy[2],
+    s1, s2, e0, t0 = acc.first, acc.second, acc.load, acc.torque
+    return Moments(
+        acc.mass + m,
+        (s1[0] + m * wc[0], s1[1] + m * wc[1], s1[2] + m * wc[2]),
+        (
+            s2[0] + m * wc[0] * wc[0] + sd[0],
+            s2[1] + m * wc[1] * wc[1] + sd[1],
+            s2[2] + m * wc[2] * wc[2] + sd[2],
+            s2[3] + m * wc[0] * wc[1] + sd[3],
+            s2[4] + m * wc[0] * wc[2] + sd[4],
+            s2[5] + m * wc[1] * wc[2] + sd[5],
+        ),
+        (e0[0] + e[0], e0[1] + e[1], e0[2] + e[2]),
+        (
+            t0[0] + wc[1] * e[2] - wc[2] * e[1] + sa[0] - tr * alpha[0] + gy[0],
+            t0[1] + wc[2] * e[0] - wc[0] * e[2] + sa[1] - tr * alpha[1] + gy[1],
+            t0[2] + wc[0] * e[1] - wc[1] * e[0] + sa[2] - tr * alpha[2] + gy[2],
+        ),
     )
 
 
@@ -390,7 +401,7 @@ def _mode_sums(acc, c, cd, mk, xk, py, pz):
 
 @kernel
 def _beam_add(acc, mom, row, rot, wo, go, omega, alpha, q, qd, oy, ny, oz, nz, sums, mphi, mxphi, mphiphi):
-    """Add a deflecting beam (arm or blade) to the moments (``ZERO16``) in closed form, from its constant
+    """Add a deflecting beam (arm or blade) to the moments (``Moments``) in closed form, from its constant
     modal integrals.  Its points sit at W_i = W_o + R rho_i, rho_i = (x_i, sum_k phi_k(x_i) q_y,k,
     sum_k phi_k(x_i) q_z,k) in the beam's axes (R: beam axes -> the accumulation axes; q_y, q_z the ``ny`` and ``nz``
     coordinates of its two bending directions at q[oy], q[oz]), and move at R rhodot_i relative to the beam frame,
@@ -459,18 +470,13 @@ def _beam_add(acc, mom, row, rot, wo, go, omega, alpha, q, qd, oy, ny, oz, nz, s
     t_tot = _axpy(1.0, _cross(wo, e_tot), _matvec(rot, tl))
     s1 = _matvec(rot, sig)
     sd = _congruence(rot, ql)
-    return (
-        acc[0] + m0,
-        acc[1] + m0 * wo[0] + s1[0],
-        acc[2] + m0 * wo[1] + s1[1],
-        acc[3] + m0 * wo[2] + s1[2],
-        *_shifted_second_moment((acc[4], acc[5], acc[6], acc[7], acc[8], acc[9]), m0, wo, s1, sd),
-        acc[10] + e_tot[0],
-        acc[11] + e_tot[1],
-        acc[12] + e_tot[2],
-        acc[13] + t_tot[0],
-        acc[14] + t_tot[1],
-        acc[15] + t_tot[2],
+    a1, a3, a4 = acc.first, acc.load, acc.torque
+    return Moments(
+        acc.mass + m0,
+        (a1[0] + m0 * wo[0] + s1[0], a1[1] + m0 * wo[1] + s1[1], a1[2] + m0 * wo[2] + s1[2]),
+        _shifted_second_moment(acc.second, m0, wo, s1, sd),
+        (a3[0] + e_tot[0], a3[1] + e_tot[1], a3[2] + e_tot[2]),
+        (a4[0] + t_tot[0], a4[1] + t_tot[1], a4[2] + t_tot[2]),
     )
 
 
@@ -498,8 +504,9 @@ def _blade_aero_add(acc, mom, row, rot, wo, q, oy, ny, oz, nz, thrust, drag, T):
             mom[row + n + k, r] += fk[r]
     f = _matvec(rot, (0.0, drag * ls[2], -thrust * ls[0]))
     t = _axpy(1.0, _cross(wo, f), _matvec(rot, (-thrust * ty - drag * dz, thrust * ls[1], drag * ls[3])))
-    return (acc[0], acc[1], acc[2], acc[3], acc[4], acc[5], acc[6], acc[7], acc[8], acc[9],
-            acc[10] + f[0], acc[11] + f[1], acc[12] + f[2], acc[13] + t[0], acc[14] + t[1], acc[15] + t[2])
+    a3, a4 = acc.load, acc.torque
+    return Moments(acc.mass, acc.first, acc.second, (a3[0] + f[0], a3[1] + f[1], a3[2] + f[2]),
+                   (a4[0] + t[0], a4[1] + t[1], a4[2] + t[2]))
 
 
 @kernel
@@ -575,7 +582,7 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
     c0 = (ra[0] + tip[0], ra[1] + tip[1], ra[2] + tip[2])
     # ---- the arm's points in closed form (``_beam_add``): beam axes = arm axes, origin the root (fixed in the body)
     go = _axpy(-1.0, _cross(om, _cross(om, ra)), ga)
-    arm = _beam_add(ZERO16, mom, 0, IDENTITY3, ra, go, om, ZERO3, q, qd, o, nam, o + nam, nam,
+    arm = _beam_add(NO_MOMENTS, mom, 0, IDENTITY3, ra, go, om, ZERO3, q, qd, o, nam, o + nam, nam,
                     T.arm_sums, T.arm_mphi, T.arm_mxphi, T.arm_mphiphi)
     # ---- points carried by the arm tip, moments in W = R_u w (s = c0 + W).  The stator cloud and the hub ring are
     # rigid: each enters in closed form from its constant moments (``_cloud_add``).
@@ -586,7 +593,7 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
     om_s = (om[0] + omu[0], om[1] + omu[1], om[2] + omu[2])
     al_s = _axpy(1.0, _cross(om, omu), omub)
     sd = _congruence(ru, (smo[4], smo[5], smo[6], smo[7], smo[8], smo[9]))
-    car = _cloud_add(ZERO16, ms, big_w, e, sd, om_s, al_s)
+    car = _cloud_add(NO_MOMENTS, ms, big_w, e, sd, om_s, al_s)
     cpsi, spsi = math.cos(psi), math.sin(psi)
     # the rotor centre H: the hub ring's centroid (the ring is centred on the axis) and the blades' origin;
     # g - a_b(H) per unit mass from its kinematics
@@ -627,19 +634,15 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
         _elastic_block(base + bo + nbl, nbm, T.blade_k[1], T.blade_kg, T.blade_c[1], wperp2, q, qd, kt, ct, rhs)
 
     # ---- rigid-rigid block and the body's generalised forces: all points, moments about O_c, then body axes
-    mc = car[0]
-    s1 = (car[1], car[2], car[3])
-    s2 = (car[4], car[5], car[6], car[7], car[8], car[9])
-    ec = (car[10], car[11], car[12])
-    tc = (car[13], car[14], car[15])
-    m_tot = arm[0] + mc
+    mc, s1, s2, ec, tc = car
+    m_tot = arm.mass + mc
     sc_ = (mc * c0[0] + s1[0], mc * c0[1] + s1[1], mc * c0[2] + s1[2])  # sum m s of the carried points
-    st = (arm[1] + sc_[0], arm[2] + sc_[1], arm[3] + sc_[2])
+    st = (arm.first[0] + sc_[0], arm.first[1] + sc_[1], arm.first[2] + sc_[2])
     # sum m s s^T = arm's + mc c0 c0^T + c0 s1^T + s1 c0^T + s2
-    qt = _shifted_second_moment((arm[4], arm[5], arm[6], arm[7], arm[8], arm[9]), mc, c0, s1, s2)
-    e_tot = (arm[10] + ec[0], arm[11] + ec[1], arm[12] + ec[2])
+    qt = _shifted_second_moment(arm.second, mc, c0, s1, s2)
+    e_tot = (arm.load[0] + ec[0], arm.load[1] + ec[1], arm.load[2] + ec[2])
     c0e = _cross(c0, ec)
-    t_tot = (arm[13] + c0e[0] + tc[0], arm[14] + c0e[1] + tc[1], arm[15] + c0e[2] + tc[2])
+    t_tot = (arm.torque[0] + c0e[0] + tc[0], arm.torque[1] + c0e[1] + tc[1], arm.torque[2] + c0e[2] + tc[2])
     stb = _to_body(frame, st)
     eb = _to_body(frame, e_tot)
     tb = _to_body(frame, t_tot)

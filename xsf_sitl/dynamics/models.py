@@ -17,7 +17,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .actuators import ActuatorTables, actuator_parameters
+from .actuators import actuator_parameters
 from .context import Context
 from .flexible import R_AZIMUTH, R_SWIVEL, assemble_flexible, workspace
 from .integrator import block_arrow_iteration, newmark_steps
@@ -81,7 +81,7 @@ class _Model:
     layout: DofLayout
     flexible_tables: FlexibleTables  # the flexible model's tables (the rigid model's mass properties come from them)
     discretisation: object
-    actuator: ActuatorTables
+    actuator: np.ndarray  # ``actuators.actuator_parameters``
     stiffness: np.ndarray
     steps_kernel: object  # compiled: (tables, blocks, x, u, a, a_prev, rotor, command, actuator, h, n, corrections,
     #                                  work, scratch) -> (code, steps done), see ``integrator.newmark_steps``

@@ -15,7 +15,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .actuators import N_COMMANDS
+from .actuators import A_MAX_SPEED, N_COMMANDS
 from .flexible import R_AZIMUTH, R_SPEED, R_SPEED_DOT, R_SWIVEL
 from .integrator import NON_FINITE, NOT_POSITIVE_DEFINITE, advance
 from .kinematics import DeformedShapes
@@ -169,7 +169,7 @@ class Simulation:
             speeds = _vector(rotor_speed_rad_s, 4, "rotor_speed_rad_s")
             c.rotor[:, R_SPEED] = speeds
             c.rotor[:, R_SPEED_DOT] = 0.0
-            c.command[:4] = speeds / self.system.actuator.max_speed
+            c.command[:4] = speeds / self.system.actuator[A_MAX_SPEED]
         self._initial_acceleration()
 
     def _initial_acceleration(self) -> None:

@@ -62,6 +62,24 @@ def table_type(name: str, fields: tuple[Field, ...], doc: str) -> type:
     return cls
 
 
+def _flat_length(field: Field) -> int:
+    return math.prod(int(n) for n in field.shape.strip("()").split(",") if n.strip()) if field.shape else 1
+
+
+def flat_offsets(fields: tuple[Field, ...]) -> tuple[int, ...]:
+    """The first index of each field in one flat vector of the fields in declared order (fixed numeric shapes)."""
+    offsets, at = [], 0
+    for f in fields:
+        offsets.append(at)
+        at += _flat_length(f)
+    return tuple(offsets)
+
+
+def flat_size(fields: tuple[Field, ...]) -> int:
+    """The length of that flat vector."""
+    return sum(_flat_length(f) for f in fields)
+
+
 GROUND_FIELDS = (
     Field("feet", "(Nf, 3)", "m", "landing-gear feet, body axes"),
     Field("stiffness", "", "N/m", "normal stiffness of a foot"),
