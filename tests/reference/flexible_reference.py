@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 from xsf_sitl.dynamics.ground import ground_contact
-from xsf_sitl.dynamics.integrator import newmark_steps
+from xsf_sitl.dynamics.integrator import iteration_system, newmark_steps
 from xsf_sitl.dynamics.jit import kernel
 from xsf_sitl.dynamics.linalg import cholesky_solve
 from xsf_sitl.dynamics.models import FlexibleModel
@@ -259,13 +259,7 @@ def _rotor_point(rx0, rx1, rx2, m0, ps, psid, psidd, beta, betad, betadd, rho, r
 def dense_iteration(mass, rhs, kt, ct, d, c1, c2, blocks, r, s):
     """r = f - M d and S = M + c1 C_t + c2 K_t in full, r <- S^-1 r by the dense Cholesky solve."""
     n = rhs.shape[0]
-    for i in range(n):
-        acc = rhs[i]
-        for k in range(n):
-            acc -= mass[i, k] * d[k]
-        r[i] = acc
-        for k in range(i + 1):
-            s[i, k] = mass[i, k] + c1 * ct[i, k] + c2 * kt[i, k]
+    iteration_system(mass, rhs, kt, ct, d, c1, c2, n, 0, r, s)
     return cholesky_solve(s, r, n)
 
 

@@ -19,7 +19,7 @@ import math
 import numpy as np
 from .jit import kernel
 
-from .structure import Field, flat_offsets, flat_size
+from .structure import ROTORS, Field, flat_offsets, flat_size
 from ..vehicle import Vehicle
 
 ACTUATOR_FIELDS = (
@@ -69,7 +69,7 @@ def advance_rotors(rotor, command, par, h):
     """Advance rotor speed, azimuth and swivel (columns of ``rotor``, see flexible.R_*) over one step h."""
     tau = par[A_TAU_MOTOR]
     decay = math.exp(-h / tau)
-    for j in range(4):
+    for j in range(ROTORS):
         u = command[j]
         if not math.isfinite(u):
             u = 0.0

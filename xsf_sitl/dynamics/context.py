@@ -46,30 +46,6 @@ class Context:
         return cls(0.0, 0, x, np.zeros(n), np.zeros(n), np.zeros(n), np.zeros((4, ROTOR_COLUMNS)),
                    np.zeros(N_COMMANDS))
 
-    @property
-    def position(self) -> np.ndarray:
-        return self.x[0:3]
-
-    @property
-    def attitude(self) -> np.ndarray:
-        return self.x[3:7]
-
-    @property
-    def modal_coords(self) -> np.ndarray:
-        return self.x[7:]
-
-    @property
-    def velocity(self) -> np.ndarray:
-        return self.u[0:3]
-
-    @property
-    def angular_velocity(self) -> np.ndarray:
-        return self.u[3:6]
-
-    @property
-    def modal_rates(self) -> np.ndarray:
-        return self.u[6:]
-
     def copy(self) -> Context:
         """An independent snapshot (arrays copied)."""
         return Context(self.time_s, self.steps, self.x.copy(), self.u.copy(), self.a.copy(), self.a_prev.copy(),

@@ -28,10 +28,10 @@ Kinematic chain of a point carried by rotor j (arm axes, then rotated to body ax
 
 with t, theta the arm tip's deflection and rotation, beta_j the swivel, psi_j the blade azimuth, m0 the mast.
 
-This module holds the kinematics shared by both assemblies (on scalars and 3-vectors as tuples) and the fast
-assembly ``assemble_flexible`` the integrator runs, which sums mass moments per rotor instead of P^T P per point
-(its docstring; docs/model.md, "How the assembly is organised").  ``flexible_reference.py`` is the plain
-point-by-point assembly of the same equations, kept to check this one against (tests/test_kernels.py).
+This module holds that chain's kinematics (on scalars and 3-vectors as tuples), the assembly
+``assemble_flexible``, which sums mass moments per rotor instead of P^T P per point (its docstring; docs/model.md,
+"How the assembly is organised"), and ``deformed_points``, the same chain at stations along the bodies.  The tests
+check the assembly against a plain point-by-point one with its own kinematics (tests/reference/).
 """
 
 from __future__ import annotations
@@ -720,8 +720,8 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
 def assemble_flexible(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct, work):
     """Fill M (mass), f (rhs), the tangent stiffness kt and damping ct of the flexible XSF at one state.
 
-    Same equations as the point-by-point reference (``flexible_reference.assemble_flexible_reference``), organised so
-    that each point set enters through its moments.  For rotor j, in arm axes (C^T of body axes, origin O_c), every point
+    The equations of the module docstring, organised so that each point set enters through its moments (the tests
+    compare it with the point-by-point sum, tests/reference/).  For rotor j, in arm axes (C^T of body axes, origin O_c), every point
     has s, its load e = F - m a_b, and partial velocities P = [I, -[s]x, J].  The columns J are:
 
         arm point i, arm mode k:          J = phi_k(x_i) d            d = e_y (lateral), e_z (vertical)
@@ -779,7 +779,7 @@ def assemble_flexible(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct,
             ct[i, k] = 0.0
     _central_body(om, g_body, T, mass, rhs)
     mom = work[WORK_ROWS:]
-    for j in range(4):
+    for j in range(T.layout.arm_first.shape[0]):
         _rotor_block(j, q, qd, rotor, T, om, g_body, mass, rhs, kt, ct, mom)
     if T.fixed_base > 0.0:
         _clamp_base(mass, rhs)

@@ -25,12 +25,18 @@ from __future__ import annotations
 
 import math
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from .jit import generic_kernel, kernel
 
 from .actuators import advance_rotors
 from .linalg import block_arrow_solve
 from .rotation import quat_mul_exp, quat_to_matrix
+
+if TYPE_CHECKING:
+    from .context import Context
+    from .models import Model, Workspace
 
 NEWMARK_BETA = 0.25
 NEWMARK_GAMMA = 0.5
@@ -56,13 +62,14 @@ def _configure(x, u, a, anew, h, nq, pos, quat, vel, omega, q, qd, d):
 
 
 @kernel
-def _iteration_system(mass, rhs, kt, ct, d, c1, c2, nb, r, s):
-    """r = f - M d and the lower triangle of S = M + c1 C_t + c2 K_t, on the block-arrow pattern only.
+def iteration_system(mass, rhs, kt, ct, d, c1, c2, n_full, nb, r, s):
+    """r = f - M d and the lower triangle of S = M + c1 C_t + c2 K_t, on a block-arrow pattern only.
 
-    Rows 0:6 couple to everything; rotor block rows o:o+nb to the rigid columns and to their own block.
+    Rows 0:n_full couple to everything (the 6 rigid rows; n_full = n: the whole matrix); the rotor block rows
+    o:o+nb after them to those columns and to their own block.
     """
     n = rhs.shape[0]
-    n0 = min(n, 6)
+    n0 = min(n, n_full)
     for i in range(n0):
         acc = rhs[i]
         for k in range(n):
@@ -91,7 +98,7 @@ def block_arrow_iteration(mass, rhs, kt, ct, d, c1, c2, blocks, r, s):
     (``linalg.block_arrow_solve``; ``blocks`` = (rotor block, arm, blade lag, blade flap) sizes).  False if S is
     not positive definite."""
     nb, n_arm, n_lag, n_flap = blocks
-    _iteration_system(mass, rhs, kt, ct, d, c1, c2, nb, r, s)
+    iteration_system(mass, rhs, kt, ct, d, c1, c2, 6, nb, r, s)
     return block_arrow_solve(s, r, nb, n_arm, n_lag, n_flap)
 
 
@@ -166,7 +173,8 @@ def newmark_steps(assemble, iterate, tables, blocks, x, u, a, a_prev, rotor, com
     return OK, n_steps
 
 
-def advance(model, context, step_s: float, n_steps: int, corrections: int = 1, workspace=None) -> int:
+def advance(model: Model, context: Context, step_s: float, n_steps: int, corrections: int = 1,
+            workspace: Workspace | None = None) -> int:
     """Advance ``context`` in place by ``n_steps`` of ``step_s`` under ``model`` (``models.FlexibleModel`` or
     ``RigidModel``), its command held; ``workspace``: ``model.workspace()``, made here if not given.
 

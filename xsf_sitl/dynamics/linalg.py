@@ -5,8 +5,8 @@ rotor block, an arm with its two blades, couples only to itself and to the 6 rig
 rotor block each blade direction (lag or flap of one blade) couples only to the arm, the rigid block and itself.  So
 each blade direction is eliminated onto its arm and the rigid block, each arm onto the rigid block (Schur
 complements) and the 6 x 6 rigid block is factored last; nothing fills in outside that pattern.  The cost is linear
-in the number of bodies and cubic only in one body direction's modes, instead of n^3/6 for the dense factorisation.  ``cholesky_solve`` is the dense solve, kept as its
-reference.  At this size a hand-written Cholesky is faster than ``np.linalg.solve`` inside numba, which copies and
+in the number of bodies and cubic only in one body direction's modes, instead of n^3/6 for the dense factorisation.  ``cholesky_solve`` is the dense solve (the tests
+check the block solve against it).  At this size a hand-written Cholesky is faster than ``np.linalg.solve`` inside numba, which copies and
 allocates (../shared/reference/step-cost-measurements.md).
 """
 

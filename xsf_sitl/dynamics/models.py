@@ -26,6 +26,9 @@ from .kinematics import DeformedShapes, deformed_shapes
 from .rigid import assemble_rigid, build_rigid_tables
 from .rotation import quat_to_matrix
 from .structure import (
+    BLADES_PER_ROTOR,
+    ROTORS,
+    Discretisation,
     DofLayout,
     FlexibleTables,
     body_names,
@@ -39,7 +42,7 @@ from ..vehicle import Vehicle
 RIGID_MAX_STEP_S = 0.001  # no structural modes to resolve: the rigid model's step is set by the motor and the ground
 
 
-class System(NamedTuple):
+class Equations(NamedTuple):
     """The equations of motion at one state: M udot = f, with the tangent stiffness K_t and damping C_t of the
     iteration matrix (``integrator``); the translational unknown is A^T dv/dt (body components)."""
 
@@ -80,7 +83,7 @@ class _Model:
     tables: NamedTuple
     layout: DofLayout
     flexible_tables: FlexibleTables  # the flexible model's tables (the rigid model's mass properties come from them)
-    discretisation: object
+    discretisation: Discretisation
     actuator: np.ndarray  # ``actuators.actuator_parameters``
     stiffness: np.ndarray
     steps_kernel: object  # compiled: (tables, blocks, x, u, a, a_prev, rotor, command, actuator, h, n, corrections,
@@ -121,10 +124,10 @@ class _Model:
         n = self.layout.total
         return Workspace(tuple(np.zeros((n, n)) for _ in range(4)), workspace(self.layout))
 
-    def assemble(self, context: Context) -> System:
+    def assemble(self, context: Context) -> Equations:
         """M, f, K_t and C_t at the context's state (fresh arrays)."""
         n = self.layout.total
-        out = System(np.zeros((n, n)), np.zeros(n), np.zeros((n, n)), np.zeros((n, n)))
+        out = Equations(np.zeros((n, n)), np.zeros(n), np.zeros((n, n)), np.zeros((n, n)))
         x, u = context.x, context.u
         self.assemble_kernel(x[0:3], x[3:7], u[0:3], u[3:6], x[7:], u[6:], context.rotor, self.tables, *out,
                              workspace(self.layout))
@@ -134,9 +137,9 @@ class _Model:
         """Arm tips (4, 2) (lateral, vertical) and blade tips (4, 2, 2) (lag, flap), m (``State``)."""
         layout, disc = self.layout, self.discretisation
         q = context.x[7:]
-        arm_tip = np.zeros((4, 2))
-        blade_tip = np.zeros((4, 2, 2))
-        for j in range(4):
+        arm_tip = np.zeros((ROTORS, 2))
+        blade_tip = np.zeros((ROTORS, BLADES_PER_ROTOR, 2))
+        for j in range(ROTORS):
             if layout.arm_modes:
                 o, n = layout.arm(j) - 6, layout.arm_modes
                 phi = disc.arm_table.phi_tip
@@ -144,7 +147,7 @@ class _Model:
             if layout.blade_modes:
                 nl, nf = layout.blade_lag_modes, layout.blade_modes
                 phi = disc.blade_table.phi_tip
-                for b in range(2):
+                for b in range(BLADES_PER_ROTOR):
                     o = layout.blade(j, b) - 6
                     blade_tip[j, b] = (phi[:nl] @ q[o : o + nl], phi @ q[o + nl : o + nl + nf])
         return arm_tip, blade_tip

@@ -20,7 +20,7 @@ from .jit import kernel
 from .flexible import R_SPEED, R_SPEED_DOT, R_SWIVEL, R_SWIVEL_RATE
 from .ground import ground_contact
 from .rotation import cross, quat_to_matrix
-from .structure import FlexibleTables, Field, rotor_polar_inertia, table_type
+from .structure import ROTORS, Field, FlexibleTables, rotor_polar_inertia, table_type
 from ..vehicle import Vehicle
 
 
@@ -46,7 +46,7 @@ def _undeformed_points(t: FlexibleTables, mast: float) -> tuple[np.ndarray, np.n
     two azimuths 90 deg apart (which makes a two-blade rotor's inertia axisymmetric)."""
     pts, masses = [], []
     length = t.arm_length
-    for j in range(4):
+    for j in range(ROTORS):
         frame, root = t.arm_frame[j], t.arm_root[j]
         tip = np.array([length, 0.0, 0.0])
         for x, m in zip(t.arm_x, t.arm_m):
@@ -80,7 +80,7 @@ def build_rigid_tables(vehicle: Vehicle, flex: FlexibleTables) -> RigidTables:
     for p, m in zip(pts, masses):
         inertia += m * (p @ p * np.eye(3) - np.outer(p, p))
     centres = np.array(
-        [flex.arm_root[j] + flex.arm_frame[j] @ np.array([vehicle.arm.length_m, 0.0, -mast]) for j in range(4)]
+        [flex.arm_root[j] + flex.arm_frame[j] @ np.array([vehicle.arm.length_m, 0.0, -mast]) for j in range(ROTORS)]
     )
     return RigidTables(
         mass=float(total),
@@ -146,7 +146,7 @@ def assemble_rigid(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct, ja
     axis_rate = np.empty(3)
     h_rel = np.empty(3)
     i_r = T.rotor_inertia
-    for j in range(4):
+    for j in range(T.arm_frame.shape[0]):
         frame = T.arm_frame[j]
         beta, betad = rotor[j, R_SWIVEL], rotor[j, R_SWIVEL_RATE]
         w, wd = rotor[j, R_SPEED], rotor[j, R_SPEED_DOT]

@@ -175,8 +175,8 @@ class Simulation:
     def _initial_acceleration(self) -> None:
         """a_0 from M(r_0) a_0 = f(r_0, u_0): Newmark needs a consistent starting acceleration."""
         c = self.context
-        system = self.system.assemble(c)
-        a_body = np.linalg.solve(system.mass, system.rhs)
+        eq = self.system.assemble(c)
+        a_body = np.linalg.solve(eq.mass, eq.rhs)
         att = np.empty((3, 3))
         quat_to_matrix(c.x[3:7], att)
         c.a[0:3] = att @ a_body[0:3]
@@ -194,8 +194,8 @@ class Simulation:
         if self.layout.flexible_dofs == 0:
             return
         for _ in range(4):  # K q = Q_gravity(q): the coupling through the tip rotation is weak, a few passes do
-            system = self.system.assemble(c)
-            c.x[7:] += np.linalg.solve(system.kt[6:, 6:], system.rhs[6:])
+            eq = self.system.assemble(c)
+            c.x[7:] += np.linalg.solve(eq.kt[6:, 6:], eq.rhs[6:])
 
     # ------------------------------------------------------------------ stepping
     def step(self, motors: Sequence[float], swivels: Sequence[float], dt: float) -> State:

@@ -206,7 +206,7 @@ def body_names(layout: DofLayout) -> list[tuple[str, str, int, tuple[int, int]]]
     """(name, kind, first index, modes in its two directions) of every flexible body, in coordinate order; the
     directions are ``ARM_DIRECTIONS`` or ``BLADE_DIRECTIONS``."""
     out = []
-    for j in range(4):
+    for j in range(ROTORS):
         if layout.arm_modes:
             out.append((f"arm{j + 1}", "arm", layout.arm(j), (layout.arm_modes, layout.arm_modes)))
         if layout.blade_modes:
@@ -490,11 +490,11 @@ def structural_stiffness(tables: FlexibleTables, layout: DofLayout) -> np.ndarra
     """Block-diagonal modal stiffness K of all flexible coordinates (paper eq. 27-29), without stiffening."""
     k = np.zeros((layout.flexible_dofs, layout.flexible_dofs))
     nam, nbl, nbf = layout.arm_modes, layout.blade_lag_modes, layout.blade_modes
-    for j in range(4):
+    for j in range(ROTORS):
         for d in range(2):
             o = layout.arm(j) - 6 + d * nam
             k[o : o + nam, o : o + nam] = tables.arm_k
-        for b in range(2):
+        for b in range(BLADES_PER_ROTOR):
             for d, (first, n) in enumerate(((0, nbl), (nbl, nbf))):
                 o = layout.blade(j, b) - 6 + first
                 k[o : o + n, o : o + n] = tables.blade_k[d, :n, :n]
