@@ -44,7 +44,7 @@ from .jit import kernel
 
 from .ground import ground_contact
 from .rotation import quat_to_matrix
-from .structure import DofLayout
+from .structure import ROTORS, DofLayout
 
 # columns of the rotor state array (4, 6)
 R_SPEED, R_SPEED_DOT, R_AZIMUTH, R_SWIVEL, R_SWIVEL_RATE, R_SWIVEL_ACC = 0, 1, 2, 3, 4, 5
@@ -779,7 +779,7 @@ def assemble_flexible(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct,
             ct[i, k] = 0.0
     _central_body(om, g_body, T, mass, rhs)
     mom = work[WORK_ROWS:]
-    for j in range(T.layout.arm_first.shape[0]):
+    for j in range(ROTORS):
         _rotor_block(j, q, qd, rotor, T, om, g_body, mass, rhs, kt, ct, mom)
     if T.fixed_base > 0.0:
         _clamp_base(mass, rhs)
