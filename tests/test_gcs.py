@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import importlib.util
-import math
 import os
 import random
 import struct
@@ -19,7 +18,6 @@ from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 os.environ["MAVLINK20"] = "1"
-import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 

@@ -323,7 +323,7 @@ def base_copy(tmp_path) -> Path:
 
 
 def test_base_is_relative_to_the_file_and_tables_merge_key_by_key(tmp_path, base_copy, monkeypatch):
-    child = write(tmp_path / "variants" / "soft.toml", """\
+    write(tmp_path / "variants" / "soft.toml", """\
         base = "../base/xsf.toml"
         name = "soft"
         [arm]

@@ -135,7 +135,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     import signal
 
     from ..sitl.endpoint import SitlConfig
-    from ..sitl.rig import FirmwareOptions, build_rig, simulation
+    from ..dynamics.simulation import Simulation
+    from ..sitl.rig import FirmwareOptions, build_rig
     from ..wire.geodesy import DEFAULT_HOME
     from .outcome import sitl_outcome
 
@@ -146,7 +147,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     if args.transport == "udp" and args.port == 0 and args.autopilot == "px4":
         raise ValueError("--port 0 over UDP: PX4 binds the port, so name it (or use --autopilot builtin)")
     _check_speed(args.speed)
-    sim = simulation(vehicle, args.model, 1.0 / args.rate)
+    sim = Simulation(vehicle, args.model, exchange_period_s=1.0 / args.rate)
     home = args.home or DEFAULT_HOME
     config = SitlConfig(
         transport=args.transport,

@@ -13,7 +13,6 @@ MAVProxy or a MAVSDK script (the firmware streams to UDP 14550 and 14540 on 127.
 from __future__ import annotations
 
 import math
-import os
 import sys
 import threading
 import time
@@ -23,13 +22,13 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from ..dynamics.simulation import State
+from ..dynamics.simulation import Simulation, State
 from ..wire.ground_station import FlightWatch, GroundStation, UploadTimeout, WatchEnd
 from ..wire.mavlink import PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_SUB_MODE_AUTO_MISSION, enum_name, mavlink
 from ..wire.mission_file import RELATIVE_ALT_FRAMES, Mission, load_mission
 from ..recording.trajectory import TrajectoryWriter
 from ..sitl.endpoint import EndReason, SitlConfig, SitlVehicle
-from ..sitl.rig import FirmwareOptions, build_rig, simulation
+from ..sitl.rig import FirmwareOptions, build_rig
 from ..vehicle import Vehicle
 from ..wire.geodesy import DEFAULT_HOME, Home, geodetic_to_ned
 from .outcome import Outcome, sitl_outcome
@@ -196,7 +195,7 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
     its defaults, UDP 14550 and 14540)."""
     log = log or (lambda line: print(line, file=sys.stderr, flush=True))
     mission = load_mission(mission_path_file)
-    sim = simulation(vehicle, model)
+    sim = Simulation(vehicle, model)
     flight = FlightLog(start_ned=sim.state.position_ned_m.copy())
     flight.path_ned = mission_path(mission, DEFAULT_HOME)
     wall0 = time.monotonic()

@@ -19,20 +19,29 @@ import math
 import numpy as np
 from .jit import kernel
 
+from .structure import ROTORS, Field, flat_offsets, flat_size
 from ..vehicle import Vehicle
 
-# actuator parameter vector layout
-A_MAX_SPEED, A_TAU_MOTOR, A_SWIVEL_MAX, A_SWIVEL_RATE, A_TAU_SERVO = 0, 1, 2, 3, 4
-A_SPIN = 5  # 4 entries: spin sign of rotor j
-A_TILT = 9  # 4 entries: sign making a positive swivel command tilt thrust forward; 0 if rotor j does not swivel
-A_CHANNEL = 13  # 4 entries: index of rotor j's swivel command in the command vector, -1 if none
-N_ACTUATOR = 17
+ACTUATOR_FIELDS = (
+    Field("max_speed", "", "rad/s", "rotor speed at a motor command of 1"),
+    Field("tau_motor", "", "s", "motor time constant"),
+    Field("swivel_max", "", "rad", "swivel angle at a swivel command of 1"),
+    Field("swivel_rate", "", "rad/s", "servo rate limit"),
+    Field("tau_servo", "", "s", "servo time constant"),
+    Field("spin", "(4,)", "-", "spin sign of rotor j"),
+    Field("tilt", "(4,)", "-", "sign making a positive swivel command tilt thrust forward; 0 if rotor j does not swivel"),
+    Field("channel", "(4,)", "-", "index of rotor j's swivel command in the command vector, -1 if none"),
+)
+# the actuator model reads one flat vector (``actuator_parameters``): each field's first index, in declared order
+A_MAX_SPEED, A_TAU_MOTOR, A_SWIVEL_MAX, A_SWIVEL_RATE, A_TAU_SERVO, A_SPIN, A_TILT, A_CHANNEL = flat_offsets(
+    ACTUATOR_FIELDS)
+N_ACTUATOR = flat_size(ACTUATOR_FIELDS)
 
 N_COMMANDS = 6  # 4 motors (0..1) + swivels of rotors 1 and 3 (-1..1)
 
 
 def actuator_parameters(vehicle: Vehicle) -> np.ndarray:
-    """The vector the compiled actuator model reads (layout A_* above)."""
+    """The vector the compiled actuator model reads (``ACTUATOR_FIELDS`` at the ``A_*`` offsets)."""
     r = vehicle.rotor
     par = np.zeros(N_ACTUATOR)
     par[A_MAX_SPEED] = r.max_speed_rad_s
@@ -60,7 +69,7 @@ def advance_rotors(rotor, command, par, h):
     """Advance rotor speed, azimuth and swivel (columns of ``rotor``, see flexible.R_*) over one step h."""
     tau = par[A_TAU_MOTOR]
     decay = math.exp(-h / tau)
-    for j in range(4):
+    for j in range(ROTORS):
         u = command[j]
         if not math.isfinite(u):
             u = 0.0

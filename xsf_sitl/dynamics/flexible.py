@@ -28,43 +28,43 @@ Kinematic chain of a point carried by rotor j (arm axes, then rotated to body ax
 
 with t, theta the arm tip's deflection and rotation, beta_j the swivel, psi_j the blade azimuth, m0 the mast.
 
-This module holds the kinematics shared by both assemblies (on scalars and 3-vectors as tuples) and the fast
-assembly ``assemble_flexible`` the integrator runs, which sums mass moments per rotor instead of P^T P per point
-(its docstring; docs/model.md, "How the assembly is organised").  ``flexible_reference.py`` is the plain
-point-by-point assembly of the same equations, kept to check this one against (tests/test_kernels.py).
+This module holds that chain's kinematics (on scalars and 3-vectors as tuples), the assembly
+``assemble_flexible``, which sums mass moments per rotor instead of P^T P per point (its docstring; docs/model.md,
+"How the assembly is organised"), and ``deformed_points``, the same chain at stations along the bodies.  The tests
+check the assembly against a plain point-by-point one with its own kinematics (tests/reference/).
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from .jit import kernel
 
 from .ground import ground_contact
 from .rotation import quat_to_matrix
-from .structure import (
-    S_ARM_LENGTH,
-    S_BODY_MASS,
-    S_FIXED_BASE,
-    S_GRAVITY,
-    S_KD,
-    S_KL,
-    S_LAG_MODES,
-    S_MAST,
-    DofLayout,
-)
+from .structure import ROTORS, DofLayout
 
 # columns of the rotor state array (4, 6)
 R_SPEED, R_SPEED_DOT, R_AZIMUTH, R_SWIVEL, R_SWIVEL_RATE, R_SWIVEL_ACC = 0, 1, 2, 3, 4, 5
 
 
 ZERO3 = (0.0, 0.0, 0.0)
-# the moments of a point set as one 16-tuple (``_cloud_add``, ``_beam_add``): [sum m, sum m x (3),
-# sum m x x^T (xx yy zz xy xz yz), sum e (3), sum x cross e (3)] with x a point's offset and e its load
-ZERO16 = (0.0,) * 16
 ZERO8 = (0.0,) * 8
 IDENTITY3 = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+class Moments(NamedTuple):
+    """The moments of a point set (``_cloud_add``, ``_beam_add``), x a point's offset and e its load."""
+
+    mass: float  # sum m
+    first: tuple  # sum m x (3)
+    second: tuple  # sum m x x^T as (xx, yy, zz, xy, xz, yz)
+    load: tuple  # sum e (3)
+    torque: tuple  # sum x cross e (3)
+
+
+NO_MOMENTS = Moments(0.0, ZERO3, (0.0,) * 6, ZERO3, ZERO3)
 
 # rows of the fast kernel's workspace (``workspace``): the attitude matrix, three scratch 3-vectors for the ground
 # contact, then the per-mode moments of a rotor block
@@ -72,9 +72,9 @@ W_ATT, W_SCRATCH, WORK_ROWS = 0, 3, 6
 
 
 def workspace(layout: DofLayout) -> np.ndarray:
-    """Scratch of ``assemble_flexible`` (and of the reference's J columns) for this layout: per rotor, the arm's
-    per-mode moments (2 rows per arm mode) and each blade's (2 rows per flap mode), or the rotor block's J columns."""
-    return np.zeros((WORK_ROWS + max(1, 2 * layout.arm_modes + 4 * layout.blade_modes, layout.per_rotor), 3))
+    """Scratch of ``assemble_flexible`` for this layout: per rotor, the arm's per-mode moments (2 rows per arm mode)
+    and each blade's (2 rows per flap mode)."""
+    return np.zeros((WORK_ROWS + max(1, 2 * layout.arm_modes + 4 * layout.blade_modes), 3))
 
 
 # ---------------------------------------------------------------- 3-vectors as tuples (stay in registers)
@@ -258,7 +258,7 @@ def _arm_perp_rate2(frame, omega):
 @kernel
 def _central_body(omega, g_body, T, mass, rhs):
     """The rigid central body (O_c at its centre of mass): assigns M[0:6, 0:6] and f[0:6]."""
-    mc = T.scalars[S_BODY_MASS]
+    mc = T.body_mass
     ic = T.body_inertia
     for i in range(6):
         for k in range(6):
@@ -319,7 +319,7 @@ def _congruence(r, h6):
 
 @kernel
 def _cloud_add(acc, m, wc, e, sd, omega, alpha):
-    """Add a rigid point cloud to the moments (``ZERO16``) in closed form.
+    """Add a rigid point cloud to the moments (``Moments``) in closed form.
 
     m: its mass; wc, e: the offset W_c of its centroid and the load of one point of mass m there (which is sum e, the
     load being affine in the position within the cloud); sd = R H R^T its second moment about the centroid in arm
@@ -334,23 +334,24 @@ def _cloud_add(acc, m, wc, e, sd, omega, alpha):
     sa = _sym_matvec(sd, alpha)
     tr = sd[0] + sd[1] + sd[2]
     gy = _cross(omega, sw)
-    return (
-        acc[0] + m,
-        acc[1] + m * wc[0],
-        acc[2] + m * wc[1],
-        acc[3] + m * wc[2],
-        acc[4] + m * wc[0] * wc[0] + sd[0],
-        acc[5] + m * wc[1] * wc[1] + sd[1],
-        acc[6] + m * wc[2] * wc[2] + sd[2],
-        acc[7] + m * wc[0] * wc[1] + sd[3],
-        acc[8] + m * wc[0] * wc[2] + sd[4],
-        acc[9] + m * wc[1] * wc[2] + sd[5],
-        acc[10] + e[0],
-        acc[11] + e[1],
-        acc[12] + e[2],
-        acc[13] + wc[1] * e[2] - wc[2] * e[1] + sa[0] - tr * alpha[0] + gy[0],
-        acc[14] + wc[2] * e[0] - wc[0] * e[2] + sa[1] - tr * alpha[1] + gy[1],
-        acc[15] + wc[0] * e[1] - wc[1] * e[0] + sa[2] - tr * alpha[2] + gy[2],
+    s1, s2, e0, t0 = acc.first, acc.second, acc.load, acc.torque
+    return Moments(
+        acc.mass + m,
+        (s1[0] + m * wc[0], s1[1] + m * wc[1], s1[2] + m * wc[2]),
+        (
+            s2[0] + m * wc[0] * wc[0] + sd[0],
+            s2[1] + m * wc[1] * wc[1] + sd[1],
+            s2[2] + m * wc[2] * wc[2] + sd[2],
+            s2[3] + m * wc[0] * wc[1] + sd[3],
+            s2[4] + m * wc[0] * wc[2] + sd[4],
+            s2[5] + m * wc[1] * wc[2] + sd[5],
+        ),
+        (e0[0] + e[0], e0[1] + e[1], e0[2] + e[2]),
+        (
+            t0[0] + wc[1] * e[2] - wc[2] * e[1] + sa[0] - tr * alpha[0] + gy[0],
+            t0[1] + wc[2] * e[0] - wc[0] * e[2] + sa[1] - tr * alpha[1] + gy[1],
+            t0[2] + wc[0] * e[1] - wc[1] * e[0] + sa[2] - tr * alpha[2] + gy[2],
+        ),
     )
 
 
@@ -400,7 +401,7 @@ def _mode_sums(acc, c, cd, mk, xk, py, pz):
 
 @kernel
 def _beam_add(acc, mom, row, rot, wo, go, omega, alpha, q, qd, oy, ny, oz, nz, sums, mphi, mxphi, mphiphi):
-    """Add a deflecting beam (arm or blade) to the moments (``ZERO16``) in closed form, from its constant
+    """Add a deflecting beam (arm or blade) to the moments (``Moments``) in closed form, from its constant
     modal integrals.  Its points sit at W_i = W_o + R rho_i, rho_i = (x_i, sum_k phi_k(x_i) q_y,k,
     sum_k phi_k(x_i) q_z,k) in the beam's axes (R: beam axes -> the accumulation axes; q_y, q_z the ``ny`` and ``nz``
     coordinates of its two bending directions at q[oy], q[oz]), and move at R rhodot_i relative to the beam frame,
@@ -469,18 +470,13 @@ def _beam_add(acc, mom, row, rot, wo, go, omega, alpha, q, qd, oy, ny, oz, nz, s
     t_tot = _axpy(1.0, _cross(wo, e_tot), _matvec(rot, tl))
     s1 = _matvec(rot, sig)
     sd = _congruence(rot, ql)
-    return (
-        acc[0] + m0,
-        acc[1] + m0 * wo[0] + s1[0],
-        acc[2] + m0 * wo[1] + s1[1],
-        acc[3] + m0 * wo[2] + s1[2],
-        *_shifted_second_moment((acc[4], acc[5], acc[6], acc[7], acc[8], acc[9]), m0, wo, s1, sd),
-        acc[10] + e_tot[0],
-        acc[11] + e_tot[1],
-        acc[12] + e_tot[2],
-        acc[13] + t_tot[0],
-        acc[14] + t_tot[1],
-        acc[15] + t_tot[2],
+    a1, a3, a4 = acc.first, acc.load, acc.torque
+    return Moments(
+        acc.mass + m0,
+        (a1[0] + m0 * wo[0] + s1[0], a1[1] + m0 * wo[1] + s1[1], a1[2] + m0 * wo[2] + s1[2]),
+        _shifted_second_moment(acc.second, m0, wo, s1, sd),
+        (a3[0] + e_tot[0], a3[1] + e_tot[1], a3[2] + e_tot[2]),
+        (a4[0] + t_tot[0], a4[1] + t_tot[1], a4[2] + t_tot[2]),
     )
 
 
@@ -508,8 +504,9 @@ def _blade_aero_add(acc, mom, row, rot, wo, q, oy, ny, oz, nz, thrust, drag, T):
             mom[row + n + k, r] += fk[r]
     f = _matvec(rot, (0.0, drag * ls[2], -thrust * ls[0]))
     t = _axpy(1.0, _cross(wo, f), _matvec(rot, (-thrust * ty - drag * dz, thrust * ls[1], drag * ls[3])))
-    return (acc[0], acc[1], acc[2], acc[3], acc[4], acc[5], acc[6], acc[7], acc[8], acc[9],
-            acc[10] + f[0], acc[11] + f[1], acc[12] + f[2], acc[13] + t[0], acc[14] + t[1], acc[15] + t[2])
+    a3, a4 = acc.load, acc.torque
+    return Moments(acc.mass, acc.first, acc.second, (a3[0] + f[0], a3[1] + f[1], a3[2] + f[2]),
+                   (a4[0] + t[0], a4[1] + t[1], a4[2] + t[2]))
 
 
 @kernel
@@ -535,8 +532,8 @@ def _blade_columns(T, frame, base, bo, rb, nbl, nj, rot, c0, ey1, mom, mass, rhs
     M_theta,k = (sum m phi_k c0 + F_k) x u, M_arm c,k = (sum m phi_k) a_c u.d_c + u.(B_c x F_k), f_k = u.L_k and
     the constant modal mass sum m phi_k phi_l within one direction (lag and flap are orthogonal), body axes for the
     rigid rows."""
-    nam = T.arm_phi.shape[0]
-    nbm = T.blade_phi.shape[0]
+    nam = T.layout.arm_modes
+    nbm = T.layout.flap_modes
     na = 2 * nam
     for dd in range(2):
         u = (rot[0][1], rot[1][1], rot[2][1]) if dd == 0 else (rot[0][2], rot[1][2], rot[2][2])
@@ -566,14 +563,13 @@ def _blade_columns(T, frame, base, bo, rb, nbl, nj, rot, c0, ey1, mom, mass, rhs
 @kernel
 def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
     """Rotor j's contribution to M, f, K_t and C_t by mass moments (see ``assemble_flexible``)."""
-    sc = T.scalars
-    nam = T.arm_phi.shape[0]
-    nbm = T.blade_phi.shape[0]  # flap modes
-    nbl = int(sc[S_LAG_MODES])  # lag modes (at most nbm)
+    lay = T.layout
+    nam = lay.arm_modes
+    nbm = lay.flap_modes
+    nbl = lay.lag_modes  # at most nbm
     na = 2 * nam
-    nb = nbl + nbm
-    nj = na + 2 * nb
-    base = 6 + j * nj
+    nj = lay.per_rotor
+    base = lay.arm_first[j]
     o = base - 6
     frame = T.arm_frame[j]
     ra = _to_arm(frame, T.arm_root[j])
@@ -581,12 +577,12 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
     ga = _to_arm(frame, g_body)
     sgn = T.spin_sign[j]
     speed, psid, psidd, psi, beta, betad, betadd, cb, sbeta = _rotor_motion(rotor, j, sgn)
-    mast = sc[S_MAST]
-    tip, tipd, ru, ey1, omu, omub = _arm_tip(T.arm_phi_tip, T.arm_dphi_tip, q, qd, o, nam, sc[S_ARM_LENGTH])
+    mast = T.mast
+    tip, tipd, ru, ey1, omu, omub = _arm_tip(T.arm_phi_tip, T.arm_dphi_tip, q, qd, o, nam, T.arm_length)
     c0 = (ra[0] + tip[0], ra[1] + tip[1], ra[2] + tip[2])
     # ---- the arm's points in closed form (``_beam_add``): beam axes = arm axes, origin the root (fixed in the body)
     go = _axpy(-1.0, _cross(om, _cross(om, ra)), ga)
-    arm = _beam_add(ZERO16, mom, 0, IDENTITY3, ra, go, om, ZERO3, q, qd, o, nam, o + nam, nam,
+    arm = _beam_add(NO_MOMENTS, mom, 0, IDENTITY3, ra, go, om, ZERO3, q, qd, o, nam, o + nam, nam,
                     T.arm_sums, T.arm_mphi, T.arm_mxphi, T.arm_mphiphi)
     # ---- points carried by the arm tip, moments in W = R_u w (s = c0 + W).  The stator cloud and the hub ring are
     # rigid: each enters in closed form from its constant moments (``_cloud_add``).
@@ -597,7 +593,7 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
     om_s = (om[0] + omu[0], om[1] + omu[1], om[2] + omu[2])
     al_s = _axpy(1.0, _cross(om, omu), omub)
     sd = _congruence(ru, (smo[4], smo[5], smo[6], smo[7], smo[8], smo[9]))
-    car = _cloud_add(ZERO16, ms, big_w, e, sd, om_s, al_s)
+    car = _cloud_add(NO_MOMENTS, ms, big_w, e, sd, om_s, al_s)
     cpsi, spsi = math.cos(psi), math.sin(psi)
     # the rotor centre H: the hub ring's centroid (the ring is centred on the axis) and the blades' origin;
     # g - a_b(H) per unit mass from its kinematics
@@ -617,11 +613,11 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
     car = _cloud_add(car, mh, w_h, (mh * go[0], mh * go[1], mh * go[2]), sd, om_h, al_h)
     # ---- the blades in closed form: blade b's axes R_u R_x(beta) R_z(psi + pi b) (x span, y lag, z flap), origin
     # the rotor centre H, the rotor frame's motion (om_h, al_h)
-    thrust_blade = 0.5 * sc[S_KL] * speed * speed
-    drag_blade = -sgn * 0.5 * sc[S_KD] * speed * speed  # against the spin
+    thrust_blade = 0.5 * T.lift_coefficient * speed * speed
+    drag_blade = -sgn * 0.5 * T.drag_coefficient * speed * speed  # against the spin
     # the blades' centrifugal stiffening: K + w_perp^2 K_g1, w_perp the rotor frame's rate om_h off the span axis
-    for bl in range(2):
-        bo = na + bl * nb  # local index of this blade's first coordinate (its lag, then its flap modes)
+    for bl in range(lay.blade_first.shape[1]):
+        bo = lay.blade_first[j, bl] - base  # local index of this blade's first coordinate (its lag, then flap modes)
         rb = na + 2 * nbm * bl  # its rows of ``mom``: sum m phi_k W, then sum phi_k e, for k < nbm
         # R_z(psi + pi) = R_z(psi) diag(-1, -1, 1): blade b's axes are the rotor plane's, x and y flipped for b = 1
         f = 1.0 if bl == 0 else -1.0
@@ -638,19 +634,15 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
         _elastic_block(base + bo + nbl, nbm, T.blade_k[1], T.blade_kg, T.blade_c[1], wperp2, q, qd, kt, ct, rhs)
 
     # ---- rigid-rigid block and the body's generalised forces: all points, moments about O_c, then body axes
-    mc = car[0]
-    s1 = (car[1], car[2], car[3])
-    s2 = (car[4], car[5], car[6], car[7], car[8], car[9])
-    ec = (car[10], car[11], car[12])
-    tc = (car[13], car[14], car[15])
-    m_tot = arm[0] + mc
+    mc, s1, s2, ec, tc = car
+    m_tot = arm.mass + mc
     sc_ = (mc * c0[0] + s1[0], mc * c0[1] + s1[1], mc * c0[2] + s1[2])  # sum m s of the carried points
-    st = (arm[1] + sc_[0], arm[2] + sc_[1], arm[3] + sc_[2])
+    st = (arm.first[0] + sc_[0], arm.first[1] + sc_[1], arm.first[2] + sc_[2])
     # sum m s s^T = arm's + mc c0 c0^T + c0 s1^T + s1 c0^T + s2
-    qt = _shifted_second_moment((arm[4], arm[5], arm[6], arm[7], arm[8], arm[9]), mc, c0, s1, s2)
-    e_tot = (arm[10] + ec[0], arm[11] + ec[1], arm[12] + ec[2])
+    qt = _shifted_second_moment(arm.second, mc, c0, s1, s2)
+    e_tot = (arm.load[0] + ec[0], arm.load[1] + ec[1], arm.load[2] + ec[2])
     c0e = _cross(c0, ec)
-    t_tot = (arm[13] + c0e[0] + tc[0], arm[14] + c0e[1] + tc[1], arm[15] + c0e[2] + tc[2])
+    t_tot = (arm.torque[0] + c0e[0] + tc[0], arm.torque[1] + c0e[1] + tc[1], arm.torque[2] + c0e[2] + tc[2])
     stb = _to_body(frame, st)
     eb = _to_body(frame, e_tot)
     tb = _to_body(frame, t_tot)
@@ -728,8 +720,8 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
 def assemble_flexible(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct, work):
     """Fill M (mass), f (rhs), the tangent stiffness kt and damping ct of the flexible XSF at one state.
 
-    Same equations as the point-by-point reference (``flexible_reference.assemble_flexible_reference``), organised so
-    that each point set enters through its moments.  For rotor j, in arm axes (C^T of body axes, origin O_c), every point
+    The equations of the module docstring, organised so that each point set enters through its moments (the tests
+    compare it with the point-by-point sum, tests/reference/).  For rotor j, in arm axes (C^T of body axes, origin O_c), every point
     has s, its load e = F - m a_b, and partial velocities P = [I, -[s]x, J].  The columns J are:
 
         arm point i, arm mode k:          J = phi_k(x_i) d            d = e_y (lateral), e_z (vertical)
@@ -778,7 +770,7 @@ def assemble_flexible(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct,
     """
     att = work[W_ATT:W_ATT + 3]
     quat_to_matrix(quat, att)
-    grav = T.scalars[S_GRAVITY]
+    grav = T.gravity
     g_body = (grav * att[2, 0], grav * att[2, 1], grav * att[2, 2])  # A^T (0, 0, g)
     om = (omega[0], omega[1], omega[2])
     for i in range(6):
@@ -787,10 +779,67 @@ def assemble_flexible(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct,
             ct[i, k] = 0.0
     _central_body(om, g_body, T, mass, rhs)
     mom = work[WORK_ROWS:]
-    for j in range(4):
+    for j in range(ROTORS):
         _rotor_block(j, q, qd, rotor, T, om, g_body, mass, rhs, kt, ct, mom)
-    if T.scalars[S_FIXED_BASE] > 0.0:
+    if T.fixed_base > 0.0:
         _clamp_base(mass, rhs)
         return
-    ground_contact(pos, vel, omega, att, T.feet, T.scalars, rhs, kt, ct,
+    ground_contact(pos, vel, omega, att, T.ground, rhs, kt, ct,
                    work[W_SCRATCH], work[W_SCRATCH + 1], work[W_SCRATCH + 2])
+
+
+# ---------------------------------------------------------------- the deformed shapes, by the same kinematics
+@kernel
+def deformed_points(T, q, azimuth, swivel, arm_x, arm_phi, blade_r, blade_phi, arms, blades, centres, axes):
+    """Points of the deformed vehicle in body axes relative to O_c, by the kinematic chain of the assembly
+    (``_arm_tip``, ``_rotor_offset``, ``_tip_point``; module docstring).
+
+    ``q``: the modal coordinates (``T.layout``'s order, less the 6 rigid ones); ``arm_x`` (Sa,) the arm stations' distances from the root and ``arm_phi`` (nam, Sa) the
+    arm modes there; ``blade_r`` (Sb,) the blade stations' distances from the rotor axis and ``blade_phi``
+    (nbm, Sb) the blade modes there.  Writes ``arms`` (4, Sa, 3),
+    ``blades`` (4, 2, Sb, 3), ``centres`` (4, 3) the rotor centres H and ``axes`` (4, 3) the rotor axes
+    R_u R_x(beta) e_z (unit, down when not swivelled).
+    """
+    lay = T.layout
+    nam, nbl, nbm = lay.arm_modes, lay.lag_modes, lay.flap_modes
+    mast = T.mast
+    rates = np.zeros(q.shape[0])
+    for j in range(lay.arm_first.shape[0]):
+        frame = T.arm_frame[j]
+        root = (T.arm_root[j, 0], T.arm_root[j, 1], T.arm_root[j, 2])
+        o = lay.arm_first[j] - 6
+        for i in range(arms.shape[1]):
+            lat = ver = 0.0
+            for k in range(nam):
+                lat += arm_phi[k, i] * q[o + k]
+                ver += arm_phi[k, i] * q[o + nam + k]
+            p = _to_body(frame, (arm_x[i], lat, ver))
+            for r in range(3):
+                arms[j, i, r] = root[r] + p[r]
+        tip, tipd, ru, ey1, omu, omub = _arm_tip(T.arm_phi_tip, T.arm_dphi_tip, q, rates, o, nam, T.arm_length)
+        beta = swivel[j]
+        cb, sbeta = math.cos(beta), math.sin(beta)
+        w, _, _ = _rotor_offset(ZERO3, ZERO3, 1.0, 0.0, 0.0, 0.0, cb, sbeta, 0.0, 0.0, mast)
+        big_w, _, _ = _tip_point(tipd, ru, omu, omub, w, ZERO3, ZERO3)
+        c = _to_body(frame, _axpy(1.0, tip, big_w))
+        n = _to_body(frame, _matvec(ru, (0.0, -sbeta, cb)))
+        for r in range(3):
+            centres[j, r] = root[r] + c[r]
+            axes[j, r] = n[r]
+        n_blades = lay.blade_first.shape[1]
+        for b in range(n_blades):
+            psi = azimuth[j] + 2.0 * math.pi * b / n_blades
+            cpsi, spsi = math.cos(psi), math.sin(psi)
+            ob = lay.blade_first[j, b] - 6
+            for i in range(blade_r.shape[0]):
+                lag = flap = 0.0
+                for k in range(nbl):
+                    lag += blade_phi[k, i] * q[ob + k]
+                for k in range(nbm):
+                    flap += blade_phi[k, i] * q[ob + nbl + k]
+                w, _, _ = _rotor_offset((blade_r[i], lag, flap), ZERO3, cpsi, spsi, 0.0, 0.0, cb, sbeta, 0.0, 0.0,
+                                        mast)
+                big_w, _, _ = _tip_point(tipd, ru, omu, omub, w, ZERO3, ZERO3)
+                p = _to_body(frame, _axpy(1.0, tip, big_w))
+                for r in range(3):
+                    blades[j, b, i, r] = root[r] + p[r]

@@ -12,7 +12,6 @@ over TCP the simulator listens and the autopilot connects.
 
 from __future__ import annotations
 
-import math
 import os
 import re
 import signal
@@ -22,31 +21,15 @@ import threading
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
-from ..dynamics.simulation import RIGID_STEP_S, Simulation, State
-from ..dynamics.structure import default_step_s
+from ..dynamics.simulation import Simulation, State
 from ..vehicle import Vehicle
 from ..wire.geodesy import DEFAULT_HOME, Home
-from ..wire.hil import EXCHANGE_PERIOD_S
 from .endpoint import SitlConfig, SitlSummary, SitlVehicle
 from .sensors import SensorSuite
 
 FIRMWARE_START_S = 60.0  # the firmware's ready line comes in well under a second; a minute on a loaded machine
 FIRMWARE_STOP_S = 5.0  # after SIGTERM, then it is killed
 READY = re.compile(r"firmware: ready hil=(udp|tcp):([^:\s]+):(\d+) gcs=([^:\s]+):(\d+)$")
-
-
-def exchange_step_s(vehicle: Vehicle, model: str, period_s: float = EXCHANGE_PERIOD_S) -> float:
-    """The integration step for one exchange period: the flexible model's resolves its retained modes and the blade
-    azimuth (``structure.default_step_s``), the rigid model's is ``RIGID_STEP_S``; each divides the period evenly."""
-    if model == "flexible":
-        return default_step_s(vehicle, period_s)
-    return period_s / math.ceil(period_s / RIGID_STEP_S - 1e-9)
-
-
-def simulation(vehicle: Vehicle, model: str = "flexible", period_s: float = EXCHANGE_PERIOD_S,
-               on_ground: bool = True) -> Simulation:
-    """A simulation of ``vehicle`` stepped by ``exchange_step_s`` (at rest on its landing gear unless told)."""
-    return Simulation(vehicle, model, exchange_step_s(vehicle, model, period_s), on_ground=on_ground)
 
 
 @dataclass(frozen=True)
@@ -176,7 +159,7 @@ def build_rig(vehicle: Vehicle, model: str = "flexible", config: SitlConfig | No
               firmware: FirmwareOptions | None = None, log: Callable[[str], None] = print,
               observers: Sequence[Callable[[State], None]] = ()) -> Rig:
     """Assemble the rig.  ``sim``: a simulation set up by the caller (default :func:`simulation` for the config's
-    exchange period); ``firmware``: start the built-in firmware on the HIL link and wait for its ready line (UDP: it
+    exchange period, with the model's own step for it); ``firmware``: start the built-in firmware on the HIL link and wait for its ready line (UDP: it
     binds ``config.port``, 0 or None for any, and the endpoint sends to the port it reports; TCP: the endpoint
     listens on ``config.port``, 0 or None for any, and the firmware connects there).  With the built-in firmware a
     lockstep step waits for its answer however long it takes (``SitlConfig.lockstep_timeout_s`` None), so the flight
@@ -184,7 +167,7 @@ def build_rig(vehicle: Vehicle, model: str = "flexible", config: SitlConfig | No
     config = config or SitlConfig()
     if firmware is not None:
         config.lockstep_timeout_s = None
-    sim = sim or simulation(vehicle, model, 1.0 / config.exchange_hz)
+    sim = sim or Simulation(vehicle, model, exchange_period_s=1.0 / config.exchange_hz)
     sensors = SensorSuite(vehicle, home, seed=seed, noise=noise)
     process: FirmwareProcess | None = None
     ready: FirmwareReady | None = None
