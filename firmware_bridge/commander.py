@@ -42,6 +42,7 @@ from .mission import (
     MissionStore,
 )
 from .params import Params
+from .trajectory import Limits, PositionSmoothing, max_speed_from_distance, max_speed_in_waypoint
 
 # MAV_RESULT
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
@@ -79,6 +80,11 @@ class FlightMode(Enum):
     def label(self) -> str:
         return {"HOLD": "AUTO.LOITER", "TAKEOFF": "AUTO.TAKEOFF", "MISSION": "AUTO.MISSION",
                 "RTL": "AUTO.RTL", "LAND": "AUTO.LAND"}[self.name]
+
+
+def _wrap(angle: float) -> float:
+    """The angle in [-pi, pi)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def mode_from_px4(main: int, sub: int) -> FlightMode | None:
@@ -119,6 +125,7 @@ class Setpoint:
     kind: str  # "off", "idle", "position", "touchdown" (ground contact while landing)
     position_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
     velocity_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))  # feed-forward
+    acceleration_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))  # feed-forward
     yaw_rad: float = 0.0
     descend: bool = False  # ignore z: descend at land speed
 
@@ -145,6 +152,7 @@ class VehicleStatus:
     mission_count: int
     mission_finished: bool
     position_valid: bool
+    setpoint: Setpoint | None = None  # the last cycle's (POSITION_TARGET_LOCAL_NED)
 
 
 class Commander:
@@ -175,6 +183,10 @@ class Commander:
         self._leg_start = np.zeros(3)
         self._loiter_until: float | None = None
         self._rtl_phase = ""
+        self._setpoint: Setpoint | None = None
+        self._trajectory = PositionSmoothing()
+        self._yaw_sp = 0.0
+        self._setpoint_time = 0.0
 
     # ------------------------------------------------------------------------------------------- helpers
     def _say(self, severity: int, text: str) -> None:
@@ -263,6 +275,7 @@ class Commander:
         if not self.armed:
             return DENIED
         self._rtl_phase = "climb"
+        self._hold_here()
         self._set_mode(FlightMode.RTL)
         return ACCEPTED
 
@@ -323,12 +336,17 @@ class Commander:
             mission_count=len(self.mission.items),
             mission_finished=self._mission_finished and self._finished_revision == self.mission.revision,
             position_valid=bool(est.position_valid) if est is not None else False,
+            setpoint=self._setpoint,
         )
 
     # ------------------------------------------------------------------------------------------- cycle
     def update(self, est: Estimate, thrust_share: float = 1.0) -> Setpoint:
         """One control cycle: land detection, failsafes, mode logic -> setpoint.  ``thrust_share``: the last
         collective thrust command over hover thrust (the land detector's low-thrust test)."""
+        self._setpoint = self._cycle(est, thrust_share)
+        return self._setpoint
+
+    def _cycle(self, est: Estimate, thrust_share: float) -> Setpoint:
         self._estimate = est
         now = est.time_s
         self._detect_landing(est, thrust_share)
@@ -345,7 +363,7 @@ class Commander:
             return self._rtl_setpoint(est)
         if self.landed_state == ON_GROUND:
             return Setpoint("idle")
-        return Setpoint("position", self._hold_point.copy(), yaw_rad=self._hold_yaw)
+        return self._smooth(est, self._hold_point, self._hold_point)
 
     def _detect_landing(self, est: Estimate, thrust_share: float) -> None:
         """Landed state; ground contact and landing (module docstring, "Land")."""
@@ -412,11 +430,11 @@ class Commander:
             self.landed_state = TAKING_OFF
         target = self._hold_point.copy()
         target[2] = -self._takeoff_alt
-        if abs(float(est.position_ned[2]) - target[2]) < 0.15:
+        if self._trajectory.arrived(target) and self._altitude_reached(est, target):
             self.landed_state = IN_AIR
             self._hold_point = target
             self._set_mode(FlightMode.HOLD)
-        return Setpoint("position", target, yaw_rad=self._hold_yaw)
+        return self._smooth(est, self._hold_point, target)
 
     def _land_setpoint(self, est: Estimate) -> Setpoint:
         """Descend over the hold point; above 1 m, only once settled over it (no landing while still swinging);
@@ -426,44 +444,110 @@ class Commander:
         offset = float(np.linalg.norm(est.position_ned[:2] - self._hold_point[:2]))
         settled = offset < 0.5 and float(np.linalg.norm(est.velocity_ned[:2])) < 0.4
         descend = settled or -float(est.position_ned[2]) < 1.0 or self.landed_state == LANDING and offset < 1.0
-        return Setpoint("position", self._hold_point.copy(), yaw_rad=self._hold_yaw, descend=descend)
+        above = self._hold_point.copy()
+        above[2] = self._trajectory.position[2] if self._setpoint is not None else above[2]
+        if not descend:
+            return self._smooth(est, above, above)
+        rate = self.params["MPC_LAND_SPEED"] if -est.position_ned[2] < 1.5 else self.params["MPC_Z_VEL_MAX_DN"]
+        return self._smooth(est, above, above, descent_m_s=rate)
 
     def _rtl_setpoint(self, est: Estimate) -> Setpoint:
         pos = est.position_ned
         cruise_alt = max(RTL_MIN_ALT_M, -float(pos[2]))
         if self._rtl_phase == "climb":
-            target = np.array([pos[0], pos[1], -cruise_alt]) if -pos[2] < RTL_MIN_ALT_M - 0.2 else None
-            if target is not None:
-                return Setpoint("position", target, yaw_rad=self._hold_yaw)
+            climb = np.array([self._hold_point[0], self._hold_point[1], -cruise_alt])
+            if -pos[2] < RTL_MIN_ALT_M - 0.2 or not self._trajectory.arrived(climb):
+                return self._smooth(est, self._hold_point, climb)
             self._rtl_phase = "return"
-            self._leg_start = pos.copy()
+            self._leg_start = climb
         if self._rtl_phase == "return":
             home = np.array([0.0, 0.0, self._leg_start[2]])
-            if np.linalg.norm(pos[:2]) < self.params["NAV_ACC_RAD"]:
+            if self._trajectory.arrived(home) and np.linalg.norm(pos[:2]) < self.params["NAV_ACC_RAD"]:
                 self._rtl_phase = "land"
                 self._hold_point = home
             else:
                 return self._follow_leg(est, self._leg_start, home, None)
         return self._land_setpoint(est)
 
-    def _follow_leg(self, est: Estimate, start: np.ndarray, end: np.ndarray, yaw_deg: float | None) -> Setpoint:
-        """Carrot on the leg start -> end at cruise speed, slowing to stop at the end; yaw along the leg."""
+    def _follow_leg(self, est: Estimate, start: np.ndarray, end: np.ndarray, yaw_deg: float | None,
+                    final_speed: float = 0.0) -> Setpoint:
+        """The leg start -> end through the set-point generator, ``final_speed`` at the end; the vehicle faces
+        along the leg, or the given yaw."""
         leg = end - start
-        length = float(np.linalg.norm(leg))
-        pos = est.position_ned
-        if length < 1e-6:
-            return Setpoint("position", end.copy(), yaw_rad=self._hold_yaw)
-        direction = leg / length
-        along = float(np.clip(np.dot(pos - start, direction), 0.0, length))
-        remaining = length - along
-        speed = min(self._cruise, math.sqrt(2.0 * 0.8 * remaining))
-        carrot = start + direction * min(length, along + 0.5 * speed)
-        horizontal = float(np.linalg.norm(leg[:2]))
         if yaw_deg is not None and math.isfinite(yaw_deg):
             self._hold_yaw = math.radians(yaw_deg)
-        elif horizontal > 1.0:
+        elif float(np.linalg.norm(leg[:2])) > 1.0:
             self._hold_yaw = math.atan2(leg[1], leg[0])
-        return Setpoint("position", carrot, direction * speed, yaw_rad=self._hold_yaw)
+        return self._smooth(est, start, end, final_speed)
+
+    def _limits(self) -> Limits:
+        p = self.params
+        return Limits(cruise_m_s=self._cruise, up_m_s=p["MPC_Z_VEL_MAX_UP"], down_m_s=p["MPC_Z_VEL_MAX_DN"],
+                      acc_hor_m_s2=p["MPC_ACC_HOR"], acc_up_m_s2=p["MPC_ACC_UP_MAX"],
+                      acc_down_m_s2=p["MPC_ACC_DOWN_MAX"], jerk_m_s3=p["MPC_JERK_AUTO"],
+                      cross_track_gain=p["MPC_XY_TRAJ_P"], max_error_m=p["MPC_XY_ERR_MAX"])
+
+    def _smooth(self, est: Estimate, start: np.ndarray, target: np.ndarray, final_speed: float = 0.0,
+                descent_m_s: float | None = None) -> Setpoint:
+        """A position set-point from the generator (``trajectory``) on its way from ``start`` to ``target``, with
+        its velocity and acceleration as feed-forward and the yaw set-point turned towards ``_hold_yaw`` at most
+        at MPC_YAWRAUTO_MAX.  The generator starts from the vehicle's state when the last set-point was not a
+        position (on the ground, or at the first cycle)."""
+        traj = self._trajectory
+        last = self._setpoint
+        if last is None or last.kind != "position":
+            traj.reset(est.position_ned, est.velocity_ned if self._airborne() else None)
+            self._yaw_sp = est.yaw
+            dt = 0.0
+        else:
+            dt = min(max(est.time_s - self._setpoint_time, 0.0), 0.05)
+        self._setpoint_time = est.time_s
+        traj.update(dt, start, target, final_speed, self._limits(), est.position_ned, descent_m_s)
+        step = math.radians(self.params["MPC_YAWRAUTO_MAX"]) * dt
+        self._yaw_sp += float(np.clip(_wrap(self._hold_yaw - self._yaw_sp), -step, step))
+        self._yaw_sp = _wrap(self._yaw_sp)
+        return Setpoint("position", traj.position.copy(), traj.velocity.copy(), traj.acceleration.copy(),
+                        yaw_rad=self._yaw_sp, descend=descent_m_s is not None)
+
+    def _altitude_reached(self, est: Estimate, target: np.ndarray) -> bool:
+        return abs(float(est.position_ned[2] - target[2])) < self.params["NAV_MC_ALT_RAD"]
+
+    def _waypoint_reached(self, est: Estimate, target: np.ndarray, final_speed: float, yaw_deg: float | None) -> bool:
+        """PX4's acceptance: the vehicle within NAV_ACC_RAD horizontally and NAV_MC_ALT_RAD vertically; at a stop,
+        also the set-point at rest there and a given yaw reached within MIS_YAW_ERR; flown through, also once the
+        set-point alone is within NAV_ACC_RAD (it turns onto the next leg then)."""
+        radius = self.params["NAV_ACC_RAD"]
+        near = float(np.linalg.norm(est.position_ned[:2] - target[:2])) < radius and self._altitude_reached(est, target)
+        if final_speed > 0.0:
+            return near or float(np.linalg.norm(self._trajectory.position - target)) < radius
+        if not (near and self._trajectory.arrived(target)):
+            return False
+        if yaw_deg is None or not math.isfinite(yaw_deg):
+            return True
+        return abs(_wrap(est.yaw - math.radians(yaw_deg))) < math.radians(self.params["MIS_YAW_ERR"])
+
+    def _speed_through(self, start: np.ndarray, target: np.ndarray) -> float:
+        """Speed at the current waypoint: zero unless the next item is a waypoint elsewhere and this one is a plain
+        waypoint reached by a leg longer than NAV_ACC_RAD; then PX4's corner speed, no more than the cruise
+        speed and than what still stops within the next leg."""
+        store = self.mission
+        items = store.items
+        if items[store.current].command != NAV_WAYPOINT:
+            return 0.0
+        nxt = store.current + 1
+        while nxt < len(items) and items[nxt].command == DO_CHANGE_SPEED:
+            nxt += 1
+        if nxt >= len(items) or items[nxt].command != NAV_WAYPOINT:
+            return 0.0
+        after = self.item_ned(items[nxt])
+        radius = self.params["NAV_ACC_RAD"]
+        back, ahead = start - target, after - target
+        if np.linalg.norm(back) < radius or np.linalg.norm(ahead) < radius:
+            return 0.0
+        angle = math.acos(float(np.clip(back @ ahead / (np.linalg.norm(back) * np.linalg.norm(ahead)), -1.0, 1.0)))
+        accel = self.params["MPC_ACC_HOR"]
+        return min(self._cruise, max_speed_in_waypoint(angle, accel, radius),
+                   max_speed_from_distance(self.params["MPC_JERK_AUTO"], accel, float(np.linalg.norm(ahead)), 0.0))
 
     def _mission_setpoint(self, est: Estimate, now: float) -> Setpoint:
         store = self.mission
@@ -484,16 +568,15 @@ class Commander:
                     self._takeoff_alt = item.z
                 target = self._leg_start.copy()
                 target[2] = -item.z
-                if abs(float(est.position_ned[2]) - target[2]) < 0.2:
+                if self._trajectory.arrived(target) and self._altitude_reached(est, target):
                     self.landed_state = IN_AIR
-                    self._advance(est)
+                    self._advance(est, target)
                     continue
-                return Setpoint("position", target, yaw_rad=self._hold_yaw)
+                return self._smooth(est, self._leg_start, target)
             if item.command == NAV_LAND:
                 target = self.item_ned(item)
-                if np.linalg.norm(est.position_ned[:2] - target[:2]) > self.params["NAV_ACC_RAD"] and \
-                        self.landed_state != LANDING:
-                    target[2] = self._leg_start[2]
+                target[2] = self._leg_start[2]
+                if self.landed_state != LANDING and not self._waypoint_reached(est, target, 0.0, None):
                     return self._follow_leg(est, self._leg_start, target, None)
                 self.landed_state = LANDING if self.landed_state == IN_AIR else self.landed_state
                 self._hold_point = target
@@ -503,7 +586,7 @@ class Commander:
                     self._loiter_until = now + item.param1
                     self._hold_here()
                 if now < self._loiter_until:
-                    return Setpoint("position", self._hold_point.copy(), yaw_rad=self._hold_yaw)
+                    return self._smooth(est, self._hold_point, self._hold_point)
                 self._loiter_until = None
                 self._advance(est)
                 continue
@@ -511,20 +594,21 @@ class Commander:
                 return self._rtl_setpoint(est) if self._rtl_phase else self._start_rtl_in_mission(est)
             target = self.item_ned(item)  # NAV_WAYPOINT, NAV_LOITER_TIME
             yaw = item.param4 if item.command == NAV_WAYPOINT else None
-            if np.linalg.norm(est.position_ned - target) < self.params["NAV_ACC_RAD"]:
+            final_speed = self._speed_through(self._leg_start, target)
+            if self._loiter_until is not None or self._waypoint_reached(est, target, final_speed, yaw):
                 if item.command == NAV_LOITER_TIME:
                     if self._loiter_until is None:
                         self._loiter_until = now + max(0.0, item.param1)
                     if now < self._loiter_until:
-                        return Setpoint("position", target, yaw_rad=self._hold_yaw)
+                        return self._smooth(est, target, target)
                     self._loiter_until = None
-                self._advance(est)
+                self._advance(est, target)
                 continue
-            return self._follow_leg(est, self._leg_start, target, yaw)
+            return self._follow_leg(est, self._leg_start, target, yaw, final_speed)
         self._finish_mission()
         self._hold_here()
         self._set_mode(FlightMode.HOLD)
-        return Setpoint("position", self._hold_point.copy(), yaw_rad=self._hold_yaw)
+        return self._smooth(est, self._hold_point, self._hold_point)
 
     def _finish_mission(self) -> None:
         self._mission_finished = True
@@ -532,13 +616,17 @@ class Commander:
 
     def _start_rtl_in_mission(self, est: Estimate) -> Setpoint:
         self._rtl_phase = "climb"
+        self._hold_here()
         return self._rtl_setpoint(est)
 
-    def _advance(self, est: Estimate) -> None:
+    def _advance(self, est: Estimate, reached: np.ndarray | None = None) -> None:
+        """On to the next item; the next leg starts at the waypoint ``reached`` (None: an item without a position,
+        the leg start stays)."""
         self.events.append(("item_reached", self.mission.current))
         self.mission.current += 1
         self._mission_revision = self.mission.revision
-        self._leg_start = est.position_ned.copy()
+        if reached is not None:
+            self._leg_start = reached.copy()
         self._rtl_phase = ""
         if self.mission.current >= len(self.mission.items):
             self.mission.current = len(self.mission.items) - 1

@@ -82,8 +82,8 @@ class FlightController:
         vel_sp = sp.velocity_ned.copy()
         vel_sp[:2] += p["MPC_XY_P"] * error[:2]
         vel_sp[2] += p["MPC_Z_P"] * error[2]
-        if sp.descend:
-            vel_sp[2] = p["MPC_LAND_SPEED"] if -est.position_ned[2] < 1.5 else p["MPC_Z_VEL_MAX_DN"]
+        if sp.descend:  # the set-point's descent rate, whatever the height
+            vel_sp[2] = sp.velocity_ned[2]
         horizontal = np.linalg.norm(vel_sp[:2])
         limit = max(p["MPC_XY_CRUISE"], np.linalg.norm(sp.velocity_ned[:2])) * 1.2
         if horizontal > limit:
@@ -94,7 +94,7 @@ class FlightController:
         kp = np.array([p["MPC_XY_VEL_P"], p["MPC_XY_VEL_P"], p["MPC_Z_VEL_P"]])
         ki = np.array([p["MPC_XY_VEL_I"], p["MPC_XY_VEL_I"], p["MPC_Z_VEL_I"]])
         self._vel_integral = np.clip(self._vel_integral + ki * verr * dt, -INTEGRATOR_LIMIT, INTEGRATOR_LIMIT)
-        acc_sp = kp * verr + self._vel_integral
+        acc_sp = sp.acceleration_ned + kp * verr + self._vel_integral
         # acceleration -> thrust vector (NED): m a = F + m g
         force = af.mass_kg * (acc_sp - np.array([0.0, 0.0, GRAVITY_M_S2]))
         force[2] = min(force[2], -0.2 * af.hover_thrust_n)  # always some upward thrust

@@ -92,6 +92,7 @@ class BuiltinFirmware:
             if self._truth_home is None:  # heights from where the vehicle stands, as the estimator's home
                 s = frame.state
                 self._truth_home = Home(s.lat * 1e-7, s.lon * 1e-7, s.alt * 1e-3)
+                self.commander.home = self._truth_home  # the mission's points in the frame it flies in
             est = ground_truth(frame.state, self._truth_home, t)
         setpoint = self.commander.update(est, self.controller.thrust_share)
         actuation = self.controller.update(est, setpoint, dt)

@@ -90,11 +90,14 @@ DEFAULT_INTERVALS_S: dict[int, float | None] = {
     M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 0.05,
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.1,
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.1,
+    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 0.1,
     M.MAVLINK_MSG_ID_GPS_RAW_INT: 0.2,
     M.MAVLINK_MSG_ID_HOME_POSITION: 2.0,
     M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
     M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: None,  # on request only
 }
+POSITION_TARGET_YAW_RATE_IGNORED = M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+POSITION_TARGET_NONE_USED = 0xDFF  # every field ignored (bits 0-8, 10, 11)
 ITEM_TIMEOUT_S = 0.25  # mission protocol: wait for a requested item before asking again (wall time)
 ITEM_RETRIES = 5  # re-requests of one item before the upload is cancelled
 MAX_PEERS = 8  # senders remembered (and streamed to); the least recently heard goes first
@@ -256,6 +259,7 @@ class GroundStationLink:
             M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: self._attitude_quaternion,
             M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._global_position_int,
             M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self._local_position_ned,
+            M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: self._position_target_local_ned,
             M.MAVLINK_MSG_ID_GPS_RAW_INT: self._gps_raw_int,
             M.MAVLINK_MSG_ID_HOME_POSITION: self._home_position,
             M.MAVLINK_MSG_ID_MISSION_CURRENT: self._mission_current,
@@ -542,6 +546,18 @@ class GroundStationLink:
         x, y, z = (float(v) for v in status.position_ned)
         vx, vy, vz = (float(v) for v in status.velocity_ned)
         return self.mav.local_position_ned_encode(self._time_boot_ms(), x, y, z, vx, vy, vz)
+
+    def _position_target_local_ned(self) -> mavlink2.MAVLink_message:
+        """The controller's position, velocity and acceleration set-point (all zero with no position set-point;
+        type_mask then says none is used)."""
+        sp = self._status().setpoint
+        flying = sp is not None and sp.kind == "position"
+        x, y, z = (float(v) for v in sp.position_ned) if flying else (0.0, 0.0, 0.0)
+        vx, vy, vz = (float(v) for v in sp.velocity_ned) if flying else (0.0, 0.0, 0.0)
+        ax, ay, az = (float(v) for v in sp.acceleration_ned) if flying else (0.0, 0.0, 0.0)
+        mask = POSITION_TARGET_YAW_RATE_IGNORED if flying else POSITION_TARGET_NONE_USED
+        return self.mav.position_target_local_ned_encode(self._time_boot_ms(), M.MAV_FRAME_LOCAL_NED, mask, x, y, z,
+                                                         vx, vy, vz, ax, ay, az, sp.yaw_rad if flying else 0.0, 0.0)
 
     def _gps_raw_int(self) -> mavlink2.MAVLink_message:
         status = self._status()

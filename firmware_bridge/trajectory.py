@@ -1,0 +1,128 @@
+"""Jerk-limited set-point generator for the auto modes (as PX4's PositionSmoothing in FlightTaskAuto).
+
+The set-point (position, velocity, acceleration, NED) is a state of its own, moved each cycle towards a target
+along the leg from the previous waypoint, so that the controller gets a smooth position with its velocity and
+acceleration as feed-forward instead of a point that jumps from waypoint to waypoint.
+
+Each cycle:
+- the wanted velocity points along the leg ``start -> target`` with the largest speed from which the set-point can
+  still slow down to ``final_speed`` at the target with acceleration ``a`` and jerk ``j`` (PX4's
+  ``math::trajectory::computeMaxSpeedFromDistance``)::
+
+      v_max(d) = (-b + sqrt(b^2 + 8 a d + 4 v_f^2)) / 2,   b = 4 a^2 / j
+
+  capped at the cruise speed (horizontal) and the climb or descent rate (vertical), plus ``MPC_XY_TRAJ_P`` times
+  the set-point's offset from the leg (back onto the line);
+- each axis follows its wanted velocity with bounded acceleration and jerk: the acceleration moves at rate ``j``
+  towards ``sign(e) min(a, sqrt(2 j |e|))`` (``e`` the velocity still to gain: ramping the acceleration down at
+  ``j`` then ends exactly at the wanted velocity);
+- horizontally the set-point waits for the vehicle when it is more than ``MPC_XY_ERR_MAX`` ahead of it.
+
+The speed at a waypoint flown through (PX4's ``computeMaxSpeedInWaypoint``: ``sqrt(a r tan(alpha / 2))`` for the
+angle ``alpha`` between the legs, ``r`` the acceptance radius) is chosen by the commander.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+ARRIVED_M = 0.02  # the set-point has arrived at a target it stops at: this close ...
+ARRIVED_M_S = 0.05  # ... and this slow
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Kinematic limits of the set-point (SI; NED, so climbing is a negative vertical velocity)."""
+
+    cruise_m_s: float  # horizontal speed
+    up_m_s: float
+    down_m_s: float
+    acc_hor_m_s2: float
+    acc_up_m_s2: float
+    acc_down_m_s2: float
+    jerk_m_s3: float
+    cross_track_gain: float  # [1/s]
+    max_error_m: float  # horizontal distance the set-point may lead the vehicle by
+
+
+def max_speed_from_distance(jerk: float, accel: float, distance: float, final_speed: float) -> float:
+    """The largest speed from which a jerk-limited braking reaches ``final_speed`` within ``distance``."""
+    b = 4.0 * accel * accel / jerk
+    c = -2.0 * accel * max(distance, 0.0) - final_speed * final_speed
+    return 0.5 * (-b + math.sqrt(b * b - 4.0 * c))
+
+
+def max_speed_in_waypoint(angle_rad: float, accel: float, radius: float) -> float:
+    """Speed through a waypoint where the path turns by ``pi - angle_rad`` (``angle_rad`` between the legs:
+    pi straight on, 0 back the same way)."""
+    return math.sqrt(accel * radius * math.tan(max(angle_rad, 0.0) / 2.0))
+
+
+class PositionSmoothing:
+    """The set-point state and its update (module docstring)."""
+
+    def __init__(self) -> None:
+        self.position = np.zeros(3)
+        self.velocity = np.zeros(3)
+        self.acceleration = np.zeros(3)
+
+    def reset(self, position: np.ndarray, velocity: np.ndarray | None = None) -> None:
+        """Start from the vehicle's state (at rest if no velocity given)."""
+        self.position = np.array(position, dtype=float)
+        self.velocity = np.zeros(3) if velocity is None else np.array(velocity, dtype=float)
+        self.acceleration = np.zeros(3)
+
+    def arrived(self, target: np.ndarray) -> bool:
+        return bool(np.linalg.norm(self.position - target) < ARRIVED_M
+                    and np.linalg.norm(self.velocity) < ARRIVED_M_S)
+
+    def update(self, dt: float, start: np.ndarray, target: np.ndarray, final_speed: float, limits: Limits,
+               vehicle_position: np.ndarray, descent_m_s: float | None = None) -> None:
+        """One cycle towards ``target`` on the leg from ``start``; ``descent_m_s``: descend at this rate instead of
+        going to the target's height (landing; the vertical set-point then follows the vehicle)."""
+        wanted = self._wanted_velocity(start, target, final_speed, limits)
+        if descent_m_s is not None:
+            wanted[2] = descent_m_s
+            self.position[2] = vehicle_position[2]
+        lead = float(np.linalg.norm(self.position[:2] - vehicle_position[:2]))
+        if lead > limits.max_error_m:  # the vehicle lags: the set-point waits for it
+            wanted[:2] = 0.0
+        acc_max = np.array([limits.acc_hor_m_s2, limits.acc_hor_m_s2, 0.0])
+        for k in range(3):
+            e = wanted[k] - self.velocity[k]
+            if k == 2:  # NED: up is negative
+                acc_max[2] = limits.acc_up_m_s2 if e < 0.0 else limits.acc_down_m_s2
+            goal = math.copysign(min(acc_max[k], math.sqrt(2.0 * limits.jerk_m_s3 * abs(e))), e)
+            step = limits.jerk_m_s3 * dt
+            self.acceleration[k] += float(np.clip(goal - self.acceleration[k], -step, step))
+        self.position += self.velocity * dt + 0.5 * self.acceleration * dt * dt
+        self.velocity += self.acceleration * dt
+        if final_speed == 0.0 and descent_m_s is None and self.arrived(target):
+            self.reset(target)  # at rest on a stop (the last centimetres would take long at the braking's rate)
+
+    def _wanted_velocity(self, start: np.ndarray, target: np.ndarray, final_speed: float, limits: Limits
+                         ) -> np.ndarray:
+        leg = target - start
+        length = float(np.linalg.norm(leg))
+        to_target = target - self.position
+        if length < 1e-6:  # no leg (a waypoint at the previous one): straight to the target
+            leg, length = to_target, float(np.linalg.norm(to_target))
+            if length < 1e-6:
+                return np.zeros(3)
+        u = leg / length
+        # the limits along u: each component within its own
+        hor, ver = float(np.linalg.norm(u[:2])), abs(float(u[2]))
+        climb = u[2] < 0.0
+        speed_max = min(limits.cruise_m_s / hor if hor > 1e-6 else math.inf,
+                        (limits.up_m_s if climb else limits.down_m_s) / ver if ver > 1e-6 else math.inf)
+        acc_ver = limits.acc_up_m_s2 if climb else limits.acc_down_m_s2
+        accel = min(limits.acc_hor_m_s2 / hor if hor > 1e-6 else math.inf, acc_ver / ver if ver > 1e-6 else math.inf)
+        along = float(to_target @ u)  # still to go along the leg (negative: past the target)
+        speed = min(speed_max, max_speed_from_distance(limits.jerk_m_s3, accel, abs(along), final_speed))
+        if along < 0.0 and final_speed == 0.0:
+            speed = -speed  # past a stop: back to it
+        on_leg = start + u * float(np.clip((self.position - start) @ u, 0.0, length))
+        return u * speed + limits.cross_track_gain * (on_leg - self.position)
