@@ -61,6 +61,7 @@ class BuiltinFirmware:
         self._stop = False
         self._last_time: float | None = None
         self._truth_home: Home | None = None
+        self._truth_state = None
 
     def stop(self) -> None:
         """End ``run()`` at the next frame (safe from a signal handler)."""
@@ -88,12 +89,14 @@ class BuiltinFirmware:
             self.hil.send_actuators(frame.time_usec, [0.0] * 16, False)
             return
         est = self.estimator.estimate()
-        if self.params["EST_GROUND_TRUTH"] >= 1 and frame.state is not None:
+        # the simulator's truth comes at its own interval (5 ms asked for: most frames, not all): the last one
+        self._truth_state = frame.state if frame.state is not None else self._truth_state
+        if self.params["EST_GROUND_TRUTH"] >= 1 and self._truth_state is not None:
             if self._truth_home is None:  # heights from where the vehicle stands, as the estimator's home
-                s = frame.state
+                s = self._truth_state
                 self._truth_home = Home(s.lat * 1e-7, s.lon * 1e-7, s.alt * 1e-3)
                 self.commander.home = self._truth_home  # the mission's points in the frame it flies in
-            est = ground_truth(frame.state, self._truth_home, t)
+            est = ground_truth(self._truth_state, self._truth_home, t)
         setpoint = self.commander.update(est, self.controller.thrust_share)
         actuation = self.controller.update(est, setpoint, dt)
         self.hil.send_actuators(frame.time_usec, actuation.controls(), self.commander.armed)

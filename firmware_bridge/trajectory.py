@@ -29,8 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-ARRIVED_M = 0.02  # the set-point has arrived at a target it stops at: this close ...
-ARRIVED_M_S = 0.05  # ... and this slow
+ARRIVED_M = 0.05  # the set-point has arrived at a target it stops at: this close ...
+ARRIVED_M_S = 0.1  # ... and this slow
 
 
 @dataclass(frozen=True)

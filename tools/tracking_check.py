@@ -93,7 +93,7 @@ class TelemetryListener:
                     self.setpoint.append((msg.time_boot_ms * 1e-3, msg.x, msg.y, msg.z))
                     self.full.append((msg.time_boot_ms * 1e-3, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz,
                                       msg.afx, msg.afy, msg.afz, msg.yaw))
-                elif kind == "HOME_POSITION" and self.home is None:
+                elif kind == "HOME_POSITION":  # the last: with ground truth the firmware moves it to the start
                     self.home = Home(msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
                 elif kind == "COMMAND_ACK" and msg.result != 0:
                     print(f"tracking_check: stream request refused: {msg}", file=sys.stderr)
