@@ -7,7 +7,9 @@
   bias.
 - Position and velocity (NED from home): predicted with the accelerometer rotated to NED plus gravity; corrected
   by GPS position and velocity compared with the estimate of ``EST_GPS_DELAY`` ago (the receiver's latency; the
-  correction is applied now), and the barometric altitude relative to the one at boot.
+  correction is applied now), and the barometric altitude relative to the first second's mean.  Height follows the baro
+  (PX4's EKF2_HGT_REF baro): GPS height, whose error wanders by tenths of metres over a minute, only pulls it
+  with a time constant of about 50 s.
 - Home is the first GPS fix, where the vehicle stands, so heights are relative to the take-off point.
 All in SI inside: the MAVLink units are converted in ``read_*`` below, the only place that sees them.
 """
@@ -33,6 +35,8 @@ K_MAG = 0.5
 K_BIAS = 0.02
 K_POS, K_VEL = 0.25, 0.35  # GPS correction per fix (10 Hz)
 K_BARO = 0.02  # per baro sample (50 Hz)
+BARO_ZERO_SAMPLES = 50  # the baro's reference height: the mean of its first second (one sample is 0.1 m off)
+K_GPS_HEIGHT = 0.002  # per fix: height is the baro's (as PX4's EKF2_HGT_REF), GPS only bounds its drift (~50 s)
 ACC_FILTER_S = 0.2  # low-pass time constant of the acceleration estimate
 
 
@@ -75,6 +79,7 @@ class StateEstimator:
         self.rates = np.zeros(3)
         self.home: Home | None = None
         self._baro0: float | None = None
+        self._baro_samples = 0
         self._mag_ref: np.ndarray | None = None
         self._last_gps: float = -1e9
         self._history: deque = deque(maxlen=64)
@@ -94,8 +99,10 @@ class StateEstimator:
         self._attitude(reading, dt)
         self._predict(reading, dt)
         if reading.pressure_altitude_m is not None:
-            if self._baro0 is None:
-                self._baro0 = reading.pressure_altitude_m
+            if self._baro_samples < BARO_ZERO_SAMPLES:  # the reference: the mean of the first samples
+                self._baro_samples += 1
+                previous = self._baro0 if self._baro0 is not None else 0.0
+                self._baro0 = previous + (reading.pressure_altitude_m - previous) / self._baro_samples
             baro_z = -(reading.pressure_altitude_m - self._baro0)
             self.position[2] += K_BARO * (baro_z - self.position[2])
         if gps is not None:
@@ -172,7 +179,7 @@ class StateEstimator:
         measured = geodetic_to_ned(lat, lon, alt, self.home)
         past_p, past_v = self._state_at(time_s - GPS_DELAY_S)
         self.position[:2] += K_POS * (measured[:2] - past_p[:2])
-        self.position[2] += 0.3 * K_POS * (measured[2] - past_p[2])
+        self.position[2] += K_GPS_HEIGHT * (measured[2] - past_p[2])
         self.velocity += K_VEL * (vel - past_v)
 
     def _set_mag_reference(self, lat: float, lon: float, alt: float) -> None:

@@ -40,7 +40,7 @@ SPECS: dict[str, ParamSpec] = {
     "MPC_XY_TRAJ_P": ParamSpec(0.5, 0.0, 1.0, "gain pulling the auto set-point back onto its leg [1/s]"),
     "MPC_XY_ERR_MAX": ParamSpec(2.0, 0.1, 10.0, "horizontal lead of the set-point over the vehicle at most [m]"),
     "MPC_XY_P": ParamSpec(0.95, 0.0, 5.0, "position gain, horizontal [1/s]"),
-    "MPC_Z_P": ParamSpec(1.0, 0.0, 5.0, "position gain, vertical [1/s]"),
+    "MPC_Z_P": ParamSpec(1.5, 0.0, 5.0, "position gain, vertical [1/s]"),
     "MPC_XY_VEL_P": ParamSpec(2.4, 0.0, 10.0, "velocity P gain, horizontal [1/s]"),
     "MPC_XY_VEL_I": ParamSpec(0.4, 0.0, 10.0, "velocity I gain, horizontal [1/s^2]"),
     "MPC_XY_VEL_D": ParamSpec(0.2, 0.0, 2.0, "velocity D gain, horizontal [-]"),
