@@ -126,6 +126,7 @@ class Setpoint:
     position_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
     velocity_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))  # feed-forward
     acceleration_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))  # feed-forward
+    target_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))  # where the set-point generator is heading
     yaw_rad: float = 0.0
     descend: bool = False  # ignore z: descend at land speed
 
@@ -507,7 +508,7 @@ class Commander:
         self._yaw_sp += float(np.clip(_wrap(self._hold_yaw - self._yaw_sp), -step, step))
         self._yaw_sp = _wrap(self._yaw_sp)
         return Setpoint("position", traj.position.copy(), traj.velocity.copy(), traj.acceleration.copy(),
-                        yaw_rad=self._yaw_sp, descend=descent_m_s is not None)
+                        target.copy(), yaw_rad=self._yaw_sp, descend=descent_m_s is not None)
 
     def _altitude_reached(self, est: Estimate, target: np.ndarray) -> bool:
         return abs(float(est.position_ned[2] - target[2])) < self.params["NAV_MC_ALT_RAD"]

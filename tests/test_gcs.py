@@ -287,7 +287,7 @@ def test_takeoff_altitudes(station) -> None:
         time.sleep(0.05)
         with vehicle.lock:
             assert vehicle.setpoint.kind == "position"
-            return -float(vehicle.setpoint.position_ned[2])
+            return -float(vehicle.setpoint.target_ned[2])  # the smoothed set-point heads there
 
     assert command(conn, mavlink.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7) == mavlink.MAV_RESULT_DENIED  # disarmed
     conn.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 4.0, mavlink.MAV_PARAM_TYPE_REAL32)
