@@ -10,6 +10,7 @@ flexible one several); three seeds on the estimate, one on ground truth.  Slow: 
 from __future__ import annotations
 
 import importlib.util
+import sys
 from pathlib import Path
 
 import pytest
@@ -26,6 +27,7 @@ pytestmark = pytest.mark.slow
 def _tracking_check():
     spec = importlib.util.spec_from_file_location("tracking_check", ROOT / "tools" / "tracking_check.py")
     module = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault("tracking_check", module)  # its dataclasses look their module up there
     spec.loader.exec_module(module)
     return module
 
@@ -39,11 +41,13 @@ def _check(figures, what: str) -> None:
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_estimate_tracks_the_mission(seed: int) -> None:
     result = _tracking_check().measure(MISSION, "rigid", seed)
+    print(f"seed {seed}: estimate {result.estimate.row()}; true {result.truth.row()}")
     assert result.summary.completed, result.summary.reason
     _check(result.estimate, f"seed {seed}, estimate")
 
 
 def test_true_path_on_ground_truth() -> None:
     result = _tracking_check().measure(MISSION, "rigid", 0, ground_truth=True)
+    print(f"seed 0 on ground truth: true {result.truth.row()}")
     assert result.summary.completed, result.summary.reason
     _check(result.truth, "seed 0, ground truth")
