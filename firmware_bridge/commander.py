@@ -5,10 +5,21 @@ AUTO (4) with sub-modes TAKEOFF 2, LOITER 3 (hold), MISSION 4, RTL 5, LAND 6; PO
 
 Behaviour (documented in README, "Built-in firmware"):
 - Arming only on the ground with a valid position estimate; disarming only on the ground (or forced).
-- Take-off climbs to the commanded altitude (NaN: MIS_TAKEOFF_ALT) above home and then holds.
-- Mission: items are flown in order; a waypoint is reached within NAV_ACC_RAD; NAV_LOITER_TIME waits param1 s;
-  DO_CHANGE_SPEED sets the cruise speed; NAV_LAND lands and disarms; NAV_RETURN_TO_LAUNCH returns and lands.
-  The vehicle faces its direction of travel unless the item's param4 (yaw, deg) is given.
+- Take-off climbs to the commanded altitude (NaN: MIS_TAKEOFF_ALT) above home and then holds (reached: the
+  set-point there at rest, the vehicle within NAV_MC_ALT_RAD).
+- Set-points: every position set-point in the air comes from the jerk-limited generator (``trajectory.py``, PX4's
+  PositionSmoothing) on the leg from the previous waypoint to the current one, at the cruise speed (MPC_XY_CRUISE
+  or DO_CHANGE_SPEED) and the climb and descent rates, with MPC_ACC_HOR, MPC_ACC_UP_MAX, MPC_ACC_DOWN_MAX and
+  MPC_JERK_AUTO; its velocity and acceleration go to the controller as feed-forward; the yaw set-point turns at
+  MPC_YAWRAUTO_MAX at most.
+- Mission: items are flown in order.  A waypoint is reached (as PX4's) with the vehicle within NAV_ACC_RAD
+  horizontally and NAV_MC_ALT_RAD vertically; where the vehicle stops (the next item is no waypoint elsewhere, or
+  the turn is on the spot) also with the set-point at rest on it and a given yaw within MIS_YAW_ERR; a waypoint
+  flown through (the next is a waypoint elsewhere) is passed at PX4's corner speed sqrt(MPC_ACC_HOR NAV_ACC_RAD
+  tan(alpha / 2)) and left as soon as the vehicle or the set-point is within NAV_ACC_RAD, the generator turning
+  onto the next leg.  NAV_LOITER_TIME waits param1 s; DO_CHANGE_SPEED sets the cruise speed; NAV_LAND lands and
+  disarms; NAV_RETURN_TO_LAUNCH returns and lands.  The vehicle faces its direction of travel unless the item's
+  param4 (yaw, deg) is given.
 - Land: descend at MPC_LAND_SPEED over the current point. Land detector (as PX4's, on the vertical speed and the
   thrust, not on the estimated height or the horizontal speed, which estimation errors bias): once a descent was
   seen, ground contact is |v_down| < 0.25 m/s with the collective below 90 % of hover thrust for 0.3 s (below 1 m

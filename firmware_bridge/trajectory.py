@@ -13,9 +13,12 @@ Each cycle:
 
   capped at the cruise speed (horizontal) and the climb or descent rate (vertical), plus ``MPC_XY_TRAJ_P`` times
   the set-point's offset from the leg (back onto the line);
-- each axis follows its wanted velocity with bounded acceleration and jerk: the acceleration moves at rate ``j``
-  towards ``sign(e) min(a, sqrt(2 j |e|))`` (``e`` the velocity still to gain: ramping the acceleration down at
-  ``j`` then ends exactly at the wanted velocity);
+- the velocity follows the wanted one with bounded acceleration and jerk: the acceleration vector moves at rate
+  ``j`` at most towards ``e / |e| min(a, sqrt(2 j |e|))`` (``e`` the velocity still to gain: ramping the
+  acceleration down at ``j`` then ends exactly at the wanted velocity; one law for the vector, so a straight leg
+  is flown straight, as PX4 gets by synchronising its per-axis profiles), ``a`` the acceleration allowed along
+  the leg (MPC_ACC_HOR horizontally, MPC_ACC_UP_MAX / MPC_ACC_DOWN_MAX vertically), then each direction clipped
+  to its own limit;
 - horizontally the set-point waits for the vehicle when it is more than ``MPC_XY_ERR_MAX`` ahead of it.
 
 The speed at a waypoint flown through (PX4's ``computeMaxSpeedInWaypoint``: ``sqrt(a r tan(alpha / 2))`` for the
@@ -83,35 +86,43 @@ class PositionSmoothing:
                vehicle_position: np.ndarray, descent_m_s: float | None = None) -> None:
         """One cycle towards ``target`` on the leg from ``start``; ``descent_m_s``: descend at this rate instead of
         going to the target's height (landing; the vertical set-point then follows the vehicle)."""
-        wanted = self._wanted_velocity(start, target, final_speed, limits)
+        wanted, accel = self._wanted_velocity(start, target, final_speed, limits)
         if descent_m_s is not None:
             wanted[2] = descent_m_s
             self.position[2] = vehicle_position[2]
+            accel = min(limits.acc_hor_m_s2, limits.acc_down_m_s2)
         lead = float(np.linalg.norm(self.position[:2] - vehicle_position[:2]))
         if lead > limits.max_error_m:  # the vehicle lags: the set-point waits for it
             wanted[:2] = 0.0
-        acc_max = np.array([limits.acc_hor_m_s2, limits.acc_hor_m_s2, 0.0])
-        for k in range(3):
-            e = wanted[k] - self.velocity[k]
-            if k == 2:  # NED: up is negative
-                acc_max[2] = limits.acc_up_m_s2 if e < 0.0 else limits.acc_down_m_s2
-            goal = math.copysign(min(acc_max[k], math.sqrt(2.0 * limits.jerk_m_s3 * abs(e))), e)
-            step = limits.jerk_m_s3 * dt
-            self.acceleration[k] += float(np.clip(goal - self.acceleration[k], -step, step))
+        # one vector law (not one per axis, which would bend a diagonal leg: each axis would reach its share
+        # of the speed at its own time)
+        e = wanted - self.velocity
+        size = float(np.linalg.norm(e))
+        goal = e / size * min(accel, math.sqrt(2.0 * limits.jerk_m_s3 * size)) if size > 1e-9 else np.zeros(3)
+        change = goal - self.acceleration
+        step = limits.jerk_m_s3 * dt
+        if float(np.linalg.norm(change)) > step:
+            change *= step / float(np.linalg.norm(change))
+        self.acceleration += change
+        horizontal = float(np.linalg.norm(self.acceleration[:2]))  # each direction within its own limit
+        if horizontal > limits.acc_hor_m_s2:
+            self.acceleration[:2] *= limits.acc_hor_m_s2 / horizontal
+        self.acceleration[2] = float(np.clip(self.acceleration[2], -limits.acc_up_m_s2, limits.acc_down_m_s2))
         self.position += self.velocity * dt + 0.5 * self.acceleration * dt * dt
         self.velocity += self.acceleration * dt
         if final_speed == 0.0 and descent_m_s is None and self.arrived(target):
             self.reset(target)  # at rest on a stop (the last centimetres would take long at the braking's rate)
 
     def _wanted_velocity(self, start: np.ndarray, target: np.ndarray, final_speed: float, limits: Limits
-                         ) -> np.ndarray:
+                         ) -> tuple[np.ndarray, float]:
+        """The wanted velocity and the acceleration allowed along the leg."""
         leg = target - start
         length = float(np.linalg.norm(leg))
         to_target = target - self.position
         if length < 1e-6:  # no leg (a waypoint at the previous one): straight to the target
             leg, length = to_target, float(np.linalg.norm(to_target))
             if length < 1e-6:
-                return np.zeros(3)
+                return np.zeros(3), limits.acc_hor_m_s2
         u = leg / length
         # the limits along u: each component within its own
         hor, ver = float(np.linalg.norm(u[:2])), abs(float(u[2]))
@@ -125,4 +136,4 @@ class PositionSmoothing:
         if along < 0.0 and final_speed == 0.0:
             speed = -speed  # past a stop: back to it
         on_leg = start + u * float(np.clip((self.position - start) @ u, 0.0, length))
-        return u * speed + limits.cross_track_gain * (on_leg - self.position)
+        return u * speed + limits.cross_track_gain * (on_leg - self.position), accel

@@ -5,6 +5,7 @@ Bounds (the issue's): altitude within 0.10 m of the mission's once the climb has
 0.3 m, path rms at most 0.25 m; every flight lands and disarms.  Measured by tools/tracking_check.py (definitions
 there) over real MAVLink, the firmware in its own process.  Rigid model (a flight takes about a minute here, the
 flexible one several); three seeds on the estimate, one on ground truth.  Slow: ``-m "not slow"`` leaves them out.
+The set-point generator's own limits are checked first, in a few milliseconds.
 """
 
 from __future__ import annotations
@@ -13,7 +14,10 @@ import importlib.util
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
+
+from firmware_bridge.trajectory import Limits, PositionSmoothing, max_speed_from_distance
 
 ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "missions" / "urban_square.plan"
@@ -21,7 +25,6 @@ ALTITUDE_M = 0.10
 OVERSHOOT_M = 0.3
 PATH_RMS_M = 0.25
 
-pytestmark = pytest.mark.slow
 
 
 def _tracking_check():
@@ -38,6 +41,53 @@ def _check(figures, what: str) -> None:
     assert figures.path_rms_m <= PATH_RMS_M, f"{what}: path rms {figures.path_rms_m:.3f} m"
 
 
+LIMITS = Limits(cruise_m_s=2.0, up_m_s=1.0, down_m_s=0.7, acc_hor_m_s2=1.5, acc_up_m_s2=2.0, acc_down_m_s2=1.5,
+                jerk_m_s3=4.0, cross_track_gain=0.5, max_error_m=2.0)
+
+
+@pytest.mark.parametrize("speed", [0.3, 1.0, 2.0, 5.0])
+def test_braking_speed_stops_within_the_distance(speed: float) -> None:
+    """Reference: a stop from v with acceleration a and jerk j (acceleration ramped up, held, ramped down) takes
+    v^2 / (2 a) + v a / (2 j) when v >= a^2 / j, else v sqrt(v / j); the speed allowed at a distance must stop
+    within it (PX4's formula keeps a margin: it is v^2 / (2 a) + 2 a v / j)."""
+    a, j = LIMITS.acc_hor_m_s2, LIMITS.jerk_m_s3
+    stop = speed**2 / (2 * a) + speed * a / (2 * j) if speed >= a * a / j else speed * np.sqrt(speed / j)
+    allowed = max_speed_from_distance(j, a, stop, 0.0)
+    assert allowed <= speed + 1e-9
+    assert max_speed_from_distance(j, a, speed**2 / (2 * a) + 2 * a * speed / j, 0.0) == pytest.approx(speed)
+
+
+def test_generator_keeps_its_limits_and_stops_on_the_waypoint() -> None:
+    """A 10 m diagonal leg climbing 1 m, at 250 Hz: speed (to 0.5 %), acceleration and jerk within the limits (each axis;
+    the vertical ones for the vertical axis), the set-point on the leg within 3 cm (each axis
+    brakes on its own limits, the cross-track pull brings it back), at rest on the waypoint
+    within 5 cm (where it snaps to it), never past it."""
+    dt, start, target = 0.004, np.zeros(3), np.array([8.0, 6.0, -1.0])
+    gen = PositionSmoothing()
+    gen.reset(start)
+    u = (target - start) / np.linalg.norm(target - start)
+    last_acc, t, worst_off_leg = np.zeros(3), 0.0, 0.0
+    while not gen.arrived(target) and t < 30.0:
+        gen.update(dt, start, target, 0.0, LIMITS, gen.position)  # the vehicle on its set-point
+        t += dt
+        if gen.arrived(target):
+            break  # snapped to rest on the waypoint: the one step that is not jerk-limited
+        # 0.5 %: at 4 ms steps the jerk-limited tracking overshoots its wanted velocity by a few mm/s
+        assert np.linalg.norm(gen.velocity[:2]) <= LIMITS.cruise_m_s * 1.005
+        assert -LIMITS.up_m_s - 1e-6 <= gen.velocity[2] <= LIMITS.down_m_s + 1e-6
+        assert (np.abs(gen.acceleration[:2]) <= LIMITS.acc_hor_m_s2 + 1e-9).all()
+        assert -LIMITS.acc_up_m_s2 - 1e-9 <= gen.acceleration[2] <= LIMITS.acc_down_m_s2 + 1e-9
+        assert (np.abs(gen.acceleration - last_acc) <= LIMITS.jerk_m_s3 * dt + 1e-9).all()
+        last_acc = gen.acceleration.copy()
+        off_leg = gen.position - start - u * float((gen.position - start) @ u)
+        worst_off_leg = max(worst_off_leg, float(np.linalg.norm(off_leg)))
+        assert float((target - gen.position) @ u) > -0.01  # not past the waypoint
+    assert gen.arrived(target) and np.array_equal(gen.position, target)
+    assert worst_off_leg < 0.03, worst_off_leg  # each axis has its own limits: the path bends a little
+    assert t < 12.0  # 10.05 m at up to 2 m/s (0.7 m/s down... here up at 1 m/s: the climb's 1 m takes no longer)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_estimate_tracks_the_mission(seed: int) -> None:
     result = _tracking_check().measure(MISSION, "rigid", seed)
@@ -46,6 +96,7 @@ def test_estimate_tracks_the_mission(seed: int) -> None:
     _check(result.estimate, f"seed {seed}, estimate")
 
 
+@pytest.mark.slow
 def test_true_path_on_ground_truth() -> None:
     result = _tracking_check().measure(MISSION, "rigid", 0, ground_truth=True)
     print(f"seed 0 on ground truth: true {result.truth.row()}")
