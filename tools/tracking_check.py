@@ -16,6 +16,8 @@ straight down at the landing point):
 - path rms / max: distance to the planned path while more than 1 m up (as ``fly``'s summary).
 - estimator error: the estimate (moved into the true frame by the firmware's home, HOME_POSITION) minus the true
   position at the same instant, rms horizontal and vertical, over the same samples.
+The firmware is asked (over MAVLink, from the listener) for its position and set-point streams at 50 Hz and for
+COM_DL_LOSS_T = 300 s: the link-loss failsafe runs on the wall clock, which a loaded machine can stall.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ STREAM_INTERVAL_US = 20_000  # 50 Hz: LOCAL_POSITION_NED and POSITION_TARGET_LOC
 CORNER_RADIUS_M = 2.0
 MIN_TURN_RAD = math.radians(20.0)  # a waypoint where the path turns more than this is a corner
 ALT_TOL_M = 0.01
+LINK_LOSS_S = 300.0  # COM_DL_LOSS_T for the measured flights (its maximum)
 
 
 class TelemetryListener:
@@ -59,12 +62,18 @@ class TelemetryListener:
         self.setpoint: list[tuple[float, float, float, float]] = []
         self.full: list[tuple[float, ...]] = []  # t, position, velocity, acceleration, yaw
         self.home: Home | None = None
+        self.link_loss_s: float | None = None  # COM_DL_LOSS_T as the firmware echoed it
         self._firmware: tuple[str, int] | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 
     def _ask_rates(self) -> None:
+        # the ground-station link-loss failsafe runs on the wall clock: on a loaded machine fly's watcher has
+        # missed COM_DL_LOSS_T (10 s) of heartbeats and the vehicle returned to launch mid-mission; a measurement
+        # wants the mission, so the time-out goes to its maximum
+        msg = self.mav.param_set_encode(1, 1, b"COM_DL_LOSS_T", LINK_LOSS_S, mavlink2.MAV_PARAM_TYPE_REAL32)
+        self.sock.sendto(msg.pack(self.mav), self._firmware)
         for msg_id in (mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink2.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED):
             msg = self.mav.command_long_encode(1, 1, mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id,
                                                STREAM_INTERVAL_US, 0, 0, 0, 0, 0)
@@ -95,6 +104,8 @@ class TelemetryListener:
                                       msg.afx, msg.afy, msg.afz, msg.yaw))
                 elif kind == "HOME_POSITION":  # the last: with ground truth the firmware moves it to the start
                     self.home = Home(msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+                elif kind == "PARAM_VALUE" and msg.param_id == "COM_DL_LOSS_T":
+                    self.link_loss_s = msg.param_value
                 elif kind == "COMMAND_ACK" and msg.result != 0:
                     print(f"tracking_check: stream request refused: {msg}", file=sys.stderr)
 
@@ -220,6 +231,8 @@ def measure(mission: str | Path, model: str = "rigid", seed: int = 0, ground_tru
     sp = np.array(sorted(listener.setpoint))
     if listener.home is None or len(est) == 0 or len(sp) == 0:
         raise RuntimeError("no telemetry from the firmware")
+    if listener.link_loss_s != LINK_LOSS_S:
+        raise RuntimeError(f"the firmware did not take COM_DL_LOSS_T={LINK_LOSS_S:g} (echoed {listener.link_loss_s})")
     at_alt = sp[np.abs(-sp[:, 3] - altitude) < ALT_TOL_M, 0]
     window = (float(at_alt[0]), float(at_alt[-1])) if at_alt.size else (math.inf, -math.inf)
     fw_path = mission_path(items, listener.home)
