@@ -58,10 +58,9 @@ def test_braking_speed_stops_within_the_distance(speed: float) -> None:
 
 
 def test_generator_keeps_its_limits_and_stops_on_the_waypoint() -> None:
-    """A 10 m diagonal leg climbing 1 m, at 250 Hz: speed (to 0.5 %), acceleration and jerk within the limits (each axis;
-    the vertical ones for the vertical axis), the set-point on the leg within 3 cm (each axis
-    brakes on its own limits, the cross-track pull brings it back), at rest on the waypoint
-    within 5 cm (where it snaps to it), never past it."""
+    """A 10 m diagonal leg climbing 1 m, at 250 Hz: speed (to 0.5 %), acceleration and jerk within the limits
+    (horizontal and vertical ones), the set-point on the leg (to 1 mm: the acceleration is one vector along it,
+    rounding only), at rest on the waypoint within 5 cm (where it snaps to it), never past it."""
     dt, start, target = 0.004, np.zeros(3), np.array([8.0, 6.0, -1.0])
     gen = PositionSmoothing()
     gen.reset(start)
@@ -83,8 +82,8 @@ def test_generator_keeps_its_limits_and_stops_on_the_waypoint() -> None:
         worst_off_leg = max(worst_off_leg, float(np.linalg.norm(off_leg)))
         assert float((target - gen.position) @ u) > -0.01  # not past the waypoint
     assert gen.arrived(target) and np.array_equal(gen.position, target)
-    assert worst_off_leg < 0.03, worst_off_leg  # each axis has its own limits: the path bends a little
-    assert t < 12.0  # 10.05 m at up to 2 m/s (0.7 m/s down... here up at 1 m/s: the climb's 1 m takes no longer)
+    assert worst_off_leg < 1e-3, worst_off_leg
+    assert t < 12.0  # 10.05 m at 2 m/s with 1.5 m/s^2: about 8 s
 
 
 @pytest.mark.slow
