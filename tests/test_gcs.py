@@ -224,11 +224,11 @@ def test_takeoff_altitudes(station) -> None:
     conn, vehicle = station
 
     def targets(altitude: float) -> bool:
-        """The commander's next cycles hold a position setpoint ``altitude`` above home (to float32 round-off)."""
+        """The commander's position setpoint heads ``altitude`` above home (to float32 round-off)."""
         def now() -> bool:
             with vehicle.lock:
                 return (vehicle.setpoint.kind == "position"
-                        and -float(vehicle.setpoint.position_ned[2]) == pytest.approx(altitude))
+                        and -float(vehicle.setpoint.target_ned[2]) == pytest.approx(altitude))
         return until(now, 2.0)
 
     assert command(conn, mavlink.MAV_CMD_NAV_TAKEOFF, *[NAN] * 7) == mavlink.MAV_RESULT_DENIED  # disarmed
