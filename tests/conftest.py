@@ -11,3 +11,21 @@ def pytest_sessionstart(session) -> None:
     vehicle = load_vehicle(default_vehicle_path())
     for model in ("flexible", "rigid"):
         Simulation(vehicle, model).step([0.0] * 4, [0.0, 0.0], 0.004)
+
+
+# Tiers (README, "Tests"): ``unit`` tests run in this process on the model, the wire code or the firmware's
+# parts and take milliseconds to seconds; ``flight`` tests fly the vehicle through real processes and sockets
+# (the simulator, the firmware, PX4-like autopilots, MAVSDK, MAVProxy) and take seconds to minutes.
+FLIGHT_MODULES = {
+    "test_bench", "test_cli", "test_clients", "test_compare", "test_faults", "test_fuzz", "test_px4_sitl",
+    "test_recording", "test_signing", "test_sitl", "test_uploader",
+}
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    import pytest
+
+    for item in items:
+        module = item.module.__name__.rpartition(".")[2]
+        item.add_marker(pytest.mark.flight if module in FLIGHT_MODULES or item.get_closest_marker("slow")
+                        else pytest.mark.unit)

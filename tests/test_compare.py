@@ -24,7 +24,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from tests.test_recording import column, read_rrd, temporal_rows, verify
+from .rrd import column, read_rrd, temporal_rows, verify
 from xsf_sitl.commands.cli import main as cli_main
 from xsf_sitl.commands.compare import (
     AXES,

@@ -49,7 +49,7 @@ from .firmware_rig import (
 )
 from .helpers import until
 from .px4_autopilot import Px4LikeAutopilot
-from .test_recording import column, read_rrd, verify
+from .rrd import column, read_rrd, verify
 
 SERVE_START_S = 60.0  # serve's start-up (imports, tables, the recorder): seconds here, a minute on a loaded machine
 FIRST_FRAME_S = 30.0  # the autopilot's patience: serve's first frame waits for its first state to be recorded

@@ -13,7 +13,6 @@ import sys
 import textwrap
 import time
 import urllib.request
-import warnings
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -30,46 +29,14 @@ from xsf_sitl.sitl.sensors import SensorSuite
 from xsf_sitl.dynamics.simulation import Simulation
 from xsf_sitl.dynamics.structure import build_tables
 from xsf_sitl.vehicle import load_vehicle
+from xsf_sitl.wire.hil import EXCHANGE_PERIOD_S as EXCHANGE_S
+
+from .rrd import column, read_rrd, temporal_rows, verify
 
 ROOT = Path(__file__).resolve().parents[1]
-EXCHANGE_S = 0.004
 COMMANDS = [0.6, 0.6, 0.6, 0.6, 0.3, -0.3]  # lift-off with rotors 1 and 3 swivelled
 WAYPOINTS = [(0.0, 0.0, -2.0), (5.0, 0.0, -2.0), (5.0, 5.0, -3.0)]
 FLEX_STEPS = 125  # 0.5 s of the flexible model
-
-
-def verify(path: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([*rerun_command(), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60)
-
-
-def read_rrd(path: Path) -> dict[str, list]:
-    """Chunks of the recording (not the blueprint) in the file, by entity path."""
-    chunks: dict[str, list] = {}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # files without a footer (a server's --save) warn, and read the same
-        for chunk in RrdReader(str(path)).stream().to_chunks():
-            chunks.setdefault(chunk.entity_path, []).append(chunk)
-    return chunks
-
-
-def temporal_rows(chunks: list) -> int:
-    return sum(c.num_rows for c in chunks if not c.is_static and TIMELINE in c.timeline_names)
-
-
-def column(chunks: list, component: str) -> tuple[np.ndarray, list]:
-    """(sim_time in s, values) of a component over the temporal chunks of one entity, in time order."""
-    times, values = [], []
-    for chunk in chunks:
-        if chunk.is_static:
-            continue
-        batch = chunk.to_record_batch()
-        if component not in batch.schema.names:
-            continue
-        times.append(batch.column(TIMELINE).cast(pa.int64()).to_numpy() * 1e-9)
-        values.extend(batch.column(component).to_pylist())
-    t = np.concatenate(times)
-    order = np.argsort(t, kind="stable")
-    return t[order], [values[i] for i in order]
 
 
 def static_values(chunks: list, component: str) -> list:
