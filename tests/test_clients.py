@@ -581,5 +581,15 @@ def test_fly_same_seed_gives_identical_csv(hover_runs):
     assert a == b, f"first difference at byte {next(i for i, (x, y) in enumerate(zip(a, b)) if x != y)}"
 
 
-def test_fly_different_seed_gives_a_different_csv(hover_runs):
-    assert hover_runs["a"].read_bytes() != hover_runs["c"].read_bytes()
+def test_fly_different_seed_flies_the_same_mission_on_other_noise(hover_runs):
+    """Another seed draws other sensor noise, so the estimate and the flight differ (by more than 1 mm: the noise
+    reaches the controller), but the mission flown is the same: the hover heights agree within 0.3 m (the baro's
+    noise and drift) and the landing points within 2 m (four times the GPS's 0.5 m wander, which the estimate
+    follows)."""
+    a, c = (np.genfromtxt(hover_runs[k], delimiter=",", names=True) for k in ("a", "c"))
+    n = min(a.size, c.size)
+    ned_a = np.column_stack([a["north_m"], a["east_m"], a["down_m"]])
+    ned_c = np.column_stack([c["north_m"], c["east_m"], c["down_m"]])
+    assert np.abs(ned_a[:n] - ned_c[:n]).max() > 1e-3
+    assert abs(ned_a[:, 2].min() - ned_c[:, 2].min()) < 0.3
+    assert np.linalg.norm(ned_a[-1, :2] - ned_c[-1, :2]) < 2.0

@@ -328,13 +328,13 @@ def test_step_size_convergence(xsf):
     assert 3.0 < d1 / d2 < 5.5, (d1, d2)
 
 
-def test_deformed_shapes_match_the_recorders_geometry(xsf):
-    """``deformed_shapes`` (the kernels' kinematic chain) against the recorder's own numpy rebuild of the chain
-    (``recording.recorder.SceneGeometry`` at exaggeration 1), at the recorder's stations, on a deformed, swivelled,
+def test_deformed_shapes_match_an_independent_chain(xsf):
+    """``deformed_shapes`` (the kernels' kinematic chain, which the recorder draws) against an independent numpy
+    rebuild of the chain (``tests/reference/scene_geometry.SceneGeometry`` at exaggeration 1), at its stations, on a deformed, swivelled,
     spinning state: the arm and blade centre lines, rotor centres and rotor axes agree to 1e-12 m (the two evaluate
     the same closed-form chain in a different order: round-off on lengths of ~0.3 m is ~1e-16 m)."""
     from xsf_sitl.dynamics.kinematics import deformed_shapes
-    from xsf_sitl.recording.recorder import SceneGeometry
+    from .reference.scene_geometry import SceneGeometry
 
     sim = Simulation(xsf, on_ground=False)
     hover = xsf.rotor.hover_speed_rad_s

@@ -23,7 +23,7 @@ from rerun.chunk import RrdReader
 
 from xsf_sitl.recording.blueprint import TIMELINE, build_blueprint
 from xsf_sitl.recording.recorder import Recorder, RecordingSession
-from xsf_sitl.recording.scene import SceneGeometry, default_exaggeration
+from xsf_sitl.recording.scene import default_exaggeration, scene_strips
 from xsf_sitl.recording.sinks import RecordingError, rerun_command
 from xsf_sitl.sitl.sensors import SensorSuite
 from xsf_sitl.dynamics.simulation import Simulation
@@ -385,11 +385,11 @@ def test_default_exaggeration():
 def test_geometry_of_undeformed_rotors(vehicle):
     """Zero deflection: blade tips on a circle of radius hub + blade around the mast top, tilted by the swivel."""
     sim = Simulation(vehicle, "flexible")
-    geometry = SceneGeometry(sim, exaggeration=5.0)
+    strips = scene_strips(sim, exaggeration=5.0)
     tables, _, _ = build_tables(vehicle)
     psi, beta = 0.7, 0.3
     q = np.zeros((1, sim.layout.flexible_dofs))
-    arms, blades = geometry.strips(q, np.full((1, 4), psi), np.array([[beta, 0.0, -beta, 0.0]]))
+    arms, blades = strips(q, np.full((1, 4), psi), np.array([[beta, 0.0, -beta, 0.0]]))
     length, mast = vehicle.arm.length_m, vehicle.rotor.mast_height_m
     radius = vehicle.blade.hub_radius_m + vehicle.blade.length_m
     for j, b in ((0, beta), (1, 0.0), (2, -beta)):
@@ -407,20 +407,20 @@ def test_geometry_of_undeformed_rotors(vehicle):
 def test_geometry_of_deflected_blades_and_arm_slope(flexible_run, vehicle):
     """Blade deflections on an undeflected arm at zero azimuth, and the mast leaning with the arm's tip slope."""
     sim, state, k = flexible_run.sim, flexible_run.states[-1], 5.0
-    layout, geometry = sim.layout, SceneGeometry(sim, exaggeration=k)
+    layout, strips = sim.layout, scene_strips(sim, exaggeration=k)
     tables, _, _ = build_tables(vehicle)
     q = state.modal_coords.copy()
     blades_only = q.copy()
     for j in range(4):
         blades_only[layout.arm(j) - 6 : layout.arm(j) - 6 + layout.arm_dofs] = 0.0
-    _, blades = geometry.strips(blades_only[None], np.zeros((1, 4)), np.zeros((1, 4)))
+    _, blades = strips(blades_only[None], np.zeros((1, 4)), np.zeros((1, 4)))
     length, mast = vehicle.arm.length_m, vehicle.rotor.mast_height_m
     radius = vehicle.blade.hub_radius_m + vehicle.blade.length_m
     for j in range(4):
         lag, flap = state.blade_tip_deflection_m[j, 0]
         expected = tables.arm_root[j] + tables.arm_frame[j] @ [length + radius, k * lag, k * flap - mast]
         np.testing.assert_allclose(blades[0, 2 * j, -1], expected, atol=1e-12)
-    arms, _ = geometry.strips(q[None], np.zeros((1, 4)), np.zeros((1, 4)))
+    arms, _ = strips(q[None], np.zeros((1, 4)), np.zeros((1, 4)))
     dphi = sim.discretisation.arm_table.dphi_tip
     for j in range(4):
         o, n = layout.arm(j) - 6, layout.arm_modes
@@ -666,3 +666,20 @@ def test_web_viewer_served_on_localhost_only(vehicle):
         assert listening_addresses(grpc_port) == {"0100007F"}  # 127.0.0.1, nothing else
         assert listening_addresses(web_port) == {"0100007F"}
     assert not listening_addresses(web_port) and not listening_addresses(grpc_port)
+
+
+def test_scene_is_the_dynamics_chain_exaggerated(flexible_run):
+    """The recorder's scene equals the independent numpy chain (tests/reference/scene_geometry.py) with the same
+    exaggeration, on a flexible run's deformed, spinning states: to 1e-12 m (round-off on ~0.3 m lengths)."""
+    from .reference.scene_geometry import SceneGeometry
+
+    sim, k = flexible_run.sim, 5.0
+    states = flexible_run.states[-3:]
+    q = np.array([s.modal_coords for s in states])
+    azimuth = np.array([s.rotor_azimuth_rad for s in states])
+    swivel = np.array([s.swivel_rad for s in states])
+    arms, blades = scene_strips(sim, k)(q, azimuth, swivel)
+    ref_arms, ref_blades = SceneGeometry(sim, k).strips(q, azimuth, swivel)
+    assert np.max(np.abs(arms - ref_arms)) < 1e-12
+    assert np.max(np.abs(blades - ref_blades)) < 1e-12
+    assert np.max(np.abs(blades[:, :, -1] - blades[:, :, 1])) > 0.05  # the blades have length: not a degenerate case

@@ -80,6 +80,14 @@ def _add_vehicle(p: argparse.ArgumentParser) -> None:
                    help="vehicle TOML file, or the name of a shipped vehicle, e.g. xsf_carbon (default: %(default)s)")
 
 
+def _note_compiling() -> None:
+    """Say so when this run compiles the dynamics kernels (an empty numba cache: a fresh install)."""
+    from ..dynamics.jit import kernels_cached
+
+    if not kernels_cached():
+        print("xsf-sitl: compiling the dynamics kernels (first run only, about a minute)", file=sys.stderr, flush=True)
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     import signal
 
@@ -87,6 +95,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from .openloop import run_open_loop
 
     vehicle = load_vehicle(find_vehicle(args.vehicle))
+    _note_compiling()
     motors = _floats(args.throttle, 4, "--throttle")
     swivels = _floats(args.swivel, 2, "--swivel")
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM ends the run like Ctrl-C: files closed
@@ -142,6 +151,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # until the endpoint runs, SIGTERM is a Ctrl-C
     vehicle = load_vehicle(find_vehicle(args.vehicle))
+    _note_compiling()
     if not args.rate > 0:
         raise ValueError(f"--rate must be positive, got {args.rate}")
     if args.transport == "udp" and args.port == 0 and args.autopilot == "px4":
@@ -199,6 +209,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     from .fly import fly_mission
 
     vehicle = load_vehicle(find_vehicle(args.vehicle))
+    _note_compiling()
     _check_speed(args.speed)
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM ends the flight like Ctrl-C
     summary = fly_mission(vehicle, find_mission(args.mission), args.model, args.seed, args.speed, args.csv,
@@ -213,6 +224,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from .compare import compare_mission
 
     vehicle = load_vehicle(find_vehicle(args.vehicle))
+    _note_compiling()
     _check_speed(args.speed)
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM ends the flights like Ctrl-C
     record = {"path": args.record} if args.record else None

@@ -220,7 +220,9 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
         observers.append(lambda s: recorder.log_state(  # the commands answering s and the IMU sample sent for it
             s, actuators=[*endpoint.motors, *endpoint.swivels], imu=endpoint.imu_sample))
         recorder.log_waypoints(flight.path_ned + flight.start_ned)
-    firmware_args = [a for address in gcs_outputs for a in ("--gcs-output", address)]
+    # fly is its own ground station and never goes away: the link-loss failsafe (a wall-clock timer in the
+    # firmware) is off, so a stalled heartbeat on a loaded machine cannot turn the flight into a return to launch
+    firmware_args = ["--param", "NAV_DLL_ACT=0"] + [a for address in gcs_outputs for a in ("--gcs-output", address)]
     if ground_truth:
         firmware_args += ["--param", "EST_GROUND_TRUTH=1"]
     # lockstep from the first frame (the firmware is ready before it): part of what makes ``fly`` deterministic

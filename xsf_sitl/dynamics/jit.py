@@ -34,6 +34,12 @@ def _cache_dir() -> str:
     return str(root / f"numba-{digest.hexdigest()[:16]}")
 
 
+def kernels_cached() -> bool:
+    """True when numba's cache directory holds compiled kernels (an empty one: this run compiles them, about a
+    minute on a fresh machine)."""
+    return any(Path(numba.config.CACHE_DIR).glob("*.nbi"))
+
+
 if "NUMBA_CACHE_DIR" not in os.environ:
     numba.config.CACHE_DIR = _cache_dir()
 

@@ -132,6 +132,8 @@ class Simulation:
         if on_ground and not system.fixed_base:
             self._rest_on_ground()
         self._initial_acceleration()
+        advance(system, self.context, self.step_s, 0, self.corrections, self._workspace)  # compiles the step kernel
+        # here (numba's first run, or a load from its cache), not in the first step an autopilot waits on
 
     @property
     def time_s(self) -> float:

@@ -1,14 +1,16 @@
 """The 3D scene of a recording: the deflected arms and blades of the XSF in body axes, drawn with their deflections
 exaggerated so that millimetres show.
 
-The scene is the kinematic chain of ``flexible.py`` (linear beams, exact tip-section rotation), with every
-deflection and tip slope multiplied by the exaggeration factor k:
+The scene is the dynamics' own kinematic chain (``flexible.deformed_points``, the functions the assembly uses:
+linear beams, exact tip-section rotation, swivel, azimuth, mast) evaluated with every modal coordinate multiplied
+by the exaggeration factor k, so every deflection and tip slope is k times its value:
 
     arm j, body axes:   root_j + C_j (x, k v(x), k w(x)),   v, w = sum_n phi_n(x) q_n (lateral, vertical)
-    tip section:        t = (L, k v(L), k w(L)),   R_u = R_z(k v'(L)) R_y(-k w'(L))
+    tip section:        t = (L, k v(L), k w(L)),   R_u from the tip slopes k v'(L), k w'(L)
     rotor point:        t + R_u R_x(beta_j) (m0 + R_z(psi_j + pi b) (r, k lag(r), k flap(r))),   m0 = (0, 0, -mast)
 
-:func:`scene_strips` is the one place the recorder takes this geometry from.
+:func:`scene_strips` is the one place the recorder takes this geometry from (``tests/reference/scene_geometry.py``
+rebuilds it independently in numpy to check it).
 """
 
 from __future__ import annotations
@@ -18,8 +20,9 @@ from typing import Callable
 
 import numpy as np
 
+from ..dynamics.flexible import deformed_points
 from ..dynamics.simulation import Simulation
-from ..dynamics.structure import build_tables
+from ..dynamics.structure import BLADES_PER_ROTOR, ROTORS
 from ..vehicle import GRAVITY_M_S2, Vehicle
 
 DISPLAY_FRACTION = 0.25  # default exaggeration: the hover arm-tip deflection is drawn at ~1/4 of the arm length
@@ -30,8 +33,50 @@ Strips = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.nda
 
 def scene_strips(sim: Simulation, exaggeration: float) -> Strips:
     """The polylines of the arms and blades of ``sim``'s vehicle for F frames, body axes (m), deflections times
-    ``exaggeration``: see :meth:`SceneGeometry.strips`."""
-    return SceneGeometry(sim, exaggeration).strips
+    ``exaggeration``, from the dynamics' kinematic chain (module docstring).
+
+    The arms are sampled at the root, the quadrature points and the tip, the blades at the blade root, the
+    quadrature points and the tip.  The returned function takes ``modal_coords`` (F, n_flexible; n_flexible 0 for
+    the rigid model), ``azimuth_rad`` and ``swivel_rad`` (F, 4) and gives the arms (F, 4, Na + 1, 3), root to tip
+    then the rotor centre (up the mast), and the blades (F, 8, Nb + 1, 3) in the order 1a, 1b, 2a, ..., 4b, from the
+    rotor centre through the blade root to the tip.
+    """
+    model, vehicle = sim.system, sim.vehicle
+    tables, layout, disc = model.flexible_tables, model.flexible_layout, model.discretisation
+    arm, blade = vehicle.arm, vehicle.blade
+    span = np.concatenate([[0.0], disc.blade_table.x, [blade.length_m]]) if disc.blade_table is not None \
+        else np.array([0.0, blade.length_m])
+    arm_x = np.concatenate([[0.0], disc.arm_table.x, [arm.length_m]]) if disc.arm_table is not None \
+        else np.array([0.0, arm.length_m])
+    blade_r = blade.hub_radius_m + span
+    arm_phi = (disc.arm_table.shapes.values(arm_x)[: layout.arm_modes] if disc.arm_table is not None
+               else np.zeros((0, arm_x.size)))
+    blade_phi = (disc.blade_table.shapes.values(span)[: layout.blade_modes] if disc.blade_table is not None
+                 else np.zeros((0, blade_r.size)))
+    arm_phi, blade_phi = np.ascontiguousarray(arm_phi), np.ascontiguousarray(blade_phi)
+    k = float(exaggeration)
+    arms = np.empty((ROTORS, arm_x.size, 3))
+    blades = np.empty((ROTORS, BLADES_PER_ROTOR, blade_r.size, 3))
+    centres, axes = np.empty((ROTORS, 3)), np.empty((ROTORS, 3))
+
+    def strips(modal_coords: np.ndarray, azimuth_rad: np.ndarray, swivel_rad: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+        frames = modal_coords.shape[0]
+        arms_out = np.empty((frames, ROTORS, arm_x.size + 1, 3))
+        blades_out = np.empty((frames, ROTORS * BLADES_PER_ROTOR, blade_r.size + 1, 3))
+        q = np.zeros(layout.flexible_dofs)
+        for f in range(frames):
+            if modal_coords.shape[1]:
+                q = k * np.ascontiguousarray(modal_coords[f], dtype=float)
+            deformed_points(tables, q, np.ascontiguousarray(azimuth_rad[f], dtype=float),
+                            np.ascontiguousarray(swivel_rad[f], dtype=float), arm_x, arm_phi, blade_r, blade_phi,
+                            arms, blades, centres, axes)
+            arms_out[f, :, :-1], arms_out[f, :, -1] = arms, centres
+            blades_out[f, :, 0] = centres.repeat(BLADES_PER_ROTOR, axis=0)
+            blades_out[f, :, 1:] = blades.reshape(ROTORS * BLADES_PER_ROTOR, -1, 3)
+        return arms_out, blades_out
+
+    return strips
 
 
 def default_exaggeration(vehicle: Vehicle) -> float:
@@ -55,86 +100,3 @@ def default_exaggeration(vehicle: Vehicle) -> float:
         return 1.0
     decade = 10.0 ** math.floor(math.log10(raw))
     return min((c * decade for c in (1.0, 2.0, 5.0, 10.0)), key=lambda c: abs(math.log(raw / c)))
-
-
-class SceneGeometry:
-    """The deflected arms and blades of a vehicle in body axes, rebuilt from modal coordinates.
-
-    Built from the simulation's vehicle, layout and mode-shape tables (``sim.discretisation``): the arms are
-    sampled at the root, the quadrature points and the tip, the blades at the rotor axis, the blade root, the
-    quadrature points and the tip.  ``exaggeration`` multiplies every deflection and tip slope.
-    """
-
-    def __init__(self, sim: Simulation, exaggeration: float) -> None:
-        vehicle, layout, disc = sim.vehicle, sim.layout, sim.discretisation
-        tables, _, _ = build_tables(vehicle)
-        self.frames = tables.arm_frame  # (4, 3, 3) columns: arm axes in body axes
-        self.roots = tables.arm_root  # (4, 3)
-        self.mast_m = vehicle.rotor.mast_height_m
-        self.exaggeration = float(exaggeration)
-        self.arm_modes, self.per_rotor = layout.arm_modes, layout.per_rotor
-        self.blade_lag_modes, self.blade_modes = layout.blade_lag_modes, layout.blade_modes
-        arm, blade = vehicle.arm, vehicle.blade
-        if disc.arm_table is not None:
-            t = disc.arm_table
-            self.arm_x = np.concatenate([[0.0], t.x, [arm.length_m]])
-            phi = np.column_stack([np.zeros(t.n_modes), t.phi, t.phi_tip])
-            self.arm_phi, self.arm_dphi_tip = phi[: self.arm_modes], t.dphi_tip[: self.arm_modes]
-        else:
-            self.arm_x = np.array([0.0, arm.length_m])
-            self.arm_phi, self.arm_dphi_tip = np.zeros((0, 2)), np.zeros(0)
-        if disc.blade_table is not None:
-            t = disc.blade_table
-            span = np.concatenate([[0.0], t.x, [blade.length_m]])  # from the blade root
-            self.blade_r = np.concatenate([[0.0], blade.hub_radius_m + span])  # from the rotor axis
-            self.blade_phi = np.column_stack([np.zeros((t.n_modes, 2)), t.phi, t.phi_tip])[: self.blade_modes]
-        else:
-            self.blade_r = np.array([0.0, blade.hub_radius_m, blade.hub_radius_m + blade.length_m])
-            self.blade_phi = np.zeros((0, 3))
-
-    def strips(
-        self, modal_coords: np.ndarray, azimuth_rad: np.ndarray, swivel_rad: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Arm and blade polylines for F frames, body axes (m).
-
-        ``modal_coords`` (F, n_flexible), ``azimuth_rad`` and ``swivel_rad`` (F, 4).  Returns the arms (F, 4, Na + 1,
-        3), root to tip then up the mast to the rotor centre, and the blades (F, 8, Nb, 3) in the order 1a, 1b, 2a,
-        ..., 4b, from the rotor centre through the blade root to the tip.
-        """
-        frames = modal_coords.shape[0]
-        nam, nbl, nbm = self.arm_modes, self.blade_lag_modes, self.blade_modes
-        q = self.exaggeration * modal_coords.reshape(frames, 4, self.per_rotor)
-        lateral = q[..., :nam] @ self.arm_phi  # (F, 4, Na)
-        vertical = q[..., nam : 2 * nam] @ self.arm_phi
-        arm = np.stack([np.broadcast_to(self.arm_x, lateral.shape), lateral, vertical], axis=-1)
-        tip = arm[..., -1, :]  # (F, 4, 3), arm axes
-        section = _rot_z(q[..., :nam] @ self.arm_dphi_tip) @ _rot_y(-(q[..., nam : 2 * nam] @ self.arm_dphi_tip))
-        carrier = section @ _rot_x(swivel_rad)  # rotor frame (before the azimuth) -> arm axes: R_u R_x(beta)
-        centre = tip - self.mast_m * carrier[..., :, 2]
-        start = 2 * nam + (nbl + nbm) * np.arange(2)
-        lag = np.stack([q[..., s : s + nbl] @ self.blade_phi[:nbl] for s in start], axis=2)  # (F, 4, 2, Nb)
-        flap = np.stack([q[..., s + nbl : s + nbl + nbm] @ self.blade_phi for s in start], axis=2)
-        psi = azimuth_rad[..., None, None] + np.array([0.0, math.pi])[:, None]  # (F, 4, 2, 1)
-        c, s = np.cos(psi), np.sin(psi)
-        rotor = np.stack([c * self.blade_r - s * lag, s * self.blade_r + c * lag, flap - self.mast_m], axis=-1)
-        blades = tip[:, :, None, None, :] + np.einsum("fjab,fjkpb->fjkpa", carrier, rotor)
-        arms = np.concatenate([arm, centre[:, :, None, :]], axis=2)
-        arms_body = np.einsum("jab,fjpb->fjpa", self.frames, arms) + self.roots[:, None, :]
-        blades_body = np.einsum("jab,fjkpb->fjkpa", self.frames, blades) + self.roots[:, None, None, :]
-        return arms_body, blades_body.reshape(frames, 8, -1, 3)
-
-
-def _rot_x(angle: np.ndarray) -> np.ndarray:
-    c, s, one, zero = np.cos(angle), np.sin(angle), np.ones_like(angle), np.zeros_like(angle)
-    return np.stack([one, zero, zero, zero, c, -s, zero, s, c], axis=-1).reshape(*angle.shape, 3, 3)
-
-
-def _rot_y(angle: np.ndarray) -> np.ndarray:
-    c, s, one, zero = np.cos(angle), np.sin(angle), np.ones_like(angle), np.zeros_like(angle)
-    return np.stack([c, zero, s, zero, one, zero, -s, zero, c], axis=-1).reshape(*angle.shape, 3, 3)
-
-
-def _rot_z(angle: np.ndarray) -> np.ndarray:
-    c, s, one, zero = np.cos(angle), np.sin(angle), np.ones_like(angle), np.zeros_like(angle)
-    return np.stack([c, -s, zero, s, c, zero, zero, zero, one], axis=-1).reshape(*angle.shape, 3, 3)
-
