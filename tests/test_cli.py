@@ -334,6 +334,12 @@ def test_throttle_message_shows_plain_numbers(vehicle, throttle_too_high):
     assert "np.float64" not in throttle_too_high.stderr
 
 
+@pytest.mark.parametrize("speed", ["-5", "inf", "nan"])
+def test_rotor_speed_negative_or_not_finite_is_a_one_line_error(speed):
+    proc = run(MODULE_CMD, "modes", "--rotor-speed", "100", "--rotor-speed", speed)
+    assert_one_line_error(proc, "--rotor-speed", speed)
+
+
 def test_duration_not_positive():
     proc = run(MODULE_CMD, "simulate", "--duration", "0")
     assert_one_line_error(proc, "duration must be positive")

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import threading
 from pathlib import Path
@@ -114,6 +115,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _cmd_modes(args: argparse.Namespace) -> int:
     from ..dynamics.modes import modes_report, modes_table
 
+    for speed in args.rotor_speed or ():
+        if not 0.0 <= speed < math.inf:
+            raise ValueError(f"--rotor-speed must be a finite speed >= 0 rad/s, got {speed}")
     vehicle = load_vehicle(find_vehicle(args.vehicle))
     speeds = args.rotor_speed if args.rotor_speed else [0.0, vehicle.rotor.hover_speed_rad_s]
     report = modes_report(vehicle, speeds)
