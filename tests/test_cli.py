@@ -365,6 +365,33 @@ def test_unwritable_csv_is_a_one_line_error(vehicle, tmp_path):
     assert_one_line_error(proc, str(target))
 
 
+# Every output path is checked before the command flies or simulates: each of these would run for a minute (or
+# wait for ever: serve) before writing.  The subprocess time-out (30 s) is far below a run, so a late check fails
+# it; a check at the start answers in the seconds of Python's imports.
+OUTPUT_CASES = {  # the arguments, the path the error names
+    "simulate-csv": (("simulate", "--duration", "60", "--csv", "{missing}/t.csv"), "{missing}/t.csv"),
+    "simulate-record": (("simulate", "--duration", "60", "--record", "{missing}/t.rrd"), "{missing}/t.rrd"),
+    "fly-csv": (("fly", "urban_square", "--quiet", "--gcs-output", "none", "--csv", "{missing}/t.csv"),
+                "{missing}/t.csv"),
+    "fly-record": (("fly", "urban_square", "--quiet", "--gcs-output", "none", "--record", "{missing}/t.rrd"),
+                   "{missing}/t.rrd"),
+    "compare-png": (("compare", "urban_square", "--quiet", "--png", "{missing}/x.png"), "{missing}/x.png"),
+    "compare-npz": (("compare", "urban_square", "--quiet", "--png", "{tmp}/x.png"), "{tmp}/x.npz"),  # a folder
+    "compare-record": (("compare", "urban_square", "--quiet", "--record", "{missing}/c.rrd"), "{missing}/c.rrd"),
+    "serve-record": (("serve", "--port", "0", "--record", "{missing}/s.rrd"), "{missing}/s.rrd"),
+}
+
+
+@pytest.mark.parametrize("args, named", OUTPUT_CASES.values(), ids=OUTPUT_CASES.keys())
+def test_an_unwritable_output_is_refused_before_the_run(args, named, tmp_path):
+    (tmp_path / "x.npz").mkdir()
+    where = {"missing": tmp_path / "missing" / "dir", "tmp": tmp_path}
+    proc = subprocess.run([*MODULE_CMD, *(a.format(**where) for a in args)], capture_output=True, text=True,
+                          timeout=30)
+    assert_one_line_error(proc, named.format(**where))
+    assert not (tmp_path / "missing").exists()
+
+
 def test_infinite_duration_is_a_one_line_error(vehicle):
     proc = run(MODULE_CMD, "simulate", "--duration", "inf")
     assert_one_line_error(proc, "duration")

@@ -18,6 +18,7 @@ from ..vehicle import VehicleError, default_vehicle_path, find_vehicle, load_veh
 from ..wire.hil import EXCHANGE_PERIOD_S
 from ..wire.mission_file import find_mission
 from .outcome import Outcome, exit_code, first_failure
+from .outputs import check_output_paths
 
 
 def _floats(text: str, count: int, name: str) -> list[float]:
@@ -344,7 +345,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except argparse.ArgumentTypeError as exc:
         parser.error(str(exc))
-    return _run(lambda: args.func(args))
+    return _run(lambda: _check_outputs(args) or args.func(args))
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Every file the command will write (--csv, --record, --png and its .npz), checked before it runs."""
+    png = getattr(args, "png", None)
+    check_output_paths(getattr(args, "csv", None), getattr(args, "record", None), png,
+                       None if png is None else Path(png).with_suffix(".npz"))
 
 
 def _run(command: Callable[[], int]) -> int:

@@ -25,6 +25,7 @@ import numpy as np
 
 from .fly import FlySummary, fly_mission, mission_path
 from .outcome import Outcome
+from .outputs import check_output_paths
 from ..wire.geodesy import DEFAULT_HOME
 from ..dynamics.simulation import State
 from ..vehicle import Vehicle
@@ -294,6 +295,8 @@ def compare_mission(vehicle: Vehicle, mission_file: str | Path, seed: int = 0, s
     from xsf_sitl.wire.mission_file import load_mission
 
     path_ned = mission_path(load_mission(mission_file), DEFAULT_HOME)  # a bad file stops here, before any flight
+    check_output_paths(png, None if png is None else Path(png).with_suffix(".npz"),
+                       None if record is None else record.get("path"))
     if png is not None:
         require_matplotlib()
     session = None
