@@ -192,6 +192,11 @@ class Commander:
     def _say(self, severity: int, text: str) -> None:
         self.events.append(("statustext", (severity, text)))
 
+    def _deny(self, text: str) -> int:
+        """Refuse a command and say why (a STATUSTEXT, at most 50 characters, as PX4 answers a denied command)."""
+        self._say(M.MAV_SEVERITY_WARNING, text)
+        return M.MAV_RESULT_DENIED
+
     def pop_events(self) -> list[tuple[str, object]]:
         """Events since the last call: ("statustext", (severity, text)), ("item_reached", seq), ("mode", mode)."""
         out, self.events = self.events, []
@@ -233,7 +238,7 @@ class Commander:
                 self._say(M.MAV_SEVERITY_CRITICAL, "arming denied: no position estimate")
                 return M.MAV_RESULT_DENIED
             if self.landed_state != M.MAV_LANDED_STATE_ON_GROUND and not force:
-                return M.MAV_RESULT_DENIED
+                return self._deny("arming denied: not on the ground")
             self.armed = True
             self._hold_here()
             if self.mode not in (FlightMode.MISSION, FlightMode.TAKEOFF):
@@ -243,8 +248,7 @@ class Commander:
         if not self.armed:
             return M.MAV_RESULT_ACCEPTED
         if self.landed_state != M.MAV_LANDED_STATE_ON_GROUND and not force:
-            self._say(M.MAV_SEVERITY_WARNING, "disarming denied: in the air")
-            return M.MAV_RESULT_DENIED
+            return self._deny("disarming denied: in the air")
         self._disarm("disarmed")
         return M.MAV_RESULT_ACCEPTED
 
@@ -254,12 +258,13 @@ class Commander:
         self._say(M.MAV_SEVERITY_INFO, why)
 
     def takeoff(self, altitude_m: float | None = None) -> int:
+        """Climb to ``altitude_m`` above home (None or NaN: MIS_TAKEOFF_ALT) and hold there."""
         if not self.armed:
-            return M.MAV_RESULT_DENIED
+            return self._deny("takeoff denied: not armed")
         if altitude_m is None or not math.isfinite(altitude_m):
             altitude_m = self.params["MIS_TAKEOFF_ALT"]
         if altitude_m <= 0.0:
-            return M.MAV_RESULT_DENIED
+            return self._deny(f"takeoff denied: {altitude_m:.1f} m, not above home")
         self._takeoff_alt = altitude_m
         self._hold_here()
         self._set_mode(FlightMode.TAKEOFF)
@@ -267,14 +272,14 @@ class Commander:
 
     def land(self) -> int:
         if not self.armed:
-            return M.MAV_RESULT_DENIED
+            return self._deny("land denied: not armed")
         self._hold_here()
         self._set_mode(FlightMode.LAND)
         return M.MAV_RESULT_ACCEPTED
 
     def return_to_launch(self) -> int:
         if not self.armed:
-            return M.MAV_RESULT_DENIED
+            return self._deny("return denied: not armed")
         self._rtl_phase = "climb"
         self._hold_here()
         self._set_mode(FlightMode.RTL)
@@ -295,8 +300,7 @@ class Commander:
 
     def start_mission(self) -> int:
         if not self.mission.items:
-            self._say(M.MAV_SEVERITY_WARNING, "no mission")
-            return M.MAV_RESULT_DENIED
+            return self._deny("mission denied: no mission")
         self._mission_revision = -1  # restart the executor on the current item
         self._mission_finished = False
         self._set_mode(FlightMode.MISSION)
@@ -304,7 +308,7 @@ class Commander:
 
     def change_speed(self, speed_m_s: float) -> int:
         if not math.isfinite(speed_m_s) or speed_m_s <= 0.0:
-            return M.MAV_RESULT_DENIED
+            return self._deny(f"speed change denied: {speed_m_s:g} m/s not > 0")
         self._cruise = min(speed_m_s, 10.0)
         return M.MAV_RESULT_ACCEPTED
 

@@ -16,7 +16,8 @@ Commands (COMMAND_LONG and COMMAND_INT, each answered by COMMAND_ACK): COMPONENT
 forces), NAV_TAKEOFF (p7 altitude AMSL as PX4 -- relative to home for COMMAND_INT in the GLOBAL_RELATIVE_ALT frames
 --, NaN: MIS_TAKEOFF_ALT), NAV_LAND, NAV_RETURN_TO_LAUNCH, DO_SET_MODE (PX4 main/sub modes), MISSION_START (p1
 first item), DO_SET_MISSION_CURRENT, DO_CHANGE_SPEED (p2), SET_MESSAGE_INTERVAL, REQUEST_MESSAGE,
-REQUEST_AUTOPILOT_CAPABILITIES.  Others: UNSUPPORTED; NaN where a number is needed: DENIED.
+REQUEST_AUTOPILOT_CAPABILITIES.  Others: UNSUPPORTED; NaN where a number is needed: DENIED.  Every DENIED
+comes with a STATUSTEXT (severity WARNING) that says why, as PX4 answers.
 
 Mission protocol (mission_type MISSION; others get MISSION_ACK UNSUPPORTED): upload MISSION_COUNT -> MISSION_REQUEST_INT
 per item (0.25 s time-out, 5 re-requests, then OPERATION_CANCELLED) -> MISSION_ITEM_INT (or legacy MISSION_ITEM)
@@ -631,9 +632,14 @@ class GroundStationLink:
         for msg_id in requested:
             self._send_message(msg_id)
 
+    def _deny(self, command: str, why: str) -> int:
+        """Refuse a command and say why in a STATUSTEXT, as PX4 does (at most 50 characters: one message)."""
+        self._statustext(M.MAV_SEVERITY_WARNING, f"{command} denied: {why}")
+        return M.MAV_RESULT_DENIED
+
     def _cmd_arm_disarm(self, p: Sequence[float], frame: int | None) -> int:
         if p[0] not in (0.0, 1.0):  # NaN included
-            return M.MAV_RESULT_DENIED
+            return self._deny("arm", f"param1 {p[0]:g} is not 0 or 1")
         return self.commander.arm(p[0] == 1.0, force=p[1] == FORCE_ARM_DISARM)
 
     def _cmd_takeoff(self, p: Sequence[float], frame: int | None) -> int:
@@ -641,12 +647,15 @@ class GroundStationLink:
         if not math.isfinite(altitude):
             return self.commander.takeoff(None)
         if frame not in RELATIVE_ALT_FRAMES:  # COMMAND_LONG and global frames: AMSL, as PX4 (QGroundControl sends AMSL)
-            altitude -= self.commander.home.altitude_m
+            home_m = self.commander.home.altitude_m
+            if altitude <= home_m:
+                return self._deny("takeoff", f"{altitude:.1f} m AMSL, home is {home_m:.1f} m AMSL")
+            altitude -= home_m
         return self.commander.takeoff(altitude)
 
     def _cmd_set_mode(self, p: Sequence[float], frame: int | None) -> int:
         if not _finite(p[0], p[1], p[2]):
-            return M.MAV_RESULT_DENIED
+            return self._deny("set mode", "mode numbers not finite")
         if not int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return M.MAV_RESULT_UNSUPPORTED
         mode = mode_from_px4(int(p[1]), int(p[2]))
@@ -655,17 +664,17 @@ class GroundStationLink:
     def _cmd_mission_start(self, p: Sequence[float], frame: int | None) -> int:
         mission = self.commander.mission
         if math.isfinite(p[0]) and p[0] >= 0 and mission.items and not mission.set_current(int(p[0])):
-            return M.MAV_RESULT_DENIED
+            return self._deny("mission start", f"no mission item {int(p[0])}")
         return self.commander.start_mission()
 
     def _cmd_set_mission_current(self, p: Sequence[float], frame: int | None) -> int:
-        if not _finite(p[0]):
-            return M.MAV_RESULT_DENIED
-        return M.MAV_RESULT_ACCEPTED if self.commander.mission.set_current(int(p[0])) else M.MAV_RESULT_DENIED
+        if not _finite(p[0]) or not self.commander.mission.set_current(int(p[0])):
+            return self._deny("mission current", f"no mission item {p[0]:g}")
+        return M.MAV_RESULT_ACCEPTED
 
     def _cmd_set_message_interval(self, p: Sequence[float], frame: int | None) -> int:
         if not _finite(p[0], p[1]):
-            return M.MAV_RESULT_DENIED
+            return self._deny("message interval", "not finite")
         stream = self._streams.get(int(p[0]))
         if stream is None:
             return M.MAV_RESULT_UNSUPPORTED
@@ -676,12 +685,12 @@ class GroundStationLink:
         elif p[1] > 0:
             stream.interval_s = p[1] * 1e-6
         else:
-            return M.MAV_RESULT_DENIED
+            return self._deny("message interval", f"{p[1]:g} us < 0")
         return M.MAV_RESULT_ACCEPTED
 
     def _cmd_request_message(self, p: Sequence[float], frame: int | None) -> int:
         if not _finite(p[0]):
-            return M.MAV_RESULT_DENIED
+            return self._deny("request message", "message id not finite")
         if int(p[0]) not in self._builders:
             return M.MAV_RESULT_UNSUPPORTED
         self._requested.append(int(p[0]))

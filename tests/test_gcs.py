@@ -275,6 +275,49 @@ def test_unsupported_denied_and_foreign_commands(station) -> None:
     assert vehicle.link.stats["other_target"] == 2
 
 
+def denied_with(conn: mavutil.mavfile, cmd: int, *params: float, timeout: float = 1.0) -> tuple[int | None, str]:
+    """COMMAND_LONG -> (its COMMAND_ACK's result, the text of the first STATUSTEXT with "denied" around it)."""
+    conn.mav.command_long_send(1, 1, cmd, 0, *params, *[0.0] * (7 - len(params)))
+    result, text = None, ""
+    deadline = time.monotonic() + timeout
+    while (remaining := deadline - time.monotonic()) > 0 and (result is None or not text):
+        msg = conn.recv_match(type=["COMMAND_ACK", "STATUSTEXT"], blocking=True, timeout=remaining)
+        if msg is not None and msg.get_type() == "COMMAND_ACK" and msg.command == cmd:
+            result = msg.result
+        elif msg is not None and msg.get_type() == "STATUSTEXT" and "denied" in msg.text and not text:
+            text = msg.text
+    return result, text
+
+
+def test_a_denied_command_says_why(station) -> None:
+    # PX4 answers a refused command with a STATUSTEXT that says why; so does the firmware, every DENIED.
+    conn, vehicle = station
+    takeoff, arm = mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+    cases = [  # (command and params, fragments of the reason), in this order (arming in the middle)
+        ((takeoff, *[NAN] * 7), ("takeoff denied", "not armed")),
+        ((mavlink.MAV_CMD_NAV_LAND,), ("land denied", "not armed")),
+        ((mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH,), ("return denied", "not armed")),
+        ((mavlink.MAV_CMD_DO_SET_MODE, mode_flags(True), AUTO, MISSION_MODE), ("mission denied", "no mission")),
+        ((mavlink.MAV_CMD_DO_CHANGE_SPEED, 1, NAN), ("speed change denied", "nan")),
+        ((mavlink.MAV_CMD_REQUEST_MESSAGE, NAN), ("request message denied",)),
+        ((mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 30, -5), ("message interval denied", "-5")),
+        ((mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, 3), ("mission current denied", "3")),
+        ((arm, 2), ("arm denied", "2")),
+        ((arm, 1), ()),  # accepted
+        # MAVProxy's ``takeoff 2``: COMMAND_LONG, params 1-6 zero, param 7 the altitude as typed, which is AMSL
+        ((takeoff, 0, 0, 0, 0, 0, 0, 2.0), ("takeoff denied", "2.0 m AMSL", f"home is {HOME_ALT:.1f} m AMSL")),
+    ]
+    for (cmd, *params), fragments in cases:
+        result, text = denied_with(conn, cmd, *params)
+        if not fragments:
+            assert result == mavlink.MAV_RESULT_ACCEPTED and not text, (cmd, result, text)
+            continue
+        assert result == mavlink.MAV_RESULT_DENIED, (cmd, result)
+        assert all(f in text for f in fragments), (cmd, text)
+        assert len(text) < 50, text  # one STATUSTEXT, not chunks a ground station may show apart
+    assert vehicle.commander.armed and vehicle.commander.mode.name == "HOLD"  # nothing of the denied happened
+
+
 def test_mode_change_is_echoed_at_once(station) -> None:
     conn, vehicle = station
     assert upload(conn, MISSION)[0] == mavlink.MAV_MISSION_ACCEPTED
