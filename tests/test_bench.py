@@ -22,6 +22,7 @@ def test_bench_json_shape():
     proc = subprocess.run([sys.executable, "-m", "xsf_sitl", "bench", "--quick", "--json"],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr, proc.stderr  # the benchmark's autopilot processes end quietly
     report = json.loads(proc.stdout)
     assert set(report) == {"machine", "vehicle", "results", "lockstep", "recording", "peak_rss_mb"}
     rows = report["results"]
@@ -46,3 +47,4 @@ def test_bench_json_shape():
     assert set(recording) == RECORDING_KEYS
     assert 0.0 < recording["logging_percent"] < recording["recorder_percent"] and recording["open_close_s"] > 0.0
     assert report["peak_rss_mb"] > 0.0
+

@@ -149,14 +149,15 @@ def bench_dynamics(vehicle: Vehicle, model: str, sim_seconds: float, default: bo
 def _echo_autopilot(transport: str, port: int, frames: int, bound) -> None:
     """A PX4-like autopilot in its own process: one HIL_ACTUATOR_CONTROLS (hover, armed) per HIL_SENSOR.
 
-    UDP: it binds ``port`` (0: any) and sends the bound port through the pipe end ``bound``; TCP: it connects."""
+    UDP: it binds ``port`` (0: any) and sends the bound port through the pipe end ``bound``; TCP: it connects.
+    Once bound or connected it ends quietly when the simulator goes away (closes, refuses, or never sends)."""
     from firmware_bridge.hil_link import HilLink, HilLinkClosed
 
     link = HilLink(transport, "127.0.0.1", port)
     link.open(60.0)
     bound.send(link.port)
-    link.handshake(60.0)
     try:
+        link.handshake(60.0)
         for _ in range(frames):
             frame = link.next_sensor_frame(30.0)
             if frame is None:
