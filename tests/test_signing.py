@@ -263,3 +263,65 @@ def test_bad_key_in_the_environment_is_one_clear_error(value: str, message: str)
     assert proc.returncode == 2
     assert proc.stderr.splitlines() == [
         f"firmware: error: XSF_SIGNING_KEY: a MAVLink 2 signing key is 64 hex digits, {message}"], proc.stderr
+
+
+def test_serve_gives_its_signing_key_to_the_builtin_firmware(key_file: Path) -> None:
+    # serve --signing-key FILE (no XSF_SIGNING_KEY in its environment): the firmware it starts answers the signed
+    # station and drops the unsigned one's commands
+    import queue
+    import signal
+    import threading
+
+    env = {k: v for k, v in os.environ.items() if k != "XSF_SIGNING_KEY"}
+    proc = subprocess.Popen([sys.executable, "-m", "xsf_sitl", "serve", "--autopilot", "builtin", "--model", "rigid",
+                             "--duration", "120", "--gcs-port", "0", "--gcs-output", "none",
+                             "--signing-key", str(key_file)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    lines: queue.Queue[str] = queue.Queue()
+    reader = threading.Thread(target=lambda: [lines.put(line) for line in proc.stdout], daemon=True)
+    reader.start()
+    signed = unsigned = None
+    try:
+        port, seen, deadline = None, [], time.monotonic() + 90.0  # the first run of a machine compiles (a minute)
+        while port is None and time.monotonic() < deadline and proc.poll() is None:
+            try:
+                seen.append(lines.get(timeout=1.0))
+            except queue.Empty:
+                continue
+            found = re.search(r"listens on UDP 127\.0\.0\.1:(\d+)$", seen[-1].rstrip())
+            port = None if found is None else int(found.group(1))
+        assert port is not None, (seen, proc.poll())
+        signed = station(f"udpout:127.0.0.1:{port}", KEY, system=255)
+        unsigned = station(f"udpout:127.0.0.1:{port}", system=250)
+        assert command(unsigned, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout=NO_ANSWER_S) is None
+        assert command(signed, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                       timeout=ANSWER_S) == mavlink.MAV_RESULT_ACCEPTED
+        drain(signed)
+        heartbeat = wait(signed, "HEARTBEAT", ANSWER_S)
+        assert heartbeat is not None and heartbeat.get_signed()
+        assert not heartbeat.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # the unsigned arming was dropped
+        assert sys_status(signed).errors_count3 >= 1
+    finally:
+        for conn in (signed, unsigned):
+            if conn is not None:
+                conn.close()
+        proc.send_signal(signal.SIGINT)
+        proc.wait(30)
+        reader.join(5.0)
+    while not lines.empty():
+        seen.append(lines.get())
+    assert any(f"firmware: MAVLink 2 signing on (--signing-key {key_file}" in line for line in seen), seen
+
+
+@pytest.mark.parametrize("autopilot, key, message", [
+    ("px4", None, "--signing-key is for --autopilot builtin"),
+    ("builtin", "missing.hex", "--signing-key missing.hex: cannot read"),
+], ids=["px4", "missing-file"])
+def test_serve_signing_key_errors_are_one_line(key_file: Path, tmp_path: Path, autopilot: str, key: str | None,
+                                               message: str) -> None:
+    proc = subprocess.run([sys.executable, "-m", "xsf_sitl", "serve", "--autopilot", autopilot, "--signing-key",
+                           key or str(key_file)], capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert proc.returncode == 2, (proc.returncode, proc.stdout, proc.stderr)
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"xsf-sitl: error: {message}"), lines
+    assert proc.stdout == ""

@@ -155,6 +155,13 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     from .outcome import sitl_outcome
 
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # until the endpoint runs, SIGTERM is a Ctrl-C
+    if args.signing_key is not None:
+        if args.autopilot != "builtin":
+            raise ValueError("--signing-key is for --autopilot builtin: PX4 keeps its own key (SETUP_SIGNING on "
+                             "its MAVLink link), serve is not between it and the ground stations")
+        from firmware_bridge.firmware import load_signing_key
+
+        load_signing_key(args.signing_key)  # a bad file: one error line here, before anything starts
     vehicle = load_vehicle(find_vehicle(args.vehicle))
     _note_compiling()
     if not args.rate > 0:
@@ -178,8 +185,10 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     )
     firmware = None
     if args.autopilot == "builtin":  # its lines go to our stdout, its errors to our stderr
-        gcs_outputs = [a for address in args.gcs_output for a in ("--gcs-output", address)]
-        firmware = FirmwareOptions(gcs_port=args.gcs_port, args=gcs_outputs, output=_say, merge_stderr=False)
+        firmware_args = [a for address in args.gcs_output for a in ("--gcs-output", address)]
+        if args.signing_key is not None:
+            firmware_args += ["--signing-key", str(Path(args.signing_key).resolve())]
+        firmware = FirmwareOptions(gcs_port=args.gcs_port, args=firmware_args, output=_say, merge_stderr=False)
     recorder = None
     options = _recording_options(args)
     if options is not None:
@@ -301,6 +310,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="px4: wait for a PX4 SITL (default); builtin: start the built-in firmware")
     p.add_argument("--gcs-port", type=int, default=18570,
                    help="builtin: the firmware's ground-station UDP port (default %(default)s, as PX4's)")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="builtin: MAVLink 2 signing key file of the ground-station port (32 bytes or 64 hex digits; "
+                        "default: $XSF_SIGNING_KEY)")
     _add_gcs_output(p)
     _add_recording(p)
     p.set_defaults(func=_cmd_serve)
