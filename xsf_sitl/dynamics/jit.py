@@ -37,7 +37,7 @@ def _cache_dir() -> str:
 def kernels_cached() -> bool:
     """True when numba's cache directory holds compiled kernels (an empty one: this run compiles them, about a
     minute on a fresh machine)."""
-    return any(Path(numba.config.CACHE_DIR).glob("*.nbi"))
+    return any(Path(numba.config.CACHE_DIR).rglob("*.nbi"))  # numba keeps one folder per source file
 
 
 if "NUMBA_CACHE_DIR" not in os.environ:
