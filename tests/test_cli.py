@@ -334,6 +334,12 @@ def test_throttle_message_shows_plain_numbers(vehicle, throttle_too_high):
     assert "np.float64" not in throttle_too_high.stderr
 
 
+@pytest.mark.parametrize("speed", ["-5", "inf", "nan"])
+def test_rotor_speed_negative_or_not_finite_is_a_one_line_error(speed):
+    proc = run(MODULE_CMD, "modes", "--rotor-speed", "100", "--rotor-speed", speed)
+    assert_one_line_error(proc, "--rotor-speed", speed)
+
+
 def test_duration_not_positive():
     proc = run(MODULE_CMD, "simulate", "--duration", "0")
     assert_one_line_error(proc, "duration must be positive")
@@ -357,6 +363,33 @@ def test_unwritable_csv_is_a_one_line_error(vehicle, tmp_path):
     target = tmp_path / "no_such_dir" / "t.csv"
     proc = run(MODULE_CMD, "simulate", "--duration", "0.2", "--csv", str(target))
     assert_one_line_error(proc, str(target))
+
+
+# Every output path is checked before the command flies or simulates: each of these would run for a minute (or
+# wait for ever: serve) before writing.  The subprocess time-out (30 s) is far below a run, so a late check fails
+# it; a check at the start answers in the seconds of Python's imports.
+OUTPUT_CASES = {  # the arguments, the path the error names
+    "simulate-csv": (("simulate", "--duration", "60", "--csv", "{missing}/t.csv"), "{missing}/t.csv"),
+    "simulate-record": (("simulate", "--duration", "60", "--record", "{missing}/t.rrd"), "{missing}/t.rrd"),
+    "fly-csv": (("fly", "urban_square", "--quiet", "--gcs-output", "none", "--csv", "{missing}/t.csv"),
+                "{missing}/t.csv"),
+    "fly-record": (("fly", "urban_square", "--quiet", "--gcs-output", "none", "--record", "{missing}/t.rrd"),
+                   "{missing}/t.rrd"),
+    "compare-png": (("compare", "urban_square", "--quiet", "--png", "{missing}/x.png"), "{missing}/x.png"),
+    "compare-npz": (("compare", "urban_square", "--quiet", "--png", "{tmp}/x.png"), "{tmp}/x.npz"),  # a folder
+    "compare-record": (("compare", "urban_square", "--quiet", "--record", "{missing}/c.rrd"), "{missing}/c.rrd"),
+    "serve-record": (("serve", "--port", "0", "--record", "{missing}/s.rrd"), "{missing}/s.rrd"),
+}
+
+
+@pytest.mark.parametrize("args, named", OUTPUT_CASES.values(), ids=OUTPUT_CASES.keys())
+def test_an_unwritable_output_is_refused_before_the_run(args, named, tmp_path):
+    (tmp_path / "x.npz").mkdir()
+    where = {"missing": tmp_path / "missing" / "dir", "tmp": tmp_path}
+    proc = subprocess.run([*MODULE_CMD, *(a.format(**where) for a in args)], capture_output=True, text=True,
+                          timeout=30)
+    assert_one_line_error(proc, named.format(**where))
+    assert not (tmp_path / "missing").exists()
 
 
 def test_infinite_duration_is_a_one_line_error(vehicle):

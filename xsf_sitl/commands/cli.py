@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import threading
 from pathlib import Path
@@ -17,6 +18,7 @@ from ..vehicle import VehicleError, default_vehicle_path, find_vehicle, load_veh
 from ..wire.hil import EXCHANGE_PERIOD_S
 from ..wire.mission_file import find_mission
 from .outcome import Outcome, exit_code, first_failure
+from .outputs import check_output_paths
 
 
 def _floats(text: str, count: int, name: str) -> list[float]:
@@ -114,6 +116,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _cmd_modes(args: argparse.Namespace) -> int:
     from ..dynamics.modes import modes_report, modes_table
 
+    for speed in args.rotor_speed or ():
+        if not 0.0 <= speed < math.inf:
+            raise ValueError(f"--rotor-speed must be a finite speed >= 0 rad/s, got {speed}")
     vehicle = load_vehicle(find_vehicle(args.vehicle))
     speeds = args.rotor_speed if args.rotor_speed else [0.0, vehicle.rotor.hover_speed_rad_s]
     report = modes_report(vehicle, speeds)
@@ -150,6 +155,13 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     from .outcome import sitl_outcome
 
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # until the endpoint runs, SIGTERM is a Ctrl-C
+    if args.signing_key is not None:
+        if args.autopilot != "builtin":
+            raise ValueError("--signing-key is for --autopilot builtin: PX4 keeps its own key (SETUP_SIGNING on "
+                             "its MAVLink link), serve is not between it and the ground stations")
+        from firmware_bridge.firmware import load_signing_key
+
+        load_signing_key(args.signing_key)  # a bad file: one error line here, before anything starts
     vehicle = load_vehicle(find_vehicle(args.vehicle))
     _note_compiling()
     if not args.rate > 0:
@@ -173,8 +185,10 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     )
     firmware = None
     if args.autopilot == "builtin":  # its lines go to our stdout, its errors to our stderr
-        gcs_outputs = [a for address in args.gcs_output for a in ("--gcs-output", address)]
-        firmware = FirmwareOptions(gcs_port=args.gcs_port, args=gcs_outputs, output=_say, merge_stderr=False)
+        firmware_args = [a for address in args.gcs_output for a in ("--gcs-output", address)]
+        if args.signing_key is not None:
+            firmware_args += ["--signing-key", str(Path(args.signing_key).resolve())]
+        firmware = FirmwareOptions(gcs_port=args.gcs_port, args=firmware_args, output=_say, merge_stderr=False)
     recorder = None
     options = _recording_options(args)
     if options is not None:
@@ -296,6 +310,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="px4: wait for a PX4 SITL (default); builtin: start the built-in firmware")
     p.add_argument("--gcs-port", type=int, default=18570,
                    help="builtin: the firmware's ground-station UDP port (default %(default)s, as PX4's)")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="builtin: MAVLink 2 signing key file of the ground-station port (32 bytes or 64 hex digits; "
+                        "default: $XSF_SIGNING_KEY)")
     _add_gcs_output(p)
     _add_recording(p)
     p.set_defaults(func=_cmd_serve)
@@ -340,7 +357,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except argparse.ArgumentTypeError as exc:
         parser.error(str(exc))
-    return _run(lambda: args.func(args))
+    return _run(lambda: _check_outputs(args) or args.func(args))
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Every file the command will write (--csv, --record, --png and its .npz), checked before it runs."""
+    png = getattr(args, "png", None)
+    check_output_paths(getattr(args, "csv", None), getattr(args, "record", None), png,
+                       None if png is None else Path(png).with_suffix(".npz"))
 
 
 def _run(command: Callable[[], int]) -> int:
