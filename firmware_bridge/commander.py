@@ -397,6 +397,8 @@ class Commander:
         if in_contact >= CONTACT_TIME_S + LANDED_TIME_S:
             self.landed_state = M.MAV_LANDED_STATE_ON_GROUND
             if self.mode == FlightMode.MISSION:
+                if self._landing_in_mission():  # a LAND item is reached on the ground (PX4's mission mode)
+                    self.events.append(("item_reached", self.mission.current))
                 self._finish_mission()
             self._set_mode(FlightMode.HOLD)
             self._disarm("landed: disarmed")

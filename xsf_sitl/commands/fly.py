@@ -23,7 +23,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from ..dynamics.simulation import Simulation, State
-from ..wire.ground_station import FlightWatch, GroundStation, UploadTimeout, WatchEnd
+from ..wire.ground_station import PX4_AUTO_MISSION, FlightWatch, GroundStation, UploadTimeout, WatchEnd
 from ..wire.mavlink import PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_SUB_MODE_AUTO_MISSION, enum_name, mavlink
 from ..wire.mission_file import RELATIVE_ALT_FRAMES, Mission, load_mission
 from ..recording.trajectory import TrajectoryWriter
@@ -37,6 +37,8 @@ MISSION_TIMEOUT_S = 600.0  # simulated seconds after which an unfinished mission
 ARM_TRIES = 20  # COMMAND_LONGs 0.5 s apart before arming or the mode change is given up
 _WATCH_OUTCOMES = {WatchEnd.LANDED_AND_DISARMED: Outcome.DONE, WatchEnd.WALL_CLOCK_LIMIT: Outcome.TIMED_OUT}
 START_AT_S = 5.0  # simulated time at which the simulation holds while the mission is armed and started
+WATCHER_STOP_S = 1.5  # wall time given to the mission thread to end once the flight is over (it polls every 0.5 s)
+AIRBORNE_M = 0.2  # height above the start from which the vehicle counts as in the air
 
 
 class StartGate:
@@ -81,7 +83,7 @@ class FlightLog:
         self.max_altitude_m = max(self.max_altitude_m, altitude)
         self.max_arm_m = max(self.max_arm_m, float(np.abs(s.arm_tip_deflection_m).max()))
         self.max_blade_m = max(self.max_blade_m, float(np.abs(s.blade_tip_deflection_m).max()))
-        airborne = altitude > 0.2
+        airborne = altitude > AIRBORNE_M
         if airborne and self.takeoff_s is None:
             self.takeoff_s = s.time_s
         if self.takeoff_s is not None and not airborne and s.time_s - self.takeoff_s > 2.0:
@@ -160,6 +162,8 @@ class FlySummary:
     max_arm_deflection_m: float
     max_blade_deflection_m: float
     final_position_ned_m: tuple[float, float, float]
+    landed: bool  # touched down after the flight (FlightLog.landing_s), as opposed to stopped in the air
+    warnings: tuple[str, ...] = ()  # the firmware's STATUSTEXTs of severity WARNING or worse
 
     @property
     def completed(self) -> bool:
@@ -170,6 +174,13 @@ class FlySummary:
             return "n/a" if v is None else format(v, fmt)
 
         n, e, d = self.final_position_ned_m
+        where = f"NED {n:.2f}, {e:.2f}, {d:.2f} m from the start"
+        if self.landed:
+            where = f"landed at {where}"
+        elif -d > AIRBORNE_M:
+            where = f"at {where} (in the air, {-d:.2f} m above the start)"
+        else:
+            where = f"on the ground at {where}"
         return "\n".join([
             f"mission {self.mission}: {'completed' if self.completed else 'NOT completed'} ({self.reason})",
             f"  model {self.model}, seed {self.seed}; {self.sim_time_s:.1f} s simulated in {self.wall_time_s:.1f} s "
@@ -178,7 +189,8 @@ class FlySummary:
             f"path tracking error rms {opt(self.tracking_rms_m, '.2f')} m, max {opt(self.tracking_max_m, '.2f')} m",
             f"  max arm tip deflection {1e3 * self.max_arm_deflection_m:.1f} mm, "
             f"max blade tip deflection {1e3 * self.max_blade_deflection_m:.1f} mm",
-            f"  landed at NED {n:.2f}, {e:.2f}, {d:.2f} m from the start",
+            f"  {where}",
+            *(f"  firmware warning: {text}" for text in self.warnings),
         ])
 
 
@@ -228,6 +240,8 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
     # lockstep from the first frame (the firmware is ready before it): part of what makes ``fly`` deterministic
     config = SitlConfig(transport="udp", port=0, speed=speed, autopilot_timeout_s=30.0, free_run=False)
     result = _FlightResult()
+    stopping = threading.Event()  # the flight is over (interrupted, or the endpoint ended): the watch gives up
+    warnings: list[str] = []
     try:
         rig = build_rig(vehicle, model, config, seed=seed, sim=sim, firmware=FirmwareOptions(args=firmware_args),
                         log=log if not quiet else (lambda line: None), observers=observers)
@@ -239,14 +253,22 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
     def mission_thread() -> None:
         try:
             with GroundStation(f"udpout:127.0.0.1:{gcs_port}") as station:
-                station.upload_mission(mission, timeout_s=60.0, verify=True, log=lambda line: None)
+                uploaded = station.upload_mission(mission, timeout_s=60.0, verify=True, log=lambda line: None)
                 gate.holding.wait(120.0)
+                if stopping.is_set():
+                    return
                 _arm_and_start(station)
                 gate.release()
-                watched = _watch(station, endpoint, progress, flight)
-            reason = (f"mission not finished after {MISSION_TIMEOUT_S:.0f} s simulated"
-                      if watched.end is WatchEnd.GIVEN_UP else watched.end.value)
-            result.set(_WATCH_OUTCOMES.get(watched.end, Outcome.MISSION_NOT_COMPLETED), reason)
+
+                def on_statustext(severity: int, text: str) -> None:
+                    if severity <= mavlink.MAV_SEVERITY_WARNING:
+                        warnings.append(text)
+                    if not quiet:
+                        log(f"firmware: {text}")
+
+                watched = _watch(station, endpoint, progress, flight, len(uploaded.items),
+                                 lambda: stopping.is_set(), on_statustext)
+            result.set(*_watch_outcome(watched, len(uploaded.items)))
         except UploadTimeout as exc:  # reported in the summary
             result.set(Outcome.TIMED_OUT, f"{type(exc).__name__}: {exc}")
         except Exception as exc:
@@ -264,8 +286,10 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
     except KeyboardInterrupt:  # Ctrl-C, or SIGTERM made one (cli): files closed below, a summary of what flew
         result.set(Outcome.INTERRUPTED, Outcome.INTERRUPTED.value, override=True)
     finally:
+        stopping.set()
+        gate.release()
         endpoint.stop()
-        watcher.join(10.0)
+        watcher.join(WATCHER_STOP_S)
         progress.done()
         rig.close()
         _close(writer, recorder)
@@ -290,6 +314,8 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
         max_arm_deflection_m=flight.max_arm_m,
         max_blade_deflection_m=flight.max_blade_m,
         final_position_ned_m=tuple(float(v) for v in final),
+        landed=flight.landing_s is not None,
+        warnings=tuple(warnings),
     )
 
 
@@ -327,11 +353,32 @@ def _arm_and_start(station: GroundStation) -> None:
         raise RuntimeError(f"the firmware refused AUTO.MISSION: {enum_name('MAV_RESULT', result)}")
 
 
-def _watch(station: GroundStation, endpoint: SitlVehicle, progress: Progress, flight: FlightLog) -> FlightWatch:
+def _watch(station: GroundStation, endpoint: SitlVehicle, progress: Progress, flight: FlightLog, mission_count: int,
+           stopped: Callable[[], bool], on_statustext: Callable[[int, str], None]) -> FlightWatch:
     """Follow the flight over MAVLink until the vehicle has flown (the true state left the ground) and is disarmed,
-    or MISSION_TIMEOUT_S of simulated time have passed."""
+    MISSION_TIMEOUT_S of simulated time have passed or ``stopped()``; a mode other than AUTO.MISSION and another
+    mission than fly's ``mission_count`` items are reported (``FlightWatch.interference``)."""
     def on_current(seq: int) -> None:
         progress.item = str(seq)
 
     return station.watch(flown=lambda: flight.takeoff_s is not None,
-                         give_up=lambda: endpoint.sim.time_s > MISSION_TIMEOUT_S, on_current=on_current)
+                         give_up=lambda: stopped() or endpoint.sim.time_s > MISSION_TIMEOUT_S, on_current=on_current,
+                         mode=PX4_AUTO_MISSION, mission_count=mission_count, on_statustext=on_statustext)
+
+
+def _watch_outcome(watched: FlightWatch, mission_count: int) -> tuple[Outcome, str]:
+    """The outcome of a watched flight: DONE only if it landed and disarmed having reached every one of the
+    ``mission_count`` items, in order, with no mode change or other mission that fly did not make."""
+    if watched.end is WatchEnd.GIVEN_UP:
+        return Outcome.MISSION_NOT_COMPLETED, f"mission not finished after {MISSION_TIMEOUT_S:.0f} s simulated"
+    if watched.end is not WatchEnd.LANDED_AND_DISARMED:
+        return _WATCH_OUTCOMES.get(watched.end, Outcome.MISSION_NOT_COMPLETED), watched.end.value
+    problems = [f"{text}, not by fly" for text in watched.interference]
+    if not watched.items_in_order:
+        problems.append(f"items reached out of order: {watched.items_reached}")
+    missing = sorted(set(range(mission_count)) - set(watched.items_reached))
+    if missing:
+        problems.append(f"items never reached: {missing}")
+    if problems:
+        return Outcome.MISSION_NOT_COMPLETED, f"{watched.end.value}; " + "; ".join(problems)
+    return Outcome.DONE, watched.end.value

@@ -46,7 +46,7 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
 from .mavlink import (PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_SUB_MODE_AUTO_MISSION, enum_name,  # noqa: E402
-                      mode_flags, px4_custom_mode)
+                      mode_flags, px4_custom_mode, px4_mode_name)
 from .mission_file import GLOBAL_FRAMES, Mission, MissionItem, command_name  # noqa: E402
 
 if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # mavutil was imported before MAVLINK20 was set
@@ -77,6 +77,7 @@ _FRAME_TWINS = {M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: M.MAV_FRAME_GLOBAL_RELATIVE
                 M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: M.MAV_FRAME_GLOBAL_TERRAIN_ALT}  # the _INT frames are the same
 PX4_AUTO_MISSION = px4_custom_mode(PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_SUB_MODE_AUTO_MISSION)  # HEARTBEAT
 PX4_MAIN_SUB_MASK = 0xFFFF0000  # custom_mode's main and sub mode bytes
+STATUSTEXT_CHUNK = 50  # characters of STATUSTEXT.text
 MODE_TIMEOUT_S = 10.0  # how long to keep asking for AUTO.MISSION
 MODE_CONFIRM_S = 1.0  # how long to wait for a HEARTBEAT showing it before asking again
 WATCH_POLL_S = 0.5  # the watch checks ``give_up`` at least this often
@@ -134,6 +135,7 @@ class FlightWatch:
     items_reached: list[int] = field(default_factory=list)  # MISSION_ITEM_REACHED seqs, in arrival order
     statustexts: list[tuple[int, str]] = field(default_factory=list)  # (severity, text), chunks joined
     current_item: int | None = None  # the last MISSION_CURRENT seq
+    interference: list[str] = field(default_factory=list)  # what changed on the vehicle that the caller did not ask
 
     @property
     def items_in_order(self) -> bool:
@@ -470,14 +472,26 @@ class GroundStation:
 
     # -------------------------------------------------------------------------------------------------- watch
     def watch(self, flown: Callable[[], bool], give_up: Callable[[], bool] = lambda: False,
-              on_current: Callable[[int], None] = lambda seq: None, wall_limit_s: float = 3600.0) -> FlightWatch:
+              on_current: Callable[[int], None] = lambda seq: None, wall_limit_s: float = 3600.0, *,
+              mode: int | None = None, mission_count: int | None = None,
+              on_statustext: Callable[[int, str], None] = lambda severity, text: None) -> FlightWatch:
         """Follow a flight until the vehicle, armed once and ``flown()``, is disarmed; or ``give_up()``, asked at
         least every WATCH_POLL_S, or ``wall_limit_s`` of wall time.  ``on_current`` gets each MISSION_CURRENT
-        seq."""
+        seq, ``on_statustext`` each whole STATUSTEXT.
+
+        What the caller did not ask for goes into ``FlightWatch.interference`` (each kind once): with ``mode`` (the
+        HEARTBEAT custom_mode the caller set), another main/sub mode while armed, once ``mode`` has been shown;
+        with ``mission_count`` (the items the caller uploaded), a MISSION_CURRENT total other than it (another
+        mission uploaded), and a MISSION_CURRENT seq that goes back (the mission restarted or replaced)."""
         report = FlightWatch(WatchEnd.WALL_CLOCK_LIMIT)
         chunks: dict[int, int] = {}  # STATUSTEXT id -> index in report.statustexts
-        armed_seen = False
+        armed_seen = mode_seen = False
         deadline = time.monotonic() + wall_limit_s
+
+        def interfered(text: str) -> None:
+            if text not in report.interference:
+                report.interference.append(text)
+
         while time.monotonic() < deadline:
             if give_up():
                 report.end = WatchEnd.GIVEN_UP
@@ -487,31 +501,48 @@ class GroundStation:
                 continue
             kind = msg.get_type()
             if kind == "MISSION_CURRENT":
+                total = getattr(msg, "total", 0)
+                if mission_count is not None and total and total != mission_count:
+                    interfered(f"mission replaced: the vehicle has {total} items, {mission_count} were uploaded")
+                if report.current_item is not None and msg.seq < report.current_item:
+                    interfered(f"mission restarted: current item went from {report.current_item} to {msg.seq}")
                 report.current_item = msg.seq
                 on_current(msg.seq)
             elif kind == "MISSION_ITEM_REACHED":
                 report.items_reached.append(msg.seq)
             elif kind == "STATUSTEXT":
-                _add_statustext(report.statustexts, chunks, msg)
+                whole = _add_statustext(report.statustexts, chunks, msg)
+                if whole is not None:
+                    on_statustext(*whole)
             elif kind == "HEARTBEAT" and msg.type != M.MAV_TYPE_GCS:
                 armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
                 armed_seen |= armed
+                if mode is not None and armed:
+                    shown = msg.custom_mode & PX4_MAIN_SUB_MASK
+                    if shown == mode & PX4_MAIN_SUB_MASK:
+                        mode_seen = True
+                    elif mode_seen:
+                        interfered(f"mode changed to {px4_mode_name(msg.custom_mode)}")
                 if armed_seen and not armed and flown():
                     report.end = WatchEnd.LANDED_AND_DISARMED
                     return report
         return report
 
 
-def _add_statustext(texts: list[tuple[int, str]], chunks: dict[int, int], msg: Any) -> None:
-    """Append a STATUSTEXT, or join a chunk (same non-zero id) to the text it continues."""
+def _add_statustext(texts: list[tuple[int, str]], chunks: dict[int, int], msg: Any) -> tuple[int, str] | None:
+    """Append a STATUSTEXT, or join a chunk (same non-zero id) to the text it continues; returns the text once it
+    is whole (a chunked text ends with a chunk shorter than the 50-character field), else None."""
     text_id = getattr(msg, "id", 0)
     if text_id and text_id in chunks:
         severity, text = texts[chunks[text_id]]
         texts[chunks[text_id]] = (severity, text + msg.text)
-        return
-    if text_id:
-        chunks[text_id] = len(texts)
-    texts.append((msg.severity, msg.text))
+    else:
+        if text_id:
+            chunks[text_id] = len(texts)
+        texts.append((msg.severity, msg.text))
+    if text_id and len(msg.text) >= STATUSTEXT_CHUNK:
+        return None
+    return texts[chunks[text_id]] if text_id else texts[-1]
 
 
 def upload_mission(connection_url: str, mission: Mission, timeout_s: float = 10.0, verify: bool = True,

@@ -30,6 +30,21 @@ def px4_custom_mode(main: int, sub: int = 0) -> int:
     return main << 16 | sub << 24
 
 
+PX4_MAIN_MODE_NAMES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED"}
+PX4_AUTO_SUB_MODE_NAMES = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND"}
+
+
+def px4_mode_name(custom_mode: int) -> str:
+    """PX4's name of a HEARTBEAT custom_mode ("AUTO.MISSION"; px4_custom_mode.h), or its hex value."""
+    main, sub = custom_mode >> 16 & 0xFF, custom_mode >> 24 & 0xFF
+    name = PX4_MAIN_MODE_NAMES.get(main)
+    if name is None:
+        return f"custom_mode {custom_mode:#010x}"
+    if main == PX4_CUSTOM_MAIN_MODE_AUTO:
+        return f"{name}.{PX4_AUTO_SUB_MODE_NAMES.get(sub, sub)}"
+    return name
+
+
 def mode_flags(armed: bool) -> int:
     """The base_mode / DO_SET_MODE param1 flags of a PX4 custom mode: custom mode enabled, safety armed if armed."""
     return mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
