@@ -81,7 +81,8 @@ class BuiltinFirmware:
     def _ensure_commander(self) -> None:
         if self.commander is None and self.estimator.home is not None:
             self.commander = Commander(self.params, self.estimator.home)
-            self.gcs = GroundStationLink(self.commander, self.params, **self._gcs_args)
+            self.gcs = GroundStationLink(self.commander, self.params, system_id=int(self.params["MAV_SYS_ID"]),
+                                         **self._gcs_args)
             self.log(f"firmware: home {self.estimator.home.latitude_deg:.7f}, {self.estimator.home.longitude_deg:.7f}; "
                      f"ground station on UDP {self.gcs.address[0]}:{self.gcs.address[1]}")
 

@@ -60,12 +60,13 @@ SPECS: dict[str, ParamSpec] = {
     "MC_YAWRATE_I": ParamSpec(1.0, 0.0, 60.0, "rate integral gain, yaw [1/s^2]"),
     "XSF_SWIVEL_FWD": ParamSpec(0.7, 0.0, 1.0, "share of forward force made by swivelling rotors 1 and 3 [-]"),
     "COM_DL_LOSS_T": ParamSpec(10.0, 1.0, 300.0, "ground-station link loss time-out [s]"),
+    "MAV_SYS_ID": ParamSpec(1.0, 1.0, 254.0, "MAVLink system id of the vehicle (PX4's; instance N: N + 1)"),
     "NAV_DLL_ACT": ParamSpec(2.0, 0.0, 3.0, "link-loss action: 0 none, 2 return to launch, 3 land"),
     "COM_POS_FS_DELAY": ParamSpec(1.0, 0.1, 10.0, "GPS loss time-out before the position failsafe [s]"),
     "EST_GROUND_TRUTH": ParamSpec(0.0, 0.0, 1.0, "1: fly on HIL_STATE_QUATERNION ground truth, 0: estimator"),
 }
 
-INTEGER = frozenset({"NAV_DLL_ACT", "EST_GROUND_TRUTH"})  # INT32 parameters (as in PX4)
+INTEGER = frozenset({"MAV_SYS_ID", "NAV_DLL_ACT", "EST_GROUND_TRUTH"})  # INT32 parameters (as in PX4)
 
 
 class ParamError(ValueError):

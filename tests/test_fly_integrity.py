@@ -87,10 +87,8 @@ def test_fly_alone_completes_with_every_item_reached() -> None:
 def test_sigterm_in_the_air_ends_fly_quickly_and_says_in_the_air(tmp_path: Path) -> None:
     # SIGTERM once the vehicle is above 1 m (the progress line shows it): exit 130 within 5 s (the mission thread
     # and the firmware stop at once), and the summary places the vehicle in the air, not "landed"
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(Path(__file__).parents[1]),
-                                                                      os.environ.get("PYTHONPATH")])))
     proc = subprocess.Popen([sys.executable, "-m", "xsf_sitl", "fly", "hover", "--model", "rigid"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, cwd=tmp_path)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=_env(), cwd=tmp_path)
     try:
         seen = b""
         deadline = time.monotonic() + 180.0
@@ -119,3 +117,60 @@ def test_sigterm_in_the_air_ends_fly_quickly_and_says_in_the_air(tmp_path: Path)
     assert elapsed < 5.0, f"fly took {elapsed:.1f} s to exit after SIGTERM"
     assert "NOT completed (interrupted" in text, text
     assert "landed at" not in text and "(in the air, " in text, text
+
+
+def _env() -> dict[str, str]:
+    return dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(Path(__file__).parents[1]),
+                                                                   os.environ.get("PYTHONPATH")])))
+
+
+def _fly(tmp_path: Path, name: str, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "xsf_sitl", "fly", "hover", "--model", "rigid", "--quiet",
+                             "--csv", str(tmp_path / f"{name}.csv"), *extra], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, env=_env(), cwd=tmp_path)
+
+
+def test_instances_fly_side_by_side(tmp_path: Path) -> None:
+    # two fly runs (instances 1 and 2) and a serve --autopilot builtin --instance 3 at once: a pymavlink client on
+    # instance 3's MAVSDK port (14543) hears exactly one system, id 4, and flies hover on it; every flight
+    # completes, and each fly's CSV is byte for byte that of a lone run of the same seed (instance 0)
+    lone = _fly(tmp_path, "lone")
+    assert lone.wait(300.0) == 0, lone.stdout.read().decode()
+    serve = subprocess.Popen([sys.executable, "-m", "xsf_sitl", "serve", "--model", "rigid", "--autopilot",
+                              "builtin", "--instance", "3", "--speed", "0"], stdout=subprocess.PIPE,
+                             stderr=subprocess.STDOUT, env=_env(), cwd=tmp_path)
+    flies = [_fly(tmp_path, f"i{n}", "--instance", str(n)) for n in (1, 2)]
+    try:
+        with GroundStation("udpin:127.0.0.1:14543") as client:
+            systems: set[int] = set()
+            deadline = time.monotonic() + 120.0
+            while time.monotonic() < deadline and not systems:  # the first heartbeats (serve starts the firmware)
+                hb = client.receive({"HEARTBEAT"}, 1.0)
+                if hb is not None and hb.type != mavlink.MAV_TYPE_GCS:
+                    systems.add(hb.get_srcSystem())
+            listen_until = time.monotonic() + 3.0  # then 3 s more: a second system would have shown by then
+            while time.monotonic() < listen_until:
+                hb = client.receive({"HEARTBEAT"}, 0.5)
+                if hb is not None and hb.type != mavlink.MAV_TYPE_GCS:
+                    systems.add(hb.get_srcSystem())
+            assert systems == {4}
+            result = client.upload_mission(load_mission(HOVER), timeout_s=30.0, arm_and_start=True, target_system=4,
+                                           log=lambda line: None)
+            current: list[int] = []  # MISSION_CURRENT seqs: past item 0 (the take-off), the vehicle has flown
+            watched = client.watch(flown=lambda: bool(current) and max(current) >= 1, on_current=current.append,
+                                   wall_limit_s=240.0)
+        assert result.system_id == 4
+        assert watched.end.value == "landed and disarmed" and watched.items_reached == [0, 1, 2]
+        outputs = [p.communicate(timeout=300.0)[0].decode() for p in flies]
+        for p, text in zip(flies, outputs):
+            assert p.returncode == 0 and "mission hover: completed" in text, text
+    finally:
+        for p in [serve, *flies]:
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        serve.wait(30.0)
+        for p in flies:
+            p.wait(30.0)
+    lone_csv = (tmp_path / "lone.csv").read_bytes()
+    assert (tmp_path / "i1.csv").read_bytes() == lone_csv
+    assert (tmp_path / "i2.csv").read_bytes() == lone_csv

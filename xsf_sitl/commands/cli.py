@@ -54,10 +54,20 @@ def _gcs_output(text: str) -> str:
     return text
 
 
+SERVE_GCS_PORT = 18570  # PX4 SITL's ground-station link port, + instance
+OFFBOARD_PORT = 14540  # where MAVSDK and offboard scripts listen (PX4's onboard link), + instance
+QGC_PORT = 14550  # where ground stations listen, shared by every instance
+
+
+def serve_gcs_outputs(instance: int) -> list[str]:
+    """Where ``serve``'s built-in firmware streams by default, as PX4 instance N: 14550 and 14540 + N."""
+    return [f"127.0.0.1:{QGC_PORT}", f"127.0.0.1:{OFFBOARD_PORT + instance}"]
+
+
 def _add_gcs_output(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gcs-output", metavar="HOST:PORT|none", type=_gcs_output, action="append", default=[],
-                   help="where the built-in firmware streams telemetry (repeatable; default UDP 127.0.0.1:14550 and "
-                        ":14540); none: stream to nobody, only answer whoever writes to its port")
+                   help="where the built-in firmware streams telemetry (repeatable; default UDP 127.0.0.1:14550, and for "
+                        "serve also :14540 + instance); none: stream to nobody, only answer whoever writes to its port")
 
 
 def _check_speed(speed: float) -> None:
@@ -73,6 +83,12 @@ def _add_mission_flight(p: argparse.ArgumentParser, seed_help: str) -> None:
     p.add_argument("--seed", type=int, default=0, help=seed_help)
     p.add_argument("--speed", type=float, default=0.0, help="0: as fast as possible (default); X: X times real time")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    _add_instance(p)
+
+
+def _add_instance(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--instance", type=int, default=0,
+                   help="PX4 instance number N, as px4 -i N: system id N + 1, ports shifted by N (default %(default)s)")
 
 
 def _add_vehicle(p: argparse.ArgumentParser) -> None:
@@ -147,6 +163,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     from ..dynamics.simulation import Simulation
     from ..sitl.rig import FirmwareOptions, build_rig
     from ..wire.geodesy import DEFAULT_HOME
+    from .fly import instance_system_id
     from .outcome import sitl_outcome
 
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # until the endpoint runs, SIGTERM is a Ctrl-C
@@ -173,8 +190,11 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     )
     firmware = None
     if args.autopilot == "builtin":  # its lines go to our stdout, its errors to our stderr
-        gcs_outputs = [a for address in args.gcs_output for a in ("--gcs-output", address)]
-        firmware = FirmwareOptions(gcs_port=args.gcs_port, args=gcs_outputs, output=_say, merge_stderr=False)
+        outputs = args.gcs_output or serve_gcs_outputs(args.instance)
+        firmware_args = [a for address in outputs for a in ("--gcs-output", address)]
+        firmware_args += ["--param", f"MAV_SYS_ID={instance_system_id(args.instance)}"]
+        gcs_port = SERVE_GCS_PORT + args.instance if args.gcs_port is None else args.gcs_port
+        firmware = FirmwareOptions(gcs_port=gcs_port, args=firmware_args, output=_say, merge_stderr=False)
     recorder = None
     options = _recording_options(args)
     if options is not None:
@@ -191,8 +211,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
             for sig in (signal.SIGINT, signal.SIGTERM):  # the endpoint ends at its next exchange, with a summary
                 signal.signal(sig, lambda *_: rig.endpoint.stop())
             if rig.ready is not None:
-                streams = ", ".join(a for a in args.gcs_output if a != "none") if args.gcs_output else \
-                    "127.0.0.1:14550, 127.0.0.1:14540"
+                streams = ", ".join(a for a in outputs if a != "none")
                 _say(f"xsf-sitl: built-in firmware on the HIL link; ground stations: it streams to UDP "
                      f"{streams or 'nobody'} and listens on UDP {rig.ready.gcs_host}:{rig.ready.gcs_port}")
             summary = rig.run()
@@ -206,14 +225,16 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 def _cmd_fly(args: argparse.Namespace) -> int:
     import signal
 
-    from .fly import fly_mission
+    from .fly import fly_mission, instance_system_id
 
     vehicle = load_vehicle(find_vehicle(args.vehicle))
     _note_compiling()
     _check_speed(args.speed)
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM ends the flight like Ctrl-C
+    instance_system_id(args.instance)  # checked before flying
     summary = fly_mission(vehicle, find_mission(args.mission), args.model, args.seed, args.speed, args.csv,
-                          _recording_options(args), args.quiet, args.ground_truth, gcs_outputs=args.gcs_output)
+                          _recording_options(args), args.quiet, args.ground_truth, gcs_outputs=args.gcs_output,
+                          instance=args.instance)
     print(summary.text(), flush=True)
     return exit_code(summary.outcome)
 
@@ -222,13 +243,16 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     import signal
 
     from .compare import compare_mission
+    from .fly import instance_system_id
 
     vehicle = load_vehicle(find_vehicle(args.vehicle))
     _note_compiling()
     _check_speed(args.speed)
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM ends the flights like Ctrl-C
     record = {"path": args.record} if args.record else None
-    result = compare_mission(vehicle, find_mission(args.mission), args.seed, args.speed, record, args.png, args.quiet)
+    instance_system_id(args.instance)  # checked before flying
+    result = compare_mission(vehicle, find_mission(args.mission), args.seed, args.speed, record, args.png, args.quiet,
+                             instance=args.instance)
     print(result.text(), flush=True)
     if args.record:
         print(f"recording written to {args.record} (world/flexible, world/rigid)")
@@ -278,7 +302,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--transport", choices=("tcp", "udp"), default="tcp",
                    help="tcp: listen, PX4 connects (default); udp: send to PX4's -u port")
     p.add_argument("--port", type=int, help="port (default 4560 + instance for tcp, 14560 + instance for udp)")
-    p.add_argument("--instance", type=int, default=0, help="PX4 instance number (default %(default)s)")
+    _add_instance(p)
     p.add_argument("--bind", default="127.0.0.1", help="address to listen on / send from (default %(default)s)")
     p.add_argument("--speed", type=float, default=1.0,
                    help="0: as fast as both sides allow; X: X times real time (default %(default)s)")
@@ -294,8 +318,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=0.0, help="end after this much simulated time (0: never)")
     p.add_argument("--autopilot", choices=("px4", "builtin"), default="px4",
                    help="px4: wait for a PX4 SITL (default); builtin: start the built-in firmware")
-    p.add_argument("--gcs-port", type=int, default=18570,
-                   help="builtin: the firmware's ground-station UDP port (default %(default)s, as PX4's)")
+    p.add_argument("--gcs-port", type=int,
+                   help="builtin: the firmware's ground-station UDP port (default 18570 + instance, as PX4's)")
     _add_gcs_output(p)
     _add_recording(p)
     p.set_defaults(func=_cmd_serve)

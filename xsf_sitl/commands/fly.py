@@ -7,7 +7,8 @@ Processes and links (the same as with PX4: nothing in-process short-cuts the pro
     this process: mission uploader / monitor --UDP MAVLink--> firmware's ground-station port
 
 ``serve --autopilot builtin`` runs the same without a mission until stopped, so a user can connect QGroundControl,
-MAVProxy or a MAVSDK script (the firmware streams to UDP 14550 and 14540 on 127.0.0.1 and answers whoever writes).
+MAVProxy or a MAVSDK script (the firmware streams to UDP 14550 and 14540 + instance on 127.0.0.1 and answers
+whoever writes).
 """
 
 from __future__ import annotations
@@ -38,7 +39,15 @@ ARM_TRIES = 20  # COMMAND_LONGs 0.5 s apart before arming or the mode change is 
 _WATCH_OUTCOMES = {WatchEnd.LANDED_AND_DISARMED: Outcome.DONE, WatchEnd.WALL_CLOCK_LIMIT: Outcome.TIMED_OUT}
 START_AT_S = 5.0  # simulated time at which the simulation holds while the mission is armed and started
 WATCHER_STOP_S = 1.5  # wall time given to the mission thread to end once the flight is over (it polls every 0.5 s)
+FLY_GCS_OUTPUTS = ("127.0.0.1:14550",)  # fly streams to ground stations only (QGroundControl's shared port)
 AIRBORNE_M = 0.2  # height above the start from which the vehicle counts as in the air
+
+
+def instance_system_id(instance: int) -> int:
+    """The MAVLink system id of instance N, as PX4 numbers its SITL instances (``px4 -i N``): N + 1."""
+    if not 0 <= instance <= 253:
+        raise ValueError(f"--instance must be 0..253 (system id N + 1), got {instance}")
+    return instance + 1
 
 
 class StartGate:
@@ -198,13 +207,15 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
                 speed: float = 0.0, csv_path: str | None = None, record: dict | None = None, quiet: bool = False,
                 ground_truth: bool = False, log: Callable[[str], None] | None = None,
                 trajectory_observers: Sequence[Callable[[State], None]] = (),
-                gcs_outputs: Sequence[str] = ()) -> FlySummary:
+                gcs_outputs: Sequence[str] = (), instance: int = 0) -> FlySummary:
     """Fly one mission file end to end; see the module docstring.
 
     ``trajectory_observers`` are called with the same true states as the CSV rows (every exchange, up to 0.5 s
     after touch-down: the same states in every run of a seed); ``compare`` collects its data with one.
     ``gcs_outputs``: where the firmware streams telemetry (its ``--gcs-output`` values, HOST:PORT or "none"; empty:
-    its defaults, UDP 14550 and 14540)."""
+    UDP 127.0.0.1:14550 only, where ground stations listen: an offboard API port such as MAVSDK's 14540 + N is
+    another vehicle's business).  ``instance`` N (PX4's ``-i N``): the vehicle is MAVLink system N + 1 (MAV_SYS_ID);
+    the HIL and ground-station ports are any free ones, bound by their owners and reported, so runs never collide."""
     log = log or (lambda line: print(line, file=sys.stderr, flush=True))
     mission = load_mission(mission_path_file)
     sim = Simulation(vehicle, model)
@@ -234,7 +245,9 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
         recorder.log_waypoints(flight.path_ned + flight.start_ned)
     # fly is its own ground station and never goes away: the link-loss failsafe (a wall-clock timer in the
     # firmware) is off, so a stalled heartbeat on a loaded machine cannot turn the flight into a return to launch
-    firmware_args = ["--param", "NAV_DLL_ACT=0"] + [a for address in gcs_outputs for a in ("--gcs-output", address)]
+    system_id = instance_system_id(instance)
+    firmware_args = ["--param", "NAV_DLL_ACT=0", "--param", f"MAV_SYS_ID={system_id}"] + [
+        a for address in (gcs_outputs or FLY_GCS_OUTPUTS) for a in ("--gcs-output", address)]
     if ground_truth:
         firmware_args += ["--param", "EST_GROUND_TRUTH=1"]
     # lockstep from the first frame (the firmware is ready before it): part of what makes ``fly`` deterministic
@@ -253,7 +266,8 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
     def mission_thread() -> None:
         try:
             with GroundStation(f"udpout:127.0.0.1:{gcs_port}") as station:
-                uploaded = station.upload_mission(mission, timeout_s=60.0, verify=True, log=lambda line: None)
+                uploaded = station.upload_mission(mission, timeout_s=60.0, verify=True, target_system=system_id,
+                                                  log=lambda line: None)
                 gate.holding.wait(120.0)
                 if stopping.is_set():
                     return
