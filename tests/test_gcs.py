@@ -596,7 +596,7 @@ def test_mavsdk_reads_and_sets_integer_parameters(station) -> None:
 
     got = asyncio.run(asyncio.wait_for(scenario(), 60.0))
     assert got == {"NAV_DLL_ACT": 2, "after set": 3, "MIS_TAKEOFF_ALT": 2.5, "float of an int": "WRONG_TYPE",
-                   "ints": [("EST_GROUND_TRUTH", 0), ("NAV_DLL_ACT", 3)]}
+                   "ints": [("EST_GROUND_TRUTH", 0), ("MAV_SYS_ID", 1), ("NAV_DLL_ACT", 3)]}
     assert vehicle.params["NAV_DLL_ACT"] == 3
 
 
