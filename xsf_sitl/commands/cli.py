@@ -66,8 +66,9 @@ def serve_gcs_outputs(instance: int) -> list[str]:
 
 def _add_gcs_output(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gcs-output", metavar="HOST:PORT|none", type=_gcs_output, action="append", default=[],
-                   help="where the built-in firmware streams telemetry (repeatable; default UDP 127.0.0.1:14550, and for "
-                        "serve also :14540 + instance); none: stream to nobody, only answer whoever writes to its port")
+                   help="where the built-in firmware streams telemetry (repeatable; default UDP 127.0.0.1:14550, "
+                        "and for serve also :14540 + instance); none: stream to nobody, only answer whoever writes "
+                        "to its port")
 
 
 def _check_speed(speed: float) -> None:

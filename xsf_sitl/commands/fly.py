@@ -282,7 +282,8 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
 
                 watched = _watch(station, endpoint, progress, flight, len(uploaded.items),
                                  lambda: stopping.is_set(), on_statustext)
-            result.set(*_watch_outcome(watched, len(uploaded.items)))
+            if not stopping.is_set():  # else the flight ended elsewhere (interrupted, the endpoint), which says why
+                result.set(*_watch_outcome(watched, len(uploaded.items)))
         except UploadTimeout as exc:  # reported in the summary
             result.set(Outcome.TIMED_OUT, f"{type(exc).__name__}: {exc}")
         except Exception as exc:
