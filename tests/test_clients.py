@@ -2,10 +2,10 @@
 ``xsf-sitl serve --autopilot builtin``, pymavlink reading the firmware's mission back, and the ``fly`` main job
 as a subprocess (rigid and flexible model, determinism).
 
-Every vehicle is a subprocess (``python -m xsf_sitl.commands.cli ...``) in its own session, stopped with SIGTERM and, if it
-does not end, SIGKILL of its process group (the simulator and the firmware process it started).  The built-in
-firmware streams to the fixed UDP ports 127.0.0.1:14550 and :14540 (``serve`` does not expose the firmware's
-``--gcs-output``), so these tests must not run in parallel with anything else listening there.
+Every vehicle is a subprocess (``python -m xsf_sitl ...``) in its own session, stopped with SIGTERM and, if it does
+not end, SIGKILL of its process group (the simulator and the firmware process it started).  ``serve --autopilot
+builtin`` streams to UDP 127.0.0.1:14550 and :14540 (instance 0), ``fly`` to 14550 only, so these tests must not
+run in parallel with anything else listening there.
 
 The rigid model runs at ``--speed 0`` (as fast as lockstep allows, about 4 to 11 x real time here).  Tolerances:
 positions are the firmware's estimate (MAVSDK) or the true state (CSV); GPS noise is about 0.3 m, plus landing
