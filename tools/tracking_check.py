@@ -36,7 +36,8 @@ import numpy as np
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-from xsf_sitl.commands.fly import FlySummary, fly_mission, mission_path  # noqa: E402
+from firmware_bridge.gcs import POSITION_TARGET_NONE_USED  # noqa: E402
+from xsf_sitl.commands.fly import FlySummary, distance_to_path, fly_mission, mission_path  # noqa: E402
 from xsf_sitl.dynamics.simulation import State  # noqa: E402
 from xsf_sitl.vehicle import load_vehicle, default_vehicle_path  # noqa: E402
 from xsf_sitl.wire.geodesy import DEFAULT_HOME, Home, geodetic_to_ned  # noqa: E402
@@ -98,7 +99,7 @@ class TelemetryListener:
                 kind = msg.get_type()
                 if kind == "LOCAL_POSITION_NED":
                     self.estimate.append((msg.time_boot_ms * 1e-3, msg.x, msg.y, msg.z))
-                elif kind == "POSITION_TARGET_LOCAL_NED" and msg.type_mask != 0xDFF:
+                elif kind == "POSITION_TARGET_LOCAL_NED" and msg.type_mask != POSITION_TARGET_NONE_USED:
                     self.setpoint.append((msg.time_boot_ms * 1e-3, msg.x, msg.y, msg.z))
                     self.full.append((msg.time_boot_ms * 1e-3, msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz,
                                       msg.afx, msg.afy, msg.afz, msg.yaw))
@@ -113,15 +114,6 @@ class TelemetryListener:
         self._stop.set()
         self._thread.join(2.0)
         self.sock.close()
-
-
-def distance_to_path(p: np.ndarray, path: np.ndarray) -> float:
-    best = math.inf
-    for a, b in zip(path[:-1], path[1:]):
-        ab = b - a
-        t = 0.0 if not ab.any() else float(np.clip((p - a) @ ab / (ab @ ab), 0.0, 1.0))
-        best = min(best, float(np.linalg.norm(p - (a + t * ab))))
-    return best
 
 
 def legs(path: np.ndarray) -> np.ndarray:

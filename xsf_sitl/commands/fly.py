@@ -100,10 +100,10 @@ class FlightLog:
         elif airborne:
             self.landing_s = None
         if airborne and self.path_ned is not None and altitude > 1.0:
-            self.errors.append(_distance_to_path(rel, self.path_ned))
+            self.errors.append(distance_to_path(rel, self.path_ned))
 
 
-def _distance_to_path(p: np.ndarray, path: np.ndarray) -> float:
+def distance_to_path(p: np.ndarray, path: np.ndarray) -> float:
     """Distance from p to the polyline through ``path`` (N x 3)."""
     best = math.inf
     for a, b in zip(path[:-1], path[1:]):
