@@ -41,6 +41,7 @@ from xsf_sitl.commands.fly import FlySummary, distance_to_path, fly_mission, mis
 from xsf_sitl.dynamics.simulation import State  # noqa: E402
 from xsf_sitl.vehicle import load_vehicle, default_vehicle_path  # noqa: E402
 from xsf_sitl.wire.geodesy import DEFAULT_HOME, Home, geodetic_to_ned  # noqa: E402
+from xsf_sitl.wire.mission_file import load_mission  # noqa: E402
 
 STREAM_INTERVAL_US = 20_000  # 50 Hz: LOCAL_POSITION_NED and POSITION_TARGET_LOCAL_NED asked for at this rate
 CORNER_RADIUS_M = 2.0
@@ -213,10 +214,8 @@ def measure(mission: str | Path, model: str = "rigid", seed: int = 0, ground_tru
                               trajectory_observers=[observe], gcs_outputs=[f"127.0.0.1:{listener.port}"])
     finally:
         listener.close()
-    from firmware_bridge.mission_file import load_mission
-
     items = load_mission(mission)
-    altitude = next(item.z for item in items.items_for_upload() if item.command == 22)
+    altitude = next(item.z for item in items.items_for_upload() if item.command == mavlink2.MAV_CMD_NAV_TAKEOFF)
     true_track = np.array(truth)
     true_track[:, 1:] -= true_track[0, 1:]
     est = np.array(sorted(listener.estimate))
