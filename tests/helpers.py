@@ -9,6 +9,7 @@ import os
 import threading
 import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -19,8 +20,8 @@ from pymavlink import mavutil  # noqa: E402
 from firmware_bridge.commander import Commander, Estimate, Setpoint  # noqa: E402
 from firmware_bridge.gcs import GroundStationLink  # noqa: E402
 from firmware_bridge.params import Params  # noqa: E402
-from xsf_sitl.wire.geodesy import DEFAULT_HOME  # noqa: E402
-from xsf_sitl.wire.mission_file import MissionItem  # noqa: E402
+from xsf_sitl.wire.geodesy import DEFAULT_HOME, geodetic_to_ned  # noqa: E402
+from xsf_sitl.wire.mission_file import GLOBAL_FRAMES, MissionItem, load_mission  # noqa: E402
 
 if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # mavutil was imported before MAVLINK20 was set
     mavutil.set_dialect(mavutil.current_dialect)
@@ -144,3 +145,14 @@ def listener() -> mavutil.mavfile:
 
 def port_of(conn: mavutil.mavfile) -> int:
     return conn.port.getsockname()[1]
+
+
+def ned_of(latitude_deg: float, longitude_deg: float) -> np.ndarray:
+    return geodetic_to_ned(latitude_deg, longitude_deg, DEFAULT_HOME.altitude_m, DEFAULT_HOME)
+
+
+def last_point_ned(mission_path: Path) -> np.ndarray:
+    """North, east (m from DEFAULT_HOME) of the mission's last positioned item (urban_square: its NAV_LAND at A)."""
+    positioned = [i for i in load_mission(mission_path).items if i.frame in GLOBAL_FRAMES and (i.x or i.y)]
+    last = positioned[-1]
+    return ned_of(last.x, last.y)[:2]

@@ -36,7 +36,8 @@ import pytest  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
 from xsf_sitl.wire.mission_file import GLOBAL_FRAMES, MissionItem, load_mission  # noqa: E402
-from xsf_sitl.wire.geodesy import DEFAULT_HOME, geodetic_to_ned  # noqa: E402
+
+from .helpers import last_point_ned, ned_of  # noqa: E402
 
 if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # mavutil was imported before MAVLINK20 was set
     mavutil.set_dialect(mavutil.current_dialect)
@@ -175,17 +176,6 @@ def assert_same_item(got, want: MissionItem, index: int) -> None:
     scale = 1e7 if want.frame in GLOBAL_FRAMES else 1.0
     for name in ("x", "y"):
         assert abs(int(getattr(got, name)) - round(getattr(want, name) * scale)) <= 1, f"{where}: {name}"
-
-
-def ned_of(latitude_deg: float, longitude_deg: float) -> np.ndarray:
-    return geodetic_to_ned(latitude_deg, longitude_deg, DEFAULT_HOME.altitude_m, DEFAULT_HOME)
-
-
-def last_point_ned(mission_path: Path) -> np.ndarray:
-    """North, east (m from DEFAULT_HOME) of the mission's last positioned item (urban_square: its NAV_LAND at A)."""
-    positioned = [i for i in load_mission(mission_path).items if i.frame in GLOBAL_FRAMES and (i.x or i.y)]
-    last = positioned[-1]
-    return ned_of(last.x, last.y)[:2]
 
 
 # ------------------------------------------------------------------------------------------------ MAVSDK
@@ -514,20 +504,6 @@ def test_fly_urban_square(model, tmp_path):
         assert (arms.max(axis=0) > 1e-4).all(), arms.max(axis=0)  # every arm bends (hover: ~11.5 mm up)
     else:
         assert (arms == 0.0).all()
-
-
-@pytest.mark.parametrize("seed", [1, 2, 6])
-def test_fly_urban_square_lands_upright_whatever_the_seed(seed, tmp_path):
-    """The seeds that once failed (issue #4: 1 and 6 flipped at touch-down, 2 never disarmed, all from an attitude
-    estimate that drifted 5-10 deg) complete, land at A and end upright; rigid model, ~12 s wall each."""
-    csv = tmp_path / f"urban_{seed}.csv"
-    proc = fly(URBAN_PLAN, csv, "--model", "rigid", "--seed", str(seed))
-    assert proc.returncode == 0, proc.stdout + proc.stderr[-3000:]
-    assert "completed (landed and disarmed)" in proc.stdout and f"seed {seed}" in proc.stdout, proc.stdout
-    d = read_csv(csv)
-    landed = np.array([d["north_m"][-1] - d["north_m"][0], d["east_m"][-1] - d["east_m"][0]])
-    assert np.linalg.norm(landed - last_point_ned(URBAN_PLAN)) < LANDING_TOL_M, (landed, proc.stdout)
-    assert abs(d["roll_deg"][-1]) < 3.0 and abs(d["pitch_deg"][-1]) < 3.0, (d["roll_deg"][-1], d["pitch_deg"][-1])
 
 
 def test_fly_streams_only_where_gcs_output_says(tmp_path):

@@ -88,13 +88,13 @@ def test_png_is_a_valid_figure(compared):
     data = compared.png.read_bytes()
     assert data[:8] == PNG_SIGNATURE
     length, kind, width, height = struct.unpack(">I4sII", data[8:24])
-    assert kind == b"IHDR" and (width, height) == (1800, 600)  # figsize 18 x 6 in at 100 dpi
-    assert len(data) > 50_000  # three drawn panels (a blank 1800 x 600 canvas is ~6 kB)
+    assert kind == b"IHDR" and (width, height) == (1800, 1000)  # figsize 18 x 10 in at 100 dpi
+    assert len(data) > 80_000  # five drawn panels (a blank 1800 x 1000 canvas is ~10 kB)
     import matplotlib.image
     from matplotlib.colors import to_rgb
 
     pixels = matplotlib.image.imread(compared.png)[..., :3]
-    assert pixels.shape[:2] == (600, 1800)
+    assert pixels.shape[:2] == (1000, 1800)
     for color in ROTOR_COLORS:  # each rotor's traces are drawn (0.08: anti-aliasing blends the line edges)
         assert (np.abs(pixels - np.array(to_rgb(color))).max(axis=-1) < 0.08).sum() > 50, color
 
@@ -121,6 +121,19 @@ def test_png_data_are_the_two_runs(compared):
         np.testing.assert_array_equal(np.column_stack([x, y, z]), run.displacement_m)
     x, y, z = lines["path"].get_data_3d()
     np.testing.assert_array_equal(np.column_stack([x, y, -z]), result.path_ned_m)
+    # the difference panels: flexible minus rigid at the instants both runs have (both runs exchange every 4 ms
+    # from t = 0, so these are the first rows of the shorter run)
+    flexible, rigid = result.runs["flexible"], result.runs["rigid"]
+    n = min(len(flexible.time_s), len(rigid.time_s))
+    np.testing.assert_allclose(flexible.time_s[:n], rigid.time_s[:n], rtol=0, atol=1e-9)
+    for j in range(4):
+        x, y = lines[f"thrust_difference/rotor{j + 1}"].get_data()
+        np.testing.assert_array_equal(x, flexible.time_s[:n])
+        np.testing.assert_array_equal(y, flexible.thrust_n[:n, j] - rigid.thrust_n[:n, j])
+    for k, axis in enumerate(AXES):
+        x, y = lines[f"displacement_difference/{axis}"].get_data()
+        np.testing.assert_array_equal(x, flexible.time_s[:n])
+        np.testing.assert_array_equal(y, flexible.displacement_m[:n, k] - rigid.displacement_m[:n, k])
 
 
 def test_runs_equal_their_recordings(compared):

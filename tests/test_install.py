@@ -173,12 +173,15 @@ def test_a_wheel_in_a_fresh_venv_flies_a_shipped_mission_by_name(tmp_path: Path)
     assert all(venv in p.resolve().parents for p in (package, px4, vehicle)), located  # the wheel shadows the rest
     assert vehicle.is_file()
     command = str(tmp_path / "venv" / "bin" / "xsf-sitl")
+    # the first command of a fresh install: its numba cache is empty, so the flight starts by compiling the
+    # kernels while the firmware waits (issue #13: the firmware must not time out on that first compile)
+    done = subprocess.run([command, "fly", "hover", "--model", "rigid", "--quiet"], cwd=run, env=env,
+                          capture_output=True, text=True, timeout=FLIGHT_TIMEOUT_S)
+    assert done.returncode == 0, done.stdout + done.stderr[-3000:]
+    assert done.stdout.startswith("mission hover: completed"), done.stdout
+    assert "compiling the dynamics kernels (first run only" in done.stderr, done.stderr[-3000:]
     assert "CA_ROTOR_COUNT=4" in _run([command, "px4-params"], run, 120.0, env)
     assert "blade" in _run([command, "modes"], run, 300.0, env)
-    # the kernels compile before the flight so that its autopilot time-out does not race numba's first compile
-    _run([command, "simulate", "--model", "rigid", "--duration", "0.1"], run, FLIGHT_TIMEOUT_S, env)
-    flight = _run([command, "fly", "hover", "--model", "rigid", "--quiet"], run, FLIGHT_TIMEOUT_S, env)
-    assert flight.startswith("mission hover: completed"), flight
 
 
 @pytest.mark.slow

@@ -1,10 +1,12 @@
 """The built-in firmware flies urban_square as PX4's mission mode does (issue #13): on its own estimate against its
-set-points, and on the true state when it flies on ground truth.
+set-points, and on the true state when it flies on ground truth; every flight lands at the mission's end point and
+ends upright.
 
 Bounds (the issue's): altitude within 0.10 m of the mission's once the climb has ended, corner overshoot at most
 0.3 m, path rms at most 0.25 m; every flight lands and disarms.  Measured by tools/tracking_check.py (definitions
 there) over real MAVLink, the firmware in its own process.  Rigid model (a flight takes about a minute here, the
-flexible one several); three seeds on the estimate, one on ground truth.  Slow: ``-m "not slow"`` leaves them out.
+flexible one several); three seeds on the estimate (1, 2 and 6: the seeds of issue #4, which once flipped at
+touch-down or never disarmed from an attitude estimate that drifted 5-10 deg), one on ground truth.  Slow: ``-m "not slow"`` leaves them out.
 The set-point generator's own limits are checked first, in a few milliseconds.
 """
 
@@ -19,12 +21,15 @@ import pytest
 
 from firmware_bridge.trajectory import Limits, PositionSmoothing, max_speed_from_distance
 
+from .helpers import last_point_ned
+
 ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "missions" / "urban_square.plan"
 ALTITUDE_M = 0.10
 OVERSHOOT_M = 0.3
 PATH_RMS_M = 0.25
-
+LANDING_TOL_M = 2.0  # the firmware lands where its estimate says: GPS noise ~0.3 m and its wander, plus drift
+UPRIGHT_DEG = 3.0  # resting on its four feet on flat ground: roll and pitch are the gear's tilt, ~0
 
 
 def _tracking_check():
@@ -33,6 +38,14 @@ def _tracking_check():
     sys.modules.setdefault("tracking_check", module)  # its dataclasses look their module up there
     spec.loader.exec_module(module)
     return module
+
+
+def _landed_upright(result, what: str) -> None:
+    landed = result.truth_track[-1, 1:3]
+    target = last_point_ned(MISSION)
+    assert np.linalg.norm(landed - target) < LANDING_TOL_M, f"{what}: landed at {landed}, mission ends at {target}"
+    roll, pitch = result.final_roll_pitch_deg
+    assert abs(roll) < UPRIGHT_DEG and abs(pitch) < UPRIGHT_DEG, f"{what}: ends at roll {roll:.1f}, pitch {pitch:.1f}"
 
 
 def _check(figures, what: str) -> None:
@@ -87,12 +100,13 @@ def test_generator_keeps_its_limits_and_stops_on_the_waypoint() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("seed", [1, 2, 6])
 def test_estimate_tracks_the_mission(seed: int) -> None:
     result = _tracking_check().measure(MISSION, "rigid", seed)
     print(f"seed {seed}: estimate {result.estimate.row()}; true {result.truth.row()}")
     assert result.summary.completed, result.summary.reason
     _check(result.estimate, f"seed {seed}, estimate")
+    _landed_upright(result, f"seed {seed}")
 
 
 @pytest.mark.slow
@@ -101,3 +115,4 @@ def test_true_path_on_ground_truth() -> None:
     print(f"seed 0 on ground truth: true {result.truth.row()}")
     assert result.summary.completed, result.summary.reason
     _check(result.truth, "seed 0, ground truth")
+    _landed_upright(result, "seed 0, ground truth")

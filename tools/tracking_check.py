@@ -197,6 +197,7 @@ class Result:
     setpoint_rms_m: float  # estimate against the firmware's set-point, 3-D
     estimator_rms_m: tuple[float, float]  # (horizontal, vertical) estimate - truth
     truth_track: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 4)))
+    final_roll_pitch_deg: tuple[float, float] = (math.nan, math.nan)  # the true attitude at the end
 
 
 def measure(mission: str | Path, model: str = "rigid", seed: int = 0, ground_truth: bool = False,
@@ -205,9 +206,11 @@ def measure(mission: str | Path, model: str = "rigid", seed: int = 0, ground_tru
     vehicle = load_vehicle(default_vehicle_path())
     listener = TelemetryListener()
     truth: list[tuple[float, float, float, float]] = []
+    last: list[State] = []
 
     def observe(s: State) -> None:
         truth.append((s.time_s, *(float(v) for v in s.position_ned_m)))
+        last[:] = [s]
 
     try:
         summary = fly_mission(vehicle, mission, model=model, seed=seed, quiet=True, ground_truth=ground_truth,
@@ -245,7 +248,9 @@ def measure(mission: str | Path, model: str = "rigid", seed: int = 0, ground_tru
         np.savez(save, truth=true_track, estimate=est, setpoint=sp, setpoint_full=np.array(sorted(listener.full)),
                  home=[listener.home.latitude_deg, listener.home.longitude_deg, listener.home.altitude_m],
                  window=window)
-    return Result(model, seed, ground_truth, summary, est_fig, true_fig, sp_rms, est_rms, true_track)
+    roll, pitch, _ = last[0].euler_rad
+    return Result(model, seed, ground_truth, summary, est_fig, true_fig, sp_rms, est_rms, true_track,
+                  (math.degrees(roll), math.degrees(pitch)))
 
 
 def main(argv: list[str] | None = None) -> int:

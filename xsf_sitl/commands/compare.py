@@ -4,7 +4,7 @@ The same mission is flown twice with :func:`~xsf_sitl.commands.fly.fly_mission`,
 flexible model, then on the rigid (Newton-Euler) one.  From each run's true states (every exchange up to 0.5 s after
 touch-down, the rows of ``fly --csv``, the same in every run of a seed) it keeps
 
-- the aerodynamic force of each rotor, k_L w^2 (``State.rotor_thrust_n``): Fig. 5;
+- the thrust of each rotor (``State.rotor_thrust_n``): Fig. 5;
 - the displacement of the central body's origin O_c from its position at rest before take-off: Fig. 6;
 - the trajectory of O_c (the same displacement, in space) against the mission's path: Fig. 7;
 - the arm and blade tip deflections (zero on the rigid model),
@@ -50,7 +50,7 @@ class RunData:
 
     model: str
     time_s: np.ndarray  # (n,)
-    thrust_n: np.ndarray  # (n, 4) k_L w^2 of rotors 1..4 (Fig. 5)
+    thrust_n: np.ndarray  # (n, 4) thrust of rotors 1..4 (``State.rotor_thrust_n``, Fig. 5)
     position_ned_m: np.ndarray  # (n, 3)
     arm_tip_deflection_m: np.ndarray  # (n, 4, 2) lateral, vertical
     blade_tip_deflection_m: np.ndarray  # (n, 4, 2, 2) lag, flap
@@ -167,8 +167,16 @@ class Comparison:
     def arrays(self) -> dict[str, np.ndarray]:
         """What the figure plots and the ``.npz`` holds: ``MODEL_time_s``, ``MODEL_thrust_n``,
         ``MODEL_displacement_m`` (north, east, altitude), ``MODEL_position_ned_m``, ``MODEL_arm_tip_deflection_m``,
-        ``MODEL_blade_tip_deflection_m`` for MODEL flexible and rigid, and ``path_ned_m``."""
-        out = {"path_ned_m": self.path_ned_m}
+        ``MODEL_blade_tip_deflection_m`` for MODEL flexible and rigid, ``path_ned_m``, and flexible minus rigid at
+        the instants both runs have: ``difference_time_s``, ``difference_thrust_n``, ``difference_displacement_m``."""
+        flexible, rigid = self.runs["flexible"], self.runs["rigid"]
+        ia, ib = common_instants(flexible.time_s, rigid.time_s)
+        out = {
+            "path_ned_m": self.path_ned_m,
+            "difference_time_s": flexible.time_s[ia],
+            "difference_thrust_n": flexible.thrust_n[ia] - rigid.thrust_n[ib],
+            "difference_displacement_m": flexible.displacement_m[ia] - rigid.displacement_m[ib],
+        }
         for model, run in self.runs.items():
             out |= {
                 f"{model}_time_s": run.time_s,
@@ -187,7 +195,7 @@ class Comparison:
         lines += [self.summaries[m].text() for m in MODELS]
         lines += [
             "",
-            f"Fig. 5, aerodynamic force per rotor k_L w^2 (N), flexible - rigid over the {d.instants} common "
+            f"Fig. 5, thrust per rotor (N), flexible - rigid over the {d.instants} common "
             f"instants {d.start_s:.2f}-{d.end_s:.2f} s:",
             f"  {'rotor':<8}{'mean flexible':>14}{'mean rigid':>12}{'rms diff':>10}{'max |diff|':>12}{'at t (s)':>10}",
         ]
@@ -229,22 +237,28 @@ def require_matplotlib() -> None:
 
 
 def comparison_figure(result: Comparison) -> Figure:
-    """The three comparisons side by side, drawn from ``result.arrays()`` (Agg canvas, no display).
+    """The three comparisons, drawn from ``result.arrays()`` (Agg canvas, no display).
 
-    Fig. 5: each rotor's aerodynamic force against sim time; Fig. 6: O_c's displacement (north, east, altitude)
-    against sim time; Fig. 7: O_c's trajectory in space with the mission's path.  Flexible solid, rigid dashed.
-    Every line has a ``gid`` naming its data: "thrust/MODEL/rotorJ", "displacement/MODEL/AXIS",
-    "trajectory/MODEL", "path".
+    Top row: Fig. 5, each rotor's thrust against sim time; Fig. 6, O_c's displacement (north, east, altitude)
+    against sim time; flexible solid, rigid dashed.  Below each, flexible minus rigid at the common instants (the
+    curves of the two models often lie on each other).  Right, over both rows: Fig. 7, O_c's trajectory in space
+    with the mission's path.  Every line has a ``gid`` naming its data: "thrust/MODEL/rotorJ",
+    "displacement/MODEL/AXIS", "thrust_difference/rotorJ", "displacement_difference/AXIS", "trajectory/MODEL",
+    "path".
     """
     require_matplotlib()
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
 
     data = result.arrays()
-    fig = Figure(figsize=(18.0, 6.0), dpi=100, layout="constrained")
+    fig = Figure(figsize=(18.0, 10.0), dpi=100, layout="constrained")
     FigureCanvasAgg(fig)
-    thrust, displacement = fig.add_subplot(1, 3, 1), fig.add_subplot(1, 3, 2)
-    trajectory = fig.add_subplot(1, 3, 3, projection="3d")
+    grid = fig.add_gridspec(2, 3, height_ratios=(3.0, 2.0), width_ratios=(1.0, 1.0, 1.25))
+    thrust, displacement = fig.add_subplot(grid[0, 0]), fig.add_subplot(grid[0, 1])
+    thrust_diff = fig.add_subplot(grid[1, 0], sharex=thrust)
+    displacement_diff = fig.add_subplot(grid[1, 1], sharex=displacement)
+    trajectory = fig.add_subplot(grid[:, 2], projection="3d")
     styles = {"flexible": "-", "rigid": "--"}
     axis_colors = ("tab:blue", "tab:green", "tab:red")
     for model, style in styles.items():
@@ -258,17 +272,33 @@ def comparison_figure(result: Comparison) -> Figure:
                               gid=f"displacement/{model}/{axis}")
         trajectory.plot(d[:, 0], d[:, 1], d[:, 2], style, color="black" if model == "flexible" else "tab:orange",
                         lw=1.0, label=model, gid=f"trajectory/{model}")
+    t = data["difference_time_s"]
+    for j in range(4):
+        thrust_diff.plot(t, data["difference_thrust_n"][:, j], color=ROTOR_COLORS[j], lw=0.8,
+                         label=f"rotor{j + 1}", gid=f"thrust_difference/rotor{j + 1}")
+    for k, axis in enumerate(AXES):
+        displacement_diff.plot(t, data["difference_displacement_m"][:, k], color=axis_colors[k], lw=1.0,
+                               label=axis, gid=f"displacement_difference/{axis}")
     path = data["path_ned_m"]
     trajectory.plot(path[:, 0], path[:, 1], -path[:, 2], ":o", color="purple", ms=4, lw=0.8, label="mission path",
                     gid="path")
-    thrust.set(title="Fig. 5: aerodynamic force per rotor, k_L ω²", xlabel="sim time (s)", ylabel="force (N)")
-    displacement.set(title="Fig. 6: displacement of O_c", xlabel="sim time (s)", ylabel="displacement (m)")
-    trajectory.set(title="Fig. 7: trajectory of O_c", xlabel="north (m)", ylabel="east (m)", zlabel="altitude (m)")
-    for ax in (thrust, displacement):
+    thrust.set(title="Fig. 5: thrust per rotor", ylabel="thrust (N)")
+    displacement.set(title="Fig. 6: displacement of O_c", ylabel="displacement (m)")
+    thrust_diff.set(title="thrust, flexible - rigid", xlabel="sim time (s)", ylabel="difference (N)")
+    displacement_diff.set(title="displacement, flexible - rigid", xlabel="sim time (s)", ylabel="difference (m)")
+    for ax in (thrust, displacement, thrust_diff, displacement_diff):
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7, ncol=2)
+    trajectory.set_title("Fig. 7: trajectory of O_c")
     trajectory.set_aspect("equal")  # metres alike on the three axes, as flown
-    trajectory.legend(fontsize=8)
+    for axis in (trajectory.xaxis, trajectory.yaxis, trajectory.zaxis):
+        axis.set_major_locator(MaxNLocator(5))  # few ticks: their labels stay apart
+    trajectory.tick_params(labelsize=8, pad=1)
+    trajectory.set_xlabel("north (m)", labelpad=6)
+    trajectory.set_ylabel("east (m)", labelpad=6)
+    trajectory.set_zlabel("altitude (m)", labelpad=6)
+    trajectory.set_box_aspect(None, zoom=0.85)  # room inside the panel for the vertical axis's label
+    trajectory.legend(fontsize=8, loc="upper left")
     fig.suptitle(f"{result.vehicle}, mission {result.mission}, seed {result.seed}: flexible (solid) vs rigid (dashed)")
     return fig
 
