@@ -107,8 +107,8 @@ def run_rigid(recorder: Recorder, sim: Simulation, steps: int) -> list:
 # ---------------------------------------------------------------------------------------------- the file
 def test_entity_tree(flexible_run):
     series = [
-        "position_m", "velocity_m_s", "attitude_deg", "rotor_speed_rad_s", "rotor_thrust_n", "swivel_deg",
-        "imu/accel_m_s2", "imu/gyro_rad_s", "actuators",
+        "position_m", "velocity_m_s", "attitude_deg", "wind_m_s", "rotor_speed_rad_s", "rotor_thrust_n",
+        "swivel_deg", "imu/accel_m_s2", "imu/gyro_rad_s", "actuators",
         *(f"arm_tip_deflection_mm/arm{j}" for j in range(1, 5)),
         *(f"blade_tip_deflection_mm/blade{j}{b}" for j in range(1, 5) for b in "ab"),
         *(f"modal_coords_mm/arm{j}" for j in range(1, 5)),

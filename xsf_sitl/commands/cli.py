@@ -14,6 +14,7 @@ import threading
 from pathlib import Path
 from typing import Callable, Sequence
 
+from ..dynamics.wind import TURBULENCE_LEVELS, Gust, WindSpec, wind_model
 from ..vehicle import VehicleError, default_vehicle_path, find_vehicle, load_vehicle
 from ..wire.hil import EXCHANGE_PERIOD_S
 from ..wire.mission_file import find_mission
@@ -31,6 +32,50 @@ def _floats(text: str, count: int, name: str) -> list[float]:
         return [float(p) for p in parts]
     except ValueError:
         raise argparse.ArgumentTypeError(f"{name}: not a number in {text!r}") from None
+
+
+def _numbers(text: str, count: int, what: str) -> list[float]:
+    """Exactly ``count`` comma-separated finite numbers (``what`` names them in the error)."""
+    parts = text.split(",")
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        values = []
+    if len(values) != count or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"expected {what}: {count} comma-separated finite numbers, got {text!r}")
+    return values
+
+
+def _wind(text: str) -> tuple[float, ...]:
+    """A --wind value: N,E,D, the air's velocity (NED, m/s)."""
+    return tuple(_numbers(text, 3, "N,E,D (m/s)"))
+
+
+def _gust(text: str) -> Gust:
+    """A --gust value: N,E,D,START_S,DURATION_S (a 1-cosine gust, ``dynamics.wind.Gust``)."""
+    north, east, down, start, duration = _numbers(text, 5, "N,E,D,START_S,DURATION_S")
+    try:
+        return Gust((north, east, down), start, duration)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{exc}, in {text!r}") from None
+
+
+def _add_wind(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("Wind (docs/model.md, \"Wind and turbulence\")")
+    g.add_argument("--wind", metavar="N,E,D", type=_wind, default=(0.0, 0.0, 0.0),
+                   help="steady wind: the air's velocity in NED, m/s (default still air; a negative first value "
+                        "after an equals sign: --wind=-3,0,0)")
+    g.add_argument("--turbulence", choices=TURBULENCE_LEVELS, default="none",
+                   help="Dryden turbulence of MIL-F-8785C, low altitude (W20 15, 30, 45 kt; default %(default)s)")
+    g.add_argument("--gust", metavar="N,E,D,START_S,DURATION_S", type=_gust, action="append", default=[],
+                   help="a 1-cosine gust: the air's velocity rises from 0 at START_S to N,E,D m/s at "
+                        "START_S + DURATION_S/2 and falls back to 0 at START_S + DURATION_S (repeatable; --gust=-2,0,0,1,1)")
+
+
+def _wind_spec(args: argparse.Namespace) -> WindSpec | None:
+    """The wind of the flags, None when there is none."""
+    spec = WindSpec(args.wind, tuple(args.gust), args.turbulence)
+    return None if spec.calm else spec
 
 
 def _add_recording(p: argparse.ArgumentParser) -> None:
@@ -87,6 +132,7 @@ def _add_mission_flight(p: argparse.ArgumentParser, seed_help: str) -> None:
     p.add_argument("--speed", type=float, default=0.0, help="0: as fast as possible (default); X: X times real time")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     _add_instance(p)
+    _add_wind(p)
 
 
 def _add_instance(p: argparse.ArgumentParser) -> None:
@@ -120,7 +166,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM ends the run like Ctrl-C: files closed
     try:
         summary = run_open_loop(vehicle, args.model, args.duration, motors, swivels, args.csv, args.csv_interval,
-                                _recording_options(args))
+                                _recording_options(args), wind=_wind_spec(args), seed=args.seed)
     except SimulationError as exc:  # the integration cannot go on: the last good state is kept (and written)
         print(f"xsf-sitl: error: {exc}", file=sys.stderr)
         return exit_code(Outcome.SIMULATION_STOPPED)
@@ -187,7 +233,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     if args.transport == "udp" and args.port == 0 and args.autopilot == "px4":
         raise ValueError("--port 0 over UDP: PX4 binds the port, so name it (or use --autopilot builtin)")
     _check_speed(args.speed)
-    sim = Simulation(vehicle, args.model, exchange_period_s=1.0 / args.rate)
+    wind = _wind_spec(args)
+    sim = Simulation(vehicle, args.model, exchange_period_s=1.0 / args.rate, wind=wind_model(wind, args.seed))
     home = args.home or DEFAULT_HOME
     config = SitlConfig(
         transport=args.transport,
@@ -220,7 +267,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         observers = () if recorder is None else (lambda s: recorder.log_state(  # the commands answering s, its IMU
             s, actuators=[*rig.endpoint.motors, *rig.endpoint.swivels], imu=rig.endpoint.imu_sample),)
         _say(f"xsf-sitl: {vehicle.name} ({args.model}), step {sim.step_s * 1e6:.2f} us, exchange {args.rate:g} Hz, "
-             f"seed {args.seed}, home {home.latitude_deg:.6f}, {home.longitude_deg:.6f}, {home.altitude_m:.1f} m")
+             f"seed {args.seed}, home {home.latitude_deg:.6f}, {home.longitude_deg:.6f}, {home.altitude_m:.1f} m"
+             + ("" if wind is None else f", {wind.text()}"))
         with build_rig(vehicle, args.model, config, seed=args.seed, noise=not args.no_noise, home=home, sim=sim,
                        firmware=firmware, log=_say, observers=observers) as rig:
             for sig in (signal.SIGINT, signal.SIGTERM):  # the endpoint ends at its next exchange, with a summary
@@ -249,7 +297,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     instance_system_id(args.instance)  # checked before flying
     summary = fly_mission(vehicle, find_mission(args.mission), args.model, args.seed, args.speed, args.csv,
                           _recording_options(args), args.quiet, args.ground_truth, gcs_outputs=args.gcs_output,
-                          instance=args.instance)
+                          instance=args.instance, wind=_wind_spec(args))
     print(summary.text(), flush=True)
     return exit_code(summary.outcome)
 
@@ -267,7 +315,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     record = {"path": args.record} if args.record else None
     instance_system_id(args.instance)  # checked before flying
     result = compare_mission(vehicle, find_mission(args.mission), args.seed, args.speed, record, args.png, args.quiet,
-                             instance=args.instance)
+                             instance=args.instance, wind=_wind_spec(args))
     print(result.text(), flush=True)
     if args.record:
         print(f"recording written to {args.record} (world/flexible, world/rigid)")
@@ -302,6 +350,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--csv", help="write the trajectory to this CSV file")
     p.add_argument("--csv-interval", type=float, default=EXCHANGE_PERIOD_S,
                    help="seconds between CSV rows (default %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="turbulence seed (default %(default)s)")
+    _add_wind(p)
     _add_recording(p)
     p.set_defaults(func=_cmd_simulate)
 
@@ -323,7 +373,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="0: as fast as both sides allow; X: X times real time (default %(default)s)")
     p.add_argument("--rate", type=float, default=1.0 / EXCHANGE_PERIOD_S,
                    help="sensor/actuator exchange rate in Hz (default %(default)g)")
-    p.add_argument("--seed", type=int, default=0, help="sensor noise seed (default %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="sensor noise and turbulence seed (default %(default)s)")
     p.add_argument("--home", type=_home, help="LAT,LON,ALT of the home point (default: Universite d'Evry)")
     p.add_argument("--no-noise", action="store_true", help="perfect sensors")
     p.add_argument("--no-lockstep", action="store_true", help="never wait for the autopilot (non-lockstep builds)")
@@ -339,11 +389,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="builtin: MAVLink 2 signing key file of the ground-station port (32 bytes or 64 hex digits; "
                         "default: $XSF_SIGNING_KEY)")
     _add_gcs_output(p)
+    _add_wind(p)
     _add_recording(p)
     p.set_defaults(func=_cmd_serve)
 
     p = sub.add_parser("fly", help="the main job: fly a mission with the built-in firmware and print a summary")
-    _add_mission_flight(p, "sensor noise seed (default %(default)s)")
+    _add_mission_flight(p, "sensor noise and turbulence seed (default %(default)s)")
     p.add_argument("--model", choices=("flexible", "rigid"), default="flexible")
     p.add_argument("--csv", help="write the true trajectory to this CSV file")
     p.add_argument("--ground-truth", action="store_true", help="the firmware flies on ground truth, not its estimator")
@@ -352,7 +403,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_fly)
 
     p = sub.add_parser("compare", help="fly a mission on the flexible and the rigid model and compare (Figs. 5-7)")
-    _add_mission_flight(p, "sensor noise seed of both runs (default %(default)s)")
+    _add_mission_flight(p, "sensor noise and turbulence seed of both runs (default %(default)s)")
     p.add_argument("--record", metavar="FILE.rrd", help="record both runs into this Rerun file")
     p.add_argument("--png", metavar="FILE.png", help="draw the three comparisons (needs matplotlib); data in FILE.npz")
     p.set_defaults(func=_cmd_compare)

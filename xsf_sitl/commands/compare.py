@@ -28,6 +28,7 @@ from .outcome import Outcome
 from .outputs import check_output_paths
 from ..wire.geodesy import DEFAULT_HOME
 from ..dynamics.simulation import State
+from ..dynamics.wind import WindSpec
 from ..vehicle import Vehicle
 
 if TYPE_CHECKING:
@@ -285,12 +286,14 @@ def write_png(result: Comparison, path: str | Path) -> Path:
 
 def compare_mission(vehicle: Vehicle, mission_file: str | Path, seed: int = 0, speed: float = 0.0,
                     record: dict | None = None, png: str | Path | None = None, quiet: bool = False,
-                    log: Callable[[str], None] | None = None, instance: int = 0) -> Comparison:
+                    log: Callable[[str], None] | None = None, instance: int = 0,
+                    wind: WindSpec | None = None) -> Comparison:
     """Fly ``mission_file`` on the flexible then the rigid model (same firmware, same seed) and compare (Figs. 5-7).
 
     ``record``: :class:`~xsf_sitl.recording.recorder.RecordingSession` sink options (e.g. ``{"path": "compare.rrd"}``): both
     runs go into that one recording, under ``world/flexible`` and ``world/rigid``.  ``png``: write the figure there
-    (:func:`write_png`).  ``speed``, ``quiet``, ``log``, ``instance`` as for :func:`~xsf_sitl.commands.fly.fly_mission`.
+    (:func:`write_png`).  ``speed``, ``quiet``, ``log``, ``instance``, ``wind`` as for
+    :func:`~xsf_sitl.commands.fly.fly_mission` (the same wind and turbulence seed in both runs).
     """
     from xsf_sitl.wire.mission_file import load_mission
 
@@ -314,7 +317,8 @@ def compare_mission(vehicle: Vehicle, mission_file: str | Path, seed: int = 0, s
             series = StateSeries()
             recorder = None if session is None else {"recording": session.recording, "prefix": f"{PREFIX}/{model}"}
             summaries[model] = fly_mission(vehicle, mission_file, model, seed, speed, record=recorder, quiet=quiet,
-                                           log=log, trajectory_observers=[series.observe], instance=instance)
+                                           log=log, trajectory_observers=[series.observe], instance=instance,
+                                           wind=wind)
             if summaries[model].outcome is Outcome.INTERRUPTED:
                 print(summaries[model].text(), flush=True)
                 raise KeyboardInterrupt  # the second run is not started; the recording is closed below

@@ -24,6 +24,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from ..dynamics.simulation import Simulation, State
+from ..dynamics.wind import WindSpec, wind_model
 from ..wire.ground_station import PX4_AUTO_MISSION, FlightWatch, GroundStation, UploadTimeout, WatchEnd
 from ..wire.mavlink import PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_SUB_MODE_AUTO_MISSION, enum_name, mavlink
 from ..wire.mission_file import RELATIVE_ALT_FRAMES, Mission, load_mission
@@ -207,7 +208,7 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
                 speed: float = 0.0, csv_path: str | None = None, record: dict | None = None, quiet: bool = False,
                 ground_truth: bool = False, log: Callable[[str], None] | None = None,
                 trajectory_observers: Sequence[Callable[[State], None]] = (),
-                gcs_outputs: Sequence[str] = (), instance: int = 0) -> FlySummary:
+                gcs_outputs: Sequence[str] = (), instance: int = 0, wind: WindSpec | None = None) -> FlySummary:
     """Fly one mission file end to end; see the module docstring.
 
     ``trajectory_observers`` are called with the same true states as the CSV rows (every exchange, up to 0.5 s
@@ -215,10 +216,11 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
     ``gcs_outputs``: where the firmware streams telemetry (its ``--gcs-output`` values, HOST:PORT or "none"; empty:
     UDP 127.0.0.1:14550 only, where ground stations listen: an offboard API port such as MAVSDK's 14540 + N is
     another vehicle's business).  ``instance`` N (PX4's ``-i N``): the vehicle is MAVLink system N + 1 (MAV_SYS_ID);
-    the HIL and ground-station ports are any free ones, bound by their owners and reported, so runs never collide."""
+    the HIL and ground-station ports are any free ones, bound by their owners and reported, so runs never collide.
+    ``wind``: the air's motion (``dynamics.wind``), its turbulence seeded by ``seed`` too."""
     log = log or (lambda line: print(line, file=sys.stderr, flush=True))
     mission = load_mission(mission_path_file)
-    sim = Simulation(vehicle, model)
+    sim = Simulation(vehicle, model, wind=wind_model(wind, seed))
     flight = FlightLog(start_ned=sim.state.position_ned_m.copy())
     flight.path_ned = mission_path(mission, DEFAULT_HOME)
     wall0 = time.monotonic()

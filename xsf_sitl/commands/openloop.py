@@ -11,6 +11,7 @@ from typing import Sequence
 import numpy as np
 
 from ..dynamics.simulation import Simulation
+from ..dynamics.wind import WindSpec, wind_model
 from ..recording.trajectory import TrajectoryWriter
 from ..vehicle import Vehicle
 from ..wire.hil import EXCHANGE_PERIOD_S  # commands are held this long, CSV rows at most this often
@@ -56,12 +57,15 @@ def run_open_loop(
     csv_path: str | Path | None = None,
     csv_interval_s: float = EXCHANGE_PERIOD_S,
     record: dict | None = None,
+    wind: WindSpec | None = None,
+    seed: int = 0,
 ) -> OpenLoopSummary:
     """Hold the commands from rest on the ground for ``duration_s``; CSV rows every ``csv_interval_s``;
-    ``record``: Rerun sink options (``recording.Recorder``), every state logged."""
+    ``record``: Rerun sink options (``recording.Recorder``), every state logged; ``wind``: the air's motion
+    (``dynamics.wind``), its turbulence seeded by ``seed``."""
     if not (duration_s > 0 and math.isfinite(duration_s)):
         raise ValueError(f"duration must be positive and finite, got {duration_s}")
-    sim = Simulation(vehicle, model)
+    sim = Simulation(vehicle, model, wind=wind_model(wind, seed))
     chunk = EXCHANGE_PERIOD_S
     n_chunks = max(1, round(duration_s / chunk))
     every = max(1, round(csv_interval_s / chunk))

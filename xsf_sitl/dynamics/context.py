@@ -25,7 +25,8 @@ class Context:
     ``a`` = du/dt (the Newmark acceleration at ``time_s``) and ``a_prev`` the one a step before (the predictor);
     ``rotor`` (4, 6): per rotor speed, its rate, azimuth, swivel, swivel rate and swivel acceleration
     (``flexible.R_*``); ``command``: the 4 motor (0..1) and 2 swivel (-1..1) commands held over a step;
-    ``steps``: integration steps taken, ``time_s = steps * step_s``.
+    ``steps``: integration steps taken, ``time_s = steps * step_s``; ``wind_ned_m_s``: the air's velocity (NED, m/s)
+    at the centre body, uniform over the vehicle, held over a step (``Simulation`` sets it from its wind model).
     """
 
     time_s: float
@@ -36,6 +37,7 @@ class Context:
     a_prev: np.ndarray
     rotor: np.ndarray
     command: np.ndarray
+    wind_ned_m_s: np.ndarray
 
     @classmethod
     def at_rest(cls, flexible_dofs: int) -> Context:
@@ -44,15 +46,15 @@ class Context:
         x = np.zeros(7 + flexible_dofs)
         x[3] = 1.0
         return cls(0.0, 0, x, np.zeros(n), np.zeros(n), np.zeros(n), np.zeros((4, ROTOR_COLUMNS)),
-                   np.zeros(N_COMMANDS))
+                   np.zeros(N_COMMANDS), np.zeros(3))
 
     def copy(self) -> Context:
         """An independent snapshot (arrays copied)."""
         return Context(self.time_s, self.steps, self.x.copy(), self.u.copy(), self.a.copy(), self.a_prev.copy(),
-                       self.rotor.copy(), self.command.copy())
+                       self.rotor.copy(), self.command.copy(), self.wind_ned_m_s.copy())
 
     def restore(self, snapshot: Context) -> None:
         """Put ``snapshot``'s values back into this context's arrays (in place: the arrays stay the same objects)."""
         self.time_s, self.steps = snapshot.time_s, snapshot.steps
-        for name in ("x", "u", "a", "a_prev", "rotor", "command"):
+        for name in ("x", "u", "a", "a_prev", "rotor", "command", "wind_ned_m_s"):
             getattr(self, name)[...] = getattr(snapshot, name)

@@ -10,7 +10,7 @@ commands and read :class:`State`.  The model (``flexible.py`` or ``rigid.py``) i
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
@@ -21,6 +21,7 @@ from .integrator import NON_FINITE, NOT_POSITIVE_DEFINITE, advance
 from .kinematics import DeformedShapes
 from .models import MODELS, Model
 from .rotation import euler_from_quat, quat_to_matrix
+from .wind import WindModel
 from ..vehicle import GRAVITY_M_S2, Vehicle
 from ..wire.hil import EXCHANGE_PERIOD_S
 
@@ -38,7 +39,8 @@ class State:
 
     Arm tip deflections are (lateral, vertical) in the arm's axes (x along the arm, z down); blade tip deflections
     (lag, flap) in the blade's axes (lag towards increasing azimuth, flap along the rotor axis, down when not
-    swivelled).  Rotors are indexed 0..3 for the XSF's rotors 1..4.
+    swivelled).  Rotors are indexed 0..3 for the XSF's rotors 1..4.  ``wind_ned_m_s``: the air's velocity at the
+    centre body at ``time_s`` (NED, m/s; the wind model's value, held over the next step; zeros without wind).
     """
 
     time_s: float
@@ -57,6 +59,7 @@ class State:
     swivel_rad: np.ndarray
     rotor_thrust_n: np.ndarray
     rotor_torque_nm: np.ndarray
+    wind_ned_m_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     @property
     def euler_rad(self) -> tuple[float, float, float]:
@@ -83,7 +86,10 @@ class Simulation:
     ``on_ground``: start resting on the landing gear with the arms sagging under their weight (else at the origin,
     undeformed, in free fall).  ``gravity``, ``aerodynamics`` and ``centrifugal_stiffening`` switch those terms off
     for validation runs (with a model name only); ``corrections`` is the number of Newton corrections per step
-    (docs/model.md, "Time integration").
+    (docs/model.md, "Time integration").  ``wind``: the air's velocity (``wind.WindModel``; None: still air, nothing
+    computed), sampled at the centre body when the simulation is built and at the end of every ``step`` call, so
+    ``context.wind_ned_m_s`` always holds the wind at the context's own time: each call holds the value of its
+    start over its integration steps (zero-order hold at the exchange period).
     """
 
     def __init__(
@@ -99,6 +105,7 @@ class Simulation:
         aerodynamics: bool = True,
         centrifugal_stiffening: bool = True,
         corrections: int = 1,
+        wind: WindModel | None = None,
     ) -> None:
         if isinstance(model, str):
             if model not in MODELS:
@@ -127,10 +134,13 @@ class Simulation:
         if not (self.step_s > 0.0 and math.isfinite(self.step_s)):
             raise ValueError(f"step_s must be positive, got {step_s!r}")
         self.corrections = int(corrections)
+        self.wind = wind
         self.context = system.new_context()
         self._workspace = system.workspace()
         if on_ground and not system.fixed_base:
             self._rest_on_ground()
+        if wind is not None:
+            self._sample_wind()
         self._initial_acceleration()
         advance(system, self.context, self.step_s, 0, self.corrections, self._workspace)  # compiles the step kernel
         # here (numba's first run, or a load from its cache), not in the first step an autopilot waits on
@@ -224,6 +234,8 @@ class Simulation:
         if code == NOT_POSITIVE_DEFINITE:
             raise SimulationError(f"mass matrix lost positive definiteness at t = {self.time_s + self.step_s:.6f} s"
                                   f"{self._most_deflected()}; last good state kept")
+        if self.wind is not None:  # the wind at the new time and place: what the next step holds
+            self._sample_wind()
         state = self.state
         if self._within_linear_range(state):  # the common case, without building the per-body list
             return state
@@ -235,6 +247,11 @@ class Simulation:
                     f"at t = {state.time_s:.6f} s; last good state kept (t = {self.time_s:.6f} s)"
                 )
         return state
+
+    def _sample_wind(self) -> None:
+        """The wind model's air velocity at the context's time, position and velocity into the context."""
+        c = self.context
+        c.wind_ned_m_s[:] = self.wind.air_velocity_ned(c.time_s, c.x[0:3], c.u[0:3])
 
     def _within_linear_range(self, state: State) -> bool:
         """Every arm and blade tip within LINEAR_BEAM_LIMIT of its length (the quick test before the per-body one)."""
@@ -287,6 +304,7 @@ class Simulation:
             swivel_rad=c.rotor[:, R_SWIVEL].copy(),
             rotor_thrust_n=rotor.lift_coefficient_n_s2 * speed**2,
             rotor_torque_nm=rotor.drag_coefficient_nm_s2 * speed**2,
+            wind_ned_m_s=c.wind_ned_m_s.copy(),
         )
 
     @property

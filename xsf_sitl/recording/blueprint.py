@@ -4,7 +4,7 @@ flight's events, and tabs of time-series plots split by kind.
     +-------------------------------+---------------------------+----------------------------------------+
     | XSF, deflections xK           | Mission                   | Arm vertical | Arm lateral | Arm modal  |
     | (follows the vehicle)         | (the whole flight)        | Blade flap | Blade lag | Blade modal    |
-    +-------------------------------+---------------------------+ Position | Velocity | Attitude          |
+    +-------------------------------+---------------------------+ Position | Velocity | Attitude | Wind   |
     | Events (sim_time)                                         | Rotors | Thrust | Swivel | Actuators ...|
     +-----------------------------------------------------------+----------------------------------------+
 
@@ -114,6 +114,7 @@ def build_blueprint(
                     plot("Position NED [m]", "position_m"),
                     plot("Velocity NED [m/s]", "velocity_m_s"),
                     plot("Attitude [deg]", "attitude_deg"),
+                    plot("Wind NED [m/s]", "wind_m_s"),
                 ),
                 rrb.Tabs(*last_tabs),
             ),

@@ -76,11 +76,12 @@ def darker(color: np.ndarray) -> np.ndarray:
     return (np.asarray(color, dtype=np.float64) * 0.65).astype(np.uint8)
 
 
-# columns of the per-state buffer; the modal coordinates follow from _MODAL on
+# columns of the per-state buffer; the modal coordinates follow from _MODAL on (per-rotor series of the state, such
+# as the rotors' inflow, go before _MODAL, with their Series in _state_series and their plot beside "Thrust [N]")
 _POS, _VEL, _QUAT, _SPEED, _THRUST, _SWIVEL, _AZIMUTH = (
     slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 14), slice(14, 18), slice(18, 22), slice(22, 26)
 )
-_ARM_TIP, _BLADE_TIP, _MODAL = 26, 34, 50
+_ARM_TIP, _BLADE_TIP, _WIND, _MODAL = 26, 34, slice(50, 53), 53
 _XYZW = [7, 8, 9, 6]  # the quaternion's columns in Rerun's (x, y, z, w) order
 
 _SCALARS = rr.Scalars.descriptor_scalars()
@@ -401,6 +402,7 @@ class Recorder:
             state.rotor_azimuth_rad,
             state.arm_tip_deflection_m.reshape(-1),
             state.blade_tip_deflection_m.reshape(-1),
+            state.wind_ned_m_s,
             state.modal_coords,
         )
         if commands is not None:
@@ -507,7 +509,7 @@ class Recorder:
                 rows[:, _POS],
                 rows[:, _SPEED],
                 rows[:, _ARM_TIP:_BLADE_TIP].reshape(-1, 4, 2),
-                rows[:, _BLADE_TIP:_MODAL].reshape(-1, 4, 2, 2),
+                rows[:, _BLADE_TIP:_BLADE_TIP + 16].reshape(-1, 4, 2, 2),
             )
         if scene:
             self._emit_scene(times[scene], rows[scene])
@@ -630,6 +632,7 @@ def _state_series(sim: Simulation) -> list[Series]:
         Series("position_m", ned, AXIS_COLORS, _columns(_POS)),
         Series("velocity_m_s", ned, AXIS_COLORS, _columns(_VEL)),
         Series("attitude_deg", ["roll", "pitch", "yaw"], AXIS_COLORS, _Attitude()),
+        Series("wind_m_s", ned, AXIS_COLORS, _columns(_WIND)),
         Series("rotor_speed_rad_s", rotors, ROTOR_COLORS, _columns(_SPEED)),
         Series("rotor_thrust_n", rotors, ROTOR_COLORS, _columns(_THRUST)),
         Series("swivel_deg", rotors, ROTOR_COLORS, _columns(_SWIVEL, 180.0 / math.pi)),
@@ -667,6 +670,8 @@ def _info_text(sim: Simulation, recorder: Recorder) -> str:
         [
             f"# {sim.vehicle.name}, {sim.model} model",
             "",
+            f"- {'still air' if sim.wind is None else sim.wind.spec.text()} (the series `wind_m_s`: the air's"
+            " velocity at the centre body, NED).",
             f"- 3D deflections (arms and blades) exaggerated **x{recorder.exaggeration:g}**;"
             " the time series are true values.",
             f"- 3D scene at {recorder.scene_rate_hz:g} Hz, time series at every exchange, timeline `{TIMELINE}`"

@@ -1,4 +1,5 @@
-"""CSV of the true trajectory: time, position, velocity, attitude, rates, tip deflections, rotor speeds.
+"""CSV of the true trajectory: time, position, velocity, attitude, rates, tip deflections, rotor speeds, swivels,
+then the wind (the air's velocity at the centre body, NED) and each rotor's thrust.
 
 One row per call to :meth:`TrajectoryWriter.write`; the columns are fixed (``COLUMNS``) so scripts can read them
 by name.  Used by ``simulate --csv`` and ``fly --csv``.
@@ -24,6 +25,8 @@ def _columns() -> list[str]:
             cols += [f"blade{j}{b}_flap_m", f"blade{j}{b}_lag_m"]
     cols += [f"rotor{j}_speed_rad_s" for j in range(1, 5)]
     cols += [f"rotor{j}_swivel_deg" for j in (1, 3)]
+    cols += ["wind_n_m_s", "wind_e_m_s", "wind_d_m_s"]
+    cols += [f"rotor{j}_thrust_n" for j in range(1, 5)]
     return cols
 
 
@@ -50,6 +53,7 @@ class TrajectoryWriter:
                 row += [s.blade_tip_deflection_m[j, b, 1], s.blade_tip_deflection_m[j, b, 0]]
         row += list(s.rotor_speed_rad_s)
         row += [math.degrees(s.swivel_rad[0]), math.degrees(s.swivel_rad[2])]
+        row += [*s.wind_ned_m_s, *s.rotor_thrust_n]
         self._csv.writerow([f"{v:.9g}" for v in row])
 
     def close(self) -> None:
