@@ -1,6 +1,6 @@
 """The wind (xsf_sitl/dynamics/wind.py), each part against a reference written here.
 
-References: MIL-F-8785C 3.7.3.2 / MIL-HDBK-1797 4.9.2, low altitude (scale lengths and intensities, in feet and
+References: MIL-F-8785C / MIL-HDBK-1797, low altitude (scale lengths and intensities, in feet and
 knots as the standard writes them; the Dryden spectra in spatial frequency, Omega = omega / V); the discrete gust's
 1-cosine shape; the sampling theorem (the samples of a continuous process have its spectrum folded about the
 sampling rate); Welch's method and its statistics (Welch 1967: an average of K Hann segments at 50 % overlap is
@@ -31,7 +31,7 @@ from xsf_sitl.wire.hil import EXCHANGE_PERIOD_S
 from .rrd import column, read_rrd
 
 FT, KT = 0.3048, 1852.0 / 3600.0
-W20_KT = {"light": 15.0, "moderate": 30.0, "severe": 45.0}  # MIL-HDBK-1797 fig. 264
+W20_KT = {"light": 15.0, "moderate": 30.0, "severe": 45.0}  # MIL-F-8785C low altitude: W_20
 
 # The spectral record: moderate turbulence at 10 ft, flying at 30 m/s through still mean air (the reference speed is
 # the airspeed, above W_20 = 15.4 m/s), sampled at 50 Hz for 600 s, Welch segments of 50 s (0.02 Hz bins): the

@@ -14,9 +14,8 @@ and choices: docs/model.md, "Wind and turbulence".
 - **Discrete gust** (``Gust``): the full 1-cosine pulse in time,
   v(t) = V_m / 2 (1 - cos(2 pi (t - t_0) / D)) for t_0 <= t <= t_0 + D, else 0:
   from 0 at t_0 to V_m at t_0 + D/2 and back to 0 at t_0 + D.  That is MIL-F-8785C's 1-cosine ramp
-  (v = V_m / 2 (1 - cos(pi x / d_m)), MIL-HDBK-1797 4.9.2) of length d_m = D/2 up, followed by the same ramp down
-  ("used singly or in multiples"), written in time t instead of distance x because a hovering vehicle travels
-  nowhere.  Gusts add up.
+  (v = V_m / 2 (1 - cos(pi x / d_m)), also MIL-HDBK-1797's) of length d_m = D/2 up, followed by the same ramp
+  down, written in time t instead of distance x because a hovering vehicle travels nowhere.  Gusts add up.
 - **Dryden turbulence** (``DrydenTurbulence``): MIL-F-8785C low-altitude scale lengths and intensities from the
   altitude (``dryden_parameters``), spectra Phi_u = sigma_u^2 (2 L_u / pi) / (1 + (L_u Omega)^2) and
   Phi_v,w = sigma^2 (L / pi) (1 + 3 (L Omega)^2) / (1 + (L Omega)^2)^2, frozen in the air and carried past the
@@ -34,10 +33,10 @@ import numpy as np
 
 FOOT_M = 0.3048
 KNOT_M_S = 1852.0 / 3600.0
-# W_20, the wind speed at 20 ft of each MIL-F-8785C turbulence level (MIL-HDBK-1797 fig. 264: light, moderate, severe)
+# W_20, the wind speed at 20 ft of each MIL-F-8785C low-altitude turbulence level (light, moderate, severe)
 TURBULENCE_W20_M_S = {"none": 0.0, "light": 15.0 * KNOT_M_S, "moderate": 30.0 * KNOT_M_S, "severe": 45.0 * KNOT_M_S}
 TURBULENCE_LEVELS = tuple(TURBULENCE_W20_M_S)
-# the low-altitude model's range (MIL-F-8785C 3.7.3.2: below 1000 ft; its scale lengths vanish at the ground):
+# the low-altitude model's range (MIL-F-8785C: below 1000 ft; its scale lengths vanish at the ground):
 # the altitude is clamped to it
 LOW_ALTITUDE_MIN_M = 10.0 * FOOT_M
 LOW_ALTITUDE_MAX_M = 1000.0 * FOOT_M
@@ -124,7 +123,7 @@ class DrydenParameters(NamedTuple):
 
 
 def dryden_parameters(altitude_m: float, turbulence: str) -> DrydenParameters:
-    """MIL-F-8785C 3.7.3.2 (MIL-HDBK-1797 4.9.2), low altitude, h in ft clamped to [10, 1000]:
+    """MIL-F-8785C (and MIL-HDBK-1797), low altitude, h in ft clamped to [10, 1000]:
     L_w = h, L_u = L_v = h / (0.177 + 0.000823 h)^1.2; sigma_w = 0.1 W_20,
     sigma_u = sigma_v = sigma_w / (0.177 + 0.000823 h)^0.4."""
     h_ft = min(max(altitude_m, LOW_ALTITUDE_MIN_M), LOW_ALTITUDE_MAX_M) / FOOT_M
