@@ -27,6 +27,7 @@ from xsf_sitl.recording.scene import default_exaggeration, scene_strips
 from xsf_sitl.recording.sinks import RecordingError, rerun_command
 from xsf_sitl.sitl.sensors import SensorSuite
 from xsf_sitl.dynamics.simulation import Simulation
+from xsf_sitl.sitl.vibration import VibrationMonitor
 from xsf_sitl.dynamics.structure import build_tables
 from xsf_sitl.vehicle import load_vehicle
 from xsf_sitl.wire.hil import EXCHANGE_PERIOD_S as EXCHANGE_S
@@ -108,7 +109,7 @@ def run_rigid(recorder: Recorder, sim: Simulation, steps: int) -> list:
 def test_entity_tree(flexible_run):
     series = [
         "position_m", "velocity_m_s", "attitude_deg", "wind_m_s", "rotor_speed_rad_s", "rotor_thrust_n",
-        "swivel_deg", "imu/accel_m_s2", "imu/gyro_rad_s", "actuators",
+        "swivel_deg", "imu/accel_m_s2", "imu/gyro_rad_s", "imu/vibe_m_s2", "actuators",
         *(f"arm_tip_deflection_mm/arm{j}" for j in range(1, 5)),
         *(f"blade_tip_deflection_mm/blade{j}{b}" for j in range(1, 5) for b in "ab"),
         *(f"modal_coords_mm/arm{j}" for j in range(1, 5)),
@@ -180,6 +181,15 @@ def test_logged_state_series(flexible_run):
         np.testing.assert_allclose(np.array(modal[i]) * 1e-3, coords)
     assert len(modal[0]) == sum(modes) == 3  # blade lag 1, flap 1, flap 2
     assert actuators[0] == COMMANDS and len(imu[0]) == 3
+    # the vibration level is ArduPilot's VIBE of the recorded specific force so far (xsf_sitl.sitl.vibration,
+    # tested against its closed forms in test_vibration): fed the file's own samples, the same values
+    _, accel = column(chunks["/world/series/imu/accel_m_s2"], "Scalars:scalars")
+    _, vibe = column(chunks["/world/series/imu/vibe_m_s2"], "Scalars:scalars")
+    monitor = VibrationMonitor()
+    for k, sample in enumerate(accel):
+        monitor.add(np.array(sample), EXCHANGE_S)
+        np.testing.assert_allclose(vibe[k], monitor.level_m_s2, rtol=1e-12, atol=1e-15)
+    assert max(max(v) for v in vibe) > 0.0  # the arms and blades ring: there is something to measure
     names = static_values(chunks["/world/series/actuators"], "SeriesLines:names")
     assert names == ["motor1", "motor2", "motor3", "motor4", "swivel1", "swivel3"]
 

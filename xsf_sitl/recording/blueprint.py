@@ -94,7 +94,8 @@ def build_blueprint(
     if actuators:
         last_tabs.append(plot("Actuators", "actuators"))
     if imu:
-        last_tabs += [plot("IMU specific force [m/s^2]", "imu/accel_m_s2"), plot("IMU rate [rad/s]", "imu/gyro_rad_s")]
+        last_tabs += [plot("IMU specific force [m/s^2]", "imu/accel_m_s2"), plot("IMU rate [rad/s]", "imu/gyro_rad_s"),
+                      plot("Vibration (VIBE) [m/s^2]", "imu/vibe_m_s2")]
     last_tabs.append(rrb.TextDocumentView(name="Info", origin=f"/{prefixes[0]}/info"))
     panels: list = [
         rrb.Horizontal(

@@ -41,6 +41,8 @@ from .events import Event, FlightEvents
 from .footer import NO_FOOTER_WARNING, add_footer, dropping_stderr_lines
 from .scene import default_exaggeration, scene_strips
 from .sinks import SERVE_GRPC_PORT, SERVE_WEB_PORT, VIEWER_PORT, RecordingError, open_sinks, stop_process
+from ..sitl.vibration import VibrationMonitor
+from ..wire.hil import EXCHANGE_PERIOD_S
 
 if TYPE_CHECKING:
     import subprocess
@@ -259,7 +261,9 @@ class Recorder:
         self._trail_end: np.ndarray | None = None
         self._scene_rows: list[int] = []
         self._state = _Buffer(_MODAL + sim.layout.flexible_dofs)
-        self._imu = _Buffer(6)
+        self._imu = _Buffer(9)  # specific force, rate, vibration level (ArduPilot's VIBE of the samples so far)
+        self._vibration = VibrationMonitor()
+        self._last_imu_s: float | None = None
         self._actuators = _Buffer(len(ACTUATOR_NAMES))
         self._series = _state_series(sim)
         self._events = FlightEvents()
@@ -362,6 +366,7 @@ class Recorder:
         actuator_colors = np.stack([*ROTOR_COLORS, lighter(ROTOR_COLORS[0]), lighter(ROTOR_COLORS[2])])
         named = [*self._series, Series("imu/accel_m_s2", "xyz", AXIS_COLORS, _columns(slice(0, 3))),
                  Series("imu/gyro_rad_s", "xyz", AXIS_COLORS, _columns(slice(3, 6))),
+                 Series("imu/vibe_m_s2", "xyz", AXIS_COLORS, _columns(slice(6, 9))),
                  Series("actuators", ACTUATOR_NAMES, actuator_colors, _columns(slice(0, 6)))]
         for series in named:
             lines = rr.SeriesLines(
@@ -409,7 +414,11 @@ class Recorder:
             self._actuators.push(t, commands)
             self.logged_actuators = True
         if imu is not None:
-            self._imu.push(t, imu.accel_frd_m_s2, imu.gyro_frd_rad_s)
+            dt = EXCHANGE_PERIOD_S if self._last_imu_s is None else t - self._last_imu_s
+            if dt > 0.0:  # a repeated sample (the same exchange logged twice) is not new vibration
+                self._vibration.add(imu.accel_frd_m_s2, dt)
+            self._last_imu_s = t
+            self._imu.push(t, imu.accel_frd_m_s2, imu.gyro_frd_rad_s, self._vibration.level_m_s2)
             self.logged_imu = True
         if t + _TIME_EPS_S >= self._next_scene_s:
             self._scene_rows.append(buffered.count - 1)
@@ -516,7 +525,8 @@ class Recorder:
         if imu_times.size:
             index = [rr.TimeColumn(TIMELINE, duration=imu_times)]
             rec.send_columns(f"{p}/series/imu/accel_m_s2", indexes=index, columns=[_scalar_column(imu[:, :3])])
-            rec.send_columns(f"{p}/series/imu/gyro_rad_s", indexes=index, columns=[_scalar_column(imu[:, 3:])])
+            rec.send_columns(f"{p}/series/imu/gyro_rad_s", indexes=index, columns=[_scalar_column(imu[:, 3:6])])
+            rec.send_columns(f"{p}/series/imu/vibe_m_s2", indexes=index, columns=[_scalar_column(imu[:, 6:])])
         if act_times.size:
             index = [rr.TimeColumn(TIMELINE, duration=act_times)]
             rec.send_columns(f"{p}/series/actuators", indexes=index, columns=[_scalar_column(act)])
