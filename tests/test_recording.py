@@ -311,7 +311,7 @@ def test_blueprint_leaves_out_views_without_data(vehicle, tmp_path):
             recorder.log_state(sim.step(COMMANDS[:4], COMMANDS[4:], EXCHANGE_S))
     found = views(read_blueprint(path))
     assert "Thrust [N]" in found and "XSF, deflections x5" in found
-    assert not {"Actuators", "IMU specific force [m/s^2]", "IMU rate [rad/s]"} & set(found)
+    assert not {"Actuators", "IMU specific force [m/s^2]", "IMU rate [rad/s]", "Vibration (VIBE) [m/s^2]"} & set(found)
 
 
 def test_events_of_a_flight(vehicle, tmp_path):
