@@ -418,13 +418,22 @@ def test_done_is_0(args):
     assert proc.returncode == 0 and proc.stdout, proc.stderr
 
 
+@pytest.mark.parametrize("flag", ["--help", "-h"])
+def test_upload_help_is_its_own(flag):
+    """``xsf-sitl upload --help``: the upload command's usage (its options), exit 0."""
+    proc = run(MODULE_CMD, "upload", flag)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("usage: xsf-sitl upload") and "--keep-home" in proc.stdout, proc.stdout
+
+
 @pytest.mark.parametrize("args", [
     ("px4-params", "--vehicle", "missing.toml"),
     ("bench", "--quick", "--vehicle", "missing.toml"),
     ("compare", "missing.plan"),
     ("upload", "missing.plan", "--timeout", "0.5"),
+    ("upload", "--timeout", "0.5", "missing.plan"),  # an option before the file is the upload command's too
     ("serve", "--rate", "0"),
-], ids=["px4-params", "bench", "compare", "upload", "serve-rate"])
+], ids=["px4-params", "bench", "compare", "upload", "upload-option-first", "serve-rate"])
 def test_bad_input_is_2(args, tmp_path):
     proc = run(MODULE_CMD, *args, cwd=tmp_path)
     assert proc.returncode == 2, (proc.returncode, proc.stderr)

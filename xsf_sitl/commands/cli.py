@@ -408,9 +408,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--png", metavar="FILE.png", help="draw the three comparisons (needs matplotlib); data in FILE.npz")
     p.set_defaults(func=_cmd_compare)
 
+    # every argument goes to the upload command's own parser (commands/upload.py): no prefix character here, so
+    # "--help" or an option before the mission file is passed on, not taken for an option of this parser
     p = sub.add_parser("upload", help="upload a mission file to any MAVLink vehicle (tools/upload_mission.py)",
-                       add_help=False)
-    p.add_argument("rest", nargs=argparse.REMAINDER)
+                       add_help=False, prefix_chars="\0")
+    p.add_argument("rest", nargs="*")
     p.set_defaults(func=_cmd_upload)
 
     p = sub.add_parser("px4-params", help="PX4 parameters (NAME=VALUE lines) for flying the XSF with PX4 SITL")
