@@ -155,15 +155,25 @@ class RotorPlacement:
         return 1.0 if self.spin == "cw" else -1.0
 
 
+RIM_CONTACTS_PER_ROTOR = 6  # default contact points on each rotor disc's rim
+BODY_TOP_CONTACTS = 4  # default contact points on the rim of the central body's top face
+
+
 @dataclass(frozen=True)
 class LandingGear:
-    """Feet fixed to the central body (body FRD, metres) with a spring-damper-friction contact."""
+    """Feet fixed to the central body (body FRD, metres) with a spring-damper-friction contact.
+
+    ``contact_points_m``: the other points of the airframe that meet the ground in a crash, with the same contact
+    law, body FRD; None (the key absent from the file) derives them from the geometry
+    (:func:`default_contact_points`, read through ``Vehicle.contact_points_m``), an empty list has none.
+    """
 
     feet_m: tuple[tuple[float, float, float], ...]
     stiffness_n_m: float
     damping_n_s_m: float
     friction_coefficient: float
     friction_speed_m_s: float
+    contact_points_m: tuple[tuple[float, float, float], ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -260,6 +270,13 @@ class Vehicle:
         return self.total_mass_kg - len(self.rotors) * (self.arm_mass_kg + self.mass_at_arm_tip_kg)
 
     @property
+    def contact_points_m(self) -> tuple[tuple[float, float, float], ...]:
+        """The airframe's contact points beyond the feet: the file's ``landing_gear.contact_points_m``, else
+        :func:`default_contact_points` of this geometry."""
+        listed = self.landing_gear.contact_points_m
+        return default_contact_points(self) if listed is None else listed
+
+    @property
     def central_body_inertia_kg_m2(self) -> tuple[float, float, float]:
         """Solid cylinder about its centre: (m(3r^2+h^2)/12, same, m r^2/2)."""
         m = self.central_body_mass_kg
@@ -290,6 +307,30 @@ class Vehicle:
             blade={"modes": modes, "damping_ratio": tuple(self.blade.damping_ratio[:1]) * modes,
                    "lag_modes": modes if lag_modes is None else lag_modes},
         )
+
+
+def default_contact_points(v: Vehicle) -> tuple[tuple[float, float, float], ...]:
+    """The contact points of the undeformed airframe beyond the feet, body FRD: each arm tip (on the arm's axis,
+    z = 0), ``RIM_CONTACTS_PER_ROTOR`` points on each rotor disc's rim (radius hub + blade, in the unswivelled rotor
+    plane ``rotor.mast_height_m`` above the arm tip, the first along the arm) and ``BODY_TOP_CONTACTS`` on the rim of
+    the central body's top face (z = -height/2, at 45 degrees to the arms), so that a vehicle on its back rests
+    on its body, not on one point."""
+    reach = v.arm.root_radius_m + v.arm.length_m
+    rim = v.blade.hub_radius_m + v.blade.length_m
+    points = []
+    for placement in sorted(v.rotors, key=lambda r: r.number):
+        a = math.radians(placement.arm_azimuth_deg)
+        tip = (reach * math.cos(a), reach * math.sin(a))
+        points.append((round(tip[0], 12), round(tip[1], 12), 0.0))
+        for i in range(RIM_CONTACTS_PER_ROTOR):
+            b = a + 2.0 * math.pi * i / RIM_CONTACTS_PER_ROTOR
+            points.append((round(tip[0] + rim * math.cos(b), 12), round(tip[1] + rim * math.sin(b), 12),
+                           -v.rotor.mast_height_m))
+    r, top = v.central_body.radius_m, -0.5 * v.central_body.height_m
+    for i in range(BODY_TOP_CONTACTS):
+        b = math.pi / 4.0 + 2.0 * math.pi * i / BODY_TOP_CONTACTS
+        points.append((round(r * math.cos(b), 12), round(r * math.sin(b), 12), top))
+    return tuple(points)
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -477,6 +518,14 @@ class _Section:
             out.append(float(item))
         return tuple(out)
 
+    def points(self, key: str) -> tuple[tuple[float, float, float], ...]:
+        """A list of [x, y, z] points."""
+        value = self._raw(key)
+        if not isinstance(value, list):
+            raise self._error(key, f"must be a list of [x, y, z] points, got {value!r}")
+        listed = _Section({f"{key}[{i}]": point for i, point in enumerate(value)}, self.name)
+        return tuple(listed.vector(f"{key}[{i}]", 3) for i in range(len(value)))  # type: ignore[misc]
+
     def ratios(self, key: str, length: int) -> tuple[float, ...]:
         value = self.vector(key, length)
         for i, ratio in enumerate(value):
@@ -584,13 +633,14 @@ def _vehicle_from_dict(data: dict[str, Any], source: str) -> Vehicle:
     feet = s._raw("feet_m")
     if not isinstance(feet, list) or len(feet) < 3:
         raise VehicleError("landing_gear.feet_m must list at least three [x, y, z] feet", "landing_gear.feet_m")
-    feet_s = _Section({f"feet_m[{i}]": foot for i, foot in enumerate(feet)}, "landing_gear")
     gear = LandingGear(
-        feet_m=tuple(feet_s.vector(f"feet_m[{i}]", 3) for i in range(len(feet))),  # type: ignore[misc]
+        feet_m=s.points("feet_m"),
         stiffness_n_m=s.number("stiffness_n_m", positive=True),
         damping_n_s_m=s.number("damping_n_s_m", non_negative=True),
         friction_coefficient=s.number("friction_coefficient", non_negative=True),
         friction_speed_m_s=s.number("friction_speed_m_s", positive=True),
+        # optional: derived from the geometry when absent (default_contact_points)
+        contact_points_m=s.points("contact_points_m") if "contact_points_m" in s.data else None,
     )
     s.finish()
 

@@ -1,11 +1,15 @@
-"""Ground contact of the landing gear: each foot fixed to the central body meets the plane z_NED = 0.
+"""Ground contact of the airframe: points fixed to the central body meet the plane z_NED = 0.
+
+The points are the landing-gear feet and the airframe's other contact points (arm tips, rotor disc rims, the top
+of the body: ``Vehicle.contact_points_m``), at their undeformed positions in body axes, so that a vehicle that
+flips or falls on its side rests on its airframe (docs/model.md, "Ground contact").  Every point has the same law:
 
 Normal force N = k d + c d' for penetration d > 0 (zero when that would pull), friction F_t = -mu N v_t /
 sqrt(|v_t|^2 + v_reg^2): Coulomb above the regularisation speed v_reg, viscous below, so the force is smooth and
-the implicit integrator converges.  Forces act at the feet and enter the body's generalised forces (F, s x F).
+the implicit integrator converges.  Forces act at the points and enter the body's generalised forces (F, s x F).
 
 The contact's stiffness k and damping (c normal, mu N / sqrt(|v_t|^2 + v_reg^2) tangential: the regularised
-friction is a stiff viscous damper at low slip speed) are added to the iteration matrix through the foot's
+friction is a stiff viscous damper at low slip speed) are added to the iteration matrix through the point's
 Jacobian J = [I, -[s]x] (body components): K_t += J^T A^T diag(0, 0, k) A J, C_t += J^T A^T diag(c_t, c_t, c) A J,
 so that a rigid model with a 1 ms step stays stable on the ground.
 """
@@ -23,38 +27,45 @@ from .rotation import cross
 
 @kernel
 def ground_contact(pos, vel, omega, att, gear, rhs, kt, ct, tmp, fb, v):
-    """Landing-gear feet on the ground plane z_NED = 0: spring-damper normal force, regularised Coulomb friction.
+    """The feet, then the other contact points, on the ground plane z_NED = 0 (``_point_contact``).
 
     ``gear``: ``structure.GroundTables``."""
-    feet = gear.feet
-    k, c, mu, vreg = gear.stiffness, gear.damping, gear.friction, gear.friction_speed
-    for i in range(feet.shape[0]):
-        sf = feet[i]
-        depth = pos[2] + att[2, 0] * sf[0] + att[2, 1] * sf[1] + att[2, 2] * sf[2]
-        if depth <= 0.0:
-            continue
-        cross(omega, sf, tmp)
-        for r in range(3):
-            v[r] = vel[r] + att[r, 0] * tmp[0] + att[r, 1] * tmp[1] + att[r, 2] * tmp[2]
-        normal = k * depth + c * v[2]
-        if normal <= 0.0:
-            continue
-        scale = mu * normal / math.sqrt(v[0] * v[0] + v[1] * v[1] + vreg * vreg)
-        fx, fy, fz = -scale * v[0], -scale * v[1], -normal
-        for r in range(3):  # body components A^T F
-            fb[r] = att[0, r] * fx + att[1, r] * fy + att[2, r] * fz
-            rhs[r] += fb[r]
-        cross(sf, fb, tmp)
-        for r in range(3):
-            rhs[3 + r] += tmp[r]
-        damping_t = mu * normal / math.sqrt(v[0] * v[0] + v[1] * v[1] + vreg * vreg)
-        _add_foot_matrix(att, sf, 0.0, 0.0, k, kt)
-        _add_foot_matrix(att, sf, damping_t, damping_t, c, ct)
+    for i in range(gear.feet.shape[0]):
+        _point_contact(gear.feet[i], pos, vel, omega, att, gear, rhs, kt, ct, tmp, fb, v)
+    for i in range(gear.airframe.shape[0]):
+        _point_contact(gear.airframe[i], pos, vel, omega, att, gear, rhs, kt, ct, tmp, fb, v)
 
 
 @kernel
-def _add_foot_matrix(att, sf, dx, dy, dz, out):
-    """out[0:6, 0:6] += J^T A^T diag(dx, dy, dz) A J with J = [I, -[sf]x] (a foot's velocity Jacobian)."""
+def _point_contact(sf, pos, vel, omega, att, gear, rhs, kt, ct, tmp, fb, v):
+    """One point ``sf`` (body axes) on the ground: spring-damper normal force, regularised Coulomb friction, added to
+    the body's generalised forces ``rhs`` and to the iteration matrices ``kt``, ``ct`` (module docstring)."""
+    k, c, mu, vreg = gear.stiffness, gear.damping, gear.friction, gear.friction_speed
+    depth = pos[2] + att[2, 0] * sf[0] + att[2, 1] * sf[1] + att[2, 2] * sf[2]
+    if depth <= 0.0:
+        return
+    cross(omega, sf, tmp)
+    for r in range(3):
+        v[r] = vel[r] + att[r, 0] * tmp[0] + att[r, 1] * tmp[1] + att[r, 2] * tmp[2]
+    normal = k * depth + c * v[2]
+    if normal <= 0.0:
+        return
+    scale = mu * normal / math.sqrt(v[0] * v[0] + v[1] * v[1] + vreg * vreg)
+    fx, fy, fz = -scale * v[0], -scale * v[1], -normal
+    for r in range(3):  # body components A^T F
+        fb[r] = att[0, r] * fx + att[1, r] * fy + att[2, r] * fz
+        rhs[r] += fb[r]
+    cross(sf, fb, tmp)
+    for r in range(3):
+        rhs[3 + r] += tmp[r]
+    damping_t = mu * normal / math.sqrt(v[0] * v[0] + v[1] * v[1] + vreg * vreg)
+    _add_point_matrix(att, sf, 0.0, 0.0, k, kt)
+    _add_point_matrix(att, sf, damping_t, damping_t, c, ct)
+
+
+@kernel
+def _add_point_matrix(att, sf, dx, dy, dz, out):
+    """out[0:6, 0:6] += J^T A^T diag(dx, dy, dz) A J with J = [I, -[sf]x] (a contact point's velocity Jacobian)."""
     # B = A^T diag A (3 x 3, body components)
     b = np.empty((3, 3))
     for i in range(3):

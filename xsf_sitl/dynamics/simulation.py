@@ -10,6 +10,7 @@ commands and read :class:`State`.  The model (``flexible.py`` or ``rigid.py``) i
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -24,12 +25,45 @@ from .rotation import euler_from_quat, quat_to_matrix
 from ..vehicle import GRAVITY_M_S2, Vehicle
 from ..wire.hil import EXCHANGE_PERIOD_S
 
-LINEAR_BEAM_LIMIT = 0.25  # tip deflection / length beyond which the linear beam model is meaningless
+LINEAR_BEAM_LIMIT = 0.25  # tip deflection / length beyond which the linear beam model is only qualitative
 
 
 class SimulationError(RuntimeError):
-    """The integration cannot go on (non-finite state, deflection beyond the linear range); the last good state
-    is kept in ``Simulation.state``."""
+    """The integration cannot go on (non-finite state, a mass matrix no longer positive definite, or a deflection
+    beyond the linear range with ``stop_outside_linear_range``); the last good state is kept in
+    ``Simulation.state``."""
+
+
+class LinearRangeWarning(RuntimeWarning):
+    """A tip left the linear-beam range (``LINEAR_BEAM_LIMIT``); issued once per :class:`Simulation`, which goes on
+    and counts the time spent outside (``Simulation.linear_range``)."""
+
+
+@dataclass(frozen=True)
+class LinearRangeReport:
+    """How far a run went beyond the linear-beam range (a tip deflection above ``LINEAR_BEAM_LIMIT`` of its length).
+
+    ``time_outside_s``: simulated time of the ``step`` calls that ended with some tip outside the range (counted
+    per call, i.e. per exchange period); ``worst_ratio``: the largest tip deflection / length seen at the end of any
+    call (also when within the range); ``worst_body``: the arm or blade it belongs to ("arm2", "blade3b"; "" for the
+    rigid model); ``first_exceeded_s``: when the range was first left, None if never.
+    """
+
+    time_outside_s: float
+    worst_ratio: float
+    worst_body: str
+    first_exceeded_s: float | None
+
+    @property
+    def exceeded(self) -> bool:
+        return self.first_exceeded_s is not None
+
+    def text(self) -> str:
+        """One line for a summary: "within the linear-beam range" or the counts."""
+        if not self.exceeded:
+            return "within the linear-beam range"
+        return (f"outside the linear-beam range for {self.time_outside_s:.3f} s from t = {self.first_exceeded_s:.3f} s; "
+                f"worst {self.worst_body} at {self.worst_ratio:.2f} of its length (range {LINEAR_BEAM_LIMIT:g})")
 
 
 @dataclass(frozen=True)
@@ -83,7 +117,9 @@ class Simulation:
     ``on_ground``: start resting on the landing gear with the arms sagging under their weight (else at the origin,
     undeformed, in free fall).  ``gravity``, ``aerodynamics`` and ``centrifugal_stiffening`` switch those terms off
     for validation runs (with a model name only); ``corrections`` is the number of Newton corrections per step
-    (docs/model.md, "Time integration").
+    (docs/model.md, "Time integration").  Beyond the linear-beam range (a tip deflection above
+    ``LINEAR_BEAM_LIMIT`` of its length) the run goes on, warns once (:class:`LinearRangeWarning`) and counts it
+    (``linear_range``); ``stop_outside_linear_range`` makes it a :class:`SimulationError` instead.
     """
 
     def __init__(
@@ -99,6 +135,7 @@ class Simulation:
         aerodynamics: bool = True,
         centrifugal_stiffening: bool = True,
         corrections: int = 1,
+        stop_outside_linear_range: bool = False,
     ) -> None:
         if isinstance(model, str):
             if model not in MODELS:
@@ -127,6 +164,10 @@ class Simulation:
         if not (self.step_s > 0.0 and math.isfinite(self.step_s)):
             raise ValueError(f"step_s must be positive, got {step_s!r}")
         self.corrections = int(corrections)
+        self.stop_outside_linear_range = bool(stop_outside_linear_range)
+        self._outside_s = 0.0
+        self._worst = (0.0, "")  # (tip deflection / length, body)
+        self._first_exceeded_s: float | None = None
         self.context = system.new_context()
         self._workspace = system.workspace()
         if on_ground and not system.fixed_base:
@@ -225,23 +266,38 @@ class Simulation:
             raise SimulationError(f"mass matrix lost positive definiteness at t = {self.time_s + self.step_s:.6f} s"
                                   f"{self._most_deflected()}; last good state kept")
         state = self.state
-        if self._within_linear_range(state):  # the common case, without building the per-body list
+        if not self.layout.flexible_dofs:
             return state
-        for body, deflection, limit in self._tip_deflections(state):
-            if deflection > limit:  # the state is meaningless: back to the one before this call
-                self.context.restore(before)
-                raise SimulationError(
-                    f"{body} tip deflection {deflection:.3f} m exceeds the linear-beam range ({limit:.3f} m) "
-                    f"at t = {state.time_s:.6f} s; last good state kept (t = {self.time_s:.6f} s)"
-                )
+        ratio = max(float(np.abs(state.arm_tip_deflection_m).max(initial=0.0)) / self.vehicle.arm.length_m,
+                    float(np.abs(state.blade_tip_deflection_m).max(initial=0.0)) / self.vehicle.blade.length_m)
+        if ratio <= self._worst[0] and ratio <= LINEAR_BEAM_LIMIT:  # the common case, without the per-body list
+            return state
+        body, deflection, limit = max(self._tip_deflections(state), key=lambda b: b[1] / b[2])
+        self._worst = max(self._worst, (ratio, body))
+        if ratio <= LINEAR_BEAM_LIMIT:
+            return state
+        if self.stop_outside_linear_range:  # back to the state before this call
+            self.context.restore(before)
+            raise SimulationError(
+                f"{body} tip deflection {deflection:.3f} m exceeds the linear-beam range ({limit:.3f} m) "
+                f"at t = {state.time_s:.6f} s; last good state kept (t = {self.time_s:.6f} s)"
+            )
+        self._outside_s += dt
+        if self._first_exceeded_s is None:
+            self._first_exceeded_s = state.time_s
+            warnings.warn(
+                f"{body} tip deflection {deflection:.3f} m exceeds the linear-beam range ({limit:.3f} m) at "
+                f"t = {state.time_s:.3f} s: going on, the deformation is only qualitative while outside (time outside "
+                "counted in the summary; reported once)",
+                LinearRangeWarning, stacklevel=2)
         return state
 
-    def _within_linear_range(self, state: State) -> bool:
-        """Every arm and blade tip within LINEAR_BEAM_LIMIT of its length (the quick test before the per-body one)."""
-        arm_limit = LINEAR_BEAM_LIMIT * self.vehicle.arm.length_m
-        blade_limit = LINEAR_BEAM_LIMIT * self.vehicle.blade.length_m
-        return bool(np.abs(state.arm_tip_deflection_m).max(initial=0.0) <= arm_limit
-                    and np.abs(state.blade_tip_deflection_m).max(initial=0.0) <= blade_limit)
+    @property
+    def linear_range(self) -> LinearRangeReport:
+        """The run so far against the linear-beam range (``LinearRangeReport``)."""
+        ratio, body = self._worst
+        return LinearRangeReport(time_outside_s=self._outside_s, worst_ratio=ratio, worst_body=body,
+                                 first_exceeded_s=self._first_exceeded_s)
 
     def _tip_deflections(self, state: State) -> list[tuple[str, float, float]]:
         """(body, largest tip deflection, linear-beam limit) of each arm and blade, arm1, blade1a, blade1b, arm2..."""

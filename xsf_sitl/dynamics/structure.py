@@ -43,7 +43,7 @@ HUB_RING_POINTS = 4  # the spinning hub as 4 equal masses on a ring: isotropic i
 
 class Field(NamedTuple):
     """One entry of a kernel table: its name, shape (symbols: Na arm and Nb blade quadrature points, nam arm modes,
-    nbm blade flap modes, Ns stator and Nh hub points, Nf feet; "" for a float, "int" for an integer, or the name
+    nbm blade flap modes, Ns stator and Nh hub points, Nf feet, Np other contact points; "" for a float, "int" for an integer, or the name
     of a nested table), units and meaning."""
 
     name: str
@@ -82,12 +82,16 @@ def flat_size(fields: tuple[Field, ...]) -> int:
 
 GROUND_FIELDS = (
     Field("feet", "(Nf, 3)", "m", "landing-gear feet, body axes"),
-    Field("stiffness", "", "N/m", "normal stiffness of a foot"),
-    Field("damping", "", "N s/m", "normal damping of a foot"),
+    Field("airframe", "(Np, 3)", "m",
+          "the other contact points (arm tips, rotor disc rims, body top: ``Vehicle.contact_points_m``), undeformed, "
+          "body axes"),
+    Field("stiffness", "", "N/m", "normal stiffness of a contact point"),
+    Field("damping", "", "N s/m", "normal damping of a contact point"),
     Field("friction", "", "-", "Coulomb friction coefficient"),
     Field("friction_speed", "", "m/s", "regularisation speed of the friction (``ground.py``)"),
 )
-GroundTables = table_type("GroundTables", GROUND_FIELDS, "The landing gear on the ground plane (``ground.py``).")
+GroundTables = table_type("GroundTables", GROUND_FIELDS,
+                          "The landing gear and the airframe's other contact points on the ground plane (``ground.py``).")
 
 FLEXIBLE_FIELDS = (
     Field("arm_frame", "(4, 3, 3)", "-", "columns: arm x (along the arm), y, z (down) in body axes"),
@@ -442,6 +446,7 @@ def build_tables(vehicle: Vehicle, fixed_base: bool = False) -> tuple[FlexibleTa
         fixed_base=1.0 if fixed_base else 0.0,
         ground=GroundTables(
             feet=np.array(gear.feet_m, dtype=float),
+            airframe=np.array(vehicle.contact_points_m, dtype=float).reshape(-1, 3),
             stiffness=gear.stiffness_n_m,
             damping=gear.damping_n_s_m,
             friction=gear.friction_coefficient,
