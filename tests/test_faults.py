@@ -341,7 +341,8 @@ def soft_vehicle(tmp_path: Path) -> Path:
 
 def test_divergence_stops_serve_naming_the_body_and_the_time(tmp_path: Path) -> None:
     path = tmp_path / "divergence.rrd"
-    with serving(path, "--model", "flexible", "--vehicle", str(soft_vehicle(tmp_path))) as serve:
+    with serving(path, "--model", "flexible", "--vehicle", str(soft_vehicle(tmp_path)),
+                 "--stop-outside-linear-range") as serve:
         pilot = Px4LikeAutopilot("tcp", serve.port, policy=lambda f: ([1.0] * 4, True), max_frames=1000,
                                   silence_s=FIRST_FRAME_S)
         pilot.start()
@@ -364,8 +365,8 @@ def test_divergence_stops_serve_naming_the_body_and_the_time(tmp_path: Path) -> 
 def test_divergence_in_simulate_is_one_line_and_the_csv_ends_with_the_last_good_state(tmp_path: Path) -> None:
     csv = tmp_path / "t.csv"
     proc = subprocess.run([sys.executable, "-m", "xsf_sitl", "simulate", "--vehicle", str(soft_vehicle(tmp_path)),
-                           "--throttle", "1", "--duration", "1", "--csv", str(csv)], cwd=ROOT, capture_output=True,
-                          text=True, timeout=300, check=False)
+                           "--throttle", "1", "--duration", "1", "--csv", str(csv), "--stop-outside-linear-range"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=300, check=False)
     assert proc.returncode == exit_code(Outcome.SIMULATION_STOPPED) == 1, proc.stderr
     (line,) = proc.stderr.strip().splitlines()
     found = re.fullmatch(r"xsf-sitl: error: (arm\d) tip deflection [\d.]+ m exceeds the linear-beam range "

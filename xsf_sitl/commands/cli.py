@@ -11,6 +11,7 @@ import json
 import math
 import sys
 import threading
+import warnings
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -87,6 +88,7 @@ def _add_mission_flight(p: argparse.ArgumentParser, seed_help: str) -> None:
     p.add_argument("--speed", type=float, default=0.0, help="0: as fast as possible (default); X: X times real time")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     _add_instance(p)
+    _add_linear_range(p)
 
 
 def _add_instance(p: argparse.ArgumentParser) -> None:
@@ -97,6 +99,17 @@ def _add_instance(p: argparse.ArgumentParser) -> None:
 def _add_vehicle(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicle", default=str(default_vehicle_path()),
                    help="vehicle TOML file, or the name of a shipped vehicle, e.g. xsf_carbon (default: %(default)s)")
+
+
+def _add_linear_range(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--stop-outside-linear-range", action="store_true",
+                   help="stop the simulation when a tip leaves the linear-beam range (0.25 of its length; default: "
+                        "go on, warn once and count it in the summary)")
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """A warning as one line on stderr, "xsf-sitl: warning: ...", as the commands' other messages."""
+    print(f"xsf-sitl: warning: {message}", file=sys.stderr, flush=True)
 
 
 def _note_compiling() -> None:
@@ -120,7 +133,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM ends the run like Ctrl-C: files closed
     try:
         summary = run_open_loop(vehicle, args.model, args.duration, motors, swivels, args.csv, args.csv_interval,
-                                _recording_options(args))
+                                _recording_options(args), args.stop_outside_linear_range)
     except SimulationError as exc:  # the integration cannot go on: the last good state is kept (and written)
         print(f"xsf-sitl: error: {exc}", file=sys.stderr)
         return exit_code(Outcome.SIMULATION_STOPPED)
@@ -187,7 +200,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     if args.transport == "udp" and args.port == 0 and args.autopilot == "px4":
         raise ValueError("--port 0 over UDP: PX4 binds the port, so name it (or use --autopilot builtin)")
     _check_speed(args.speed)
-    sim = Simulation(vehicle, args.model, exchange_period_s=1.0 / args.rate)
+    sim = Simulation(vehicle, args.model, exchange_period_s=1.0 / args.rate,
+                     stop_outside_linear_range=args.stop_outside_linear_range)
     home = args.home or DEFAULT_HOME
     config = SitlConfig(
         transport=args.transport,
@@ -249,7 +263,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     instance_system_id(args.instance)  # checked before flying
     summary = fly_mission(vehicle, find_mission(args.mission), args.model, args.seed, args.speed, args.csv,
                           _recording_options(args), args.quiet, args.ground_truth, gcs_outputs=args.gcs_output,
-                          instance=args.instance)
+                          instance=args.instance, stop_outside_linear_range=args.stop_outside_linear_range)
     print(summary.text(), flush=True)
     return exit_code(summary.outcome)
 
@@ -267,7 +281,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     record = {"path": args.record} if args.record else None
     instance_system_id(args.instance)  # checked before flying
     result = compare_mission(vehicle, find_mission(args.mission), args.seed, args.speed, record, args.png, args.quiet,
-                             instance=args.instance)
+                             instance=args.instance, stop_outside_linear_range=args.stop_outside_linear_range)
     print(result.text(), flush=True)
     if args.record:
         print(f"recording written to {args.record} (world/flexible, world/rigid)")
@@ -302,6 +316,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--csv", help="write the trajectory to this CSV file")
     p.add_argument("--csv-interval", type=float, default=EXCHANGE_PERIOD_S,
                    help="seconds between CSV rows (default %(default)s)")
+    _add_linear_range(p)
     _add_recording(p)
     p.set_defaults(func=_cmd_simulate)
 
@@ -338,6 +353,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--signing-key", metavar="FILE",
                    help="builtin: MAVLink 2 signing key file of the ground-station port (32 bytes or 64 hex digits; "
                         "default: $XSF_SIGNING_KEY)")
+    _add_linear_range(p)
     _add_gcs_output(p)
     _add_recording(p)
     p.set_defaults(func=_cmd_serve)
@@ -382,7 +398,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except argparse.ArgumentTypeError as exc:
         parser.error(str(exc))
-    return _run(lambda: _check_outputs(args) or args.func(args))
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        return _run(lambda: _check_outputs(args) or args.func(args))
 
 
 def _check_outputs(args: argparse.Namespace) -> None:

@@ -285,12 +285,14 @@ def write_png(result: Comparison, path: str | Path) -> Path:
 
 def compare_mission(vehicle: Vehicle, mission_file: str | Path, seed: int = 0, speed: float = 0.0,
                     record: dict | None = None, png: str | Path | None = None, quiet: bool = False,
-                    log: Callable[[str], None] | None = None, instance: int = 0) -> Comparison:
+                    log: Callable[[str], None] | None = None, instance: int = 0,
+                    stop_outside_linear_range: bool = False) -> Comparison:
     """Fly ``mission_file`` on the flexible then the rigid model (same firmware, same seed) and compare (Figs. 5-7).
 
     ``record``: :class:`~xsf_sitl.recording.recorder.RecordingSession` sink options (e.g. ``{"path": "compare.rrd"}``): both
     runs go into that one recording, under ``world/flexible`` and ``world/rigid``.  ``png``: write the figure there
-    (:func:`write_png`).  ``speed``, ``quiet``, ``log``, ``instance`` as for :func:`~xsf_sitl.commands.fly.fly_mission`.
+    (:func:`write_png`).  ``speed``, ``quiet``, ``log``, ``instance``, ``stop_outside_linear_range`` as for
+    :func:`~xsf_sitl.commands.fly.fly_mission`.
     """
     from xsf_sitl.wire.mission_file import load_mission
 
@@ -314,7 +316,8 @@ def compare_mission(vehicle: Vehicle, mission_file: str | Path, seed: int = 0, s
             series = StateSeries()
             recorder = None if session is None else {"recording": session.recording, "prefix": f"{PREFIX}/{model}"}
             summaries[model] = fly_mission(vehicle, mission_file, model, seed, speed, record=recorder, quiet=quiet,
-                                           log=log, trajectory_observers=[series.observe], instance=instance)
+                                           log=log, trajectory_observers=[series.observe], instance=instance,
+                                           stop_outside_linear_range=stop_outside_linear_range)
             if summaries[model].outcome is Outcome.INTERRUPTED:
                 print(summaries[model].text(), flush=True)
                 raise KeyboardInterrupt  # the second run is not started; the recording is closed below

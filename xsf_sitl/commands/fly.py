@@ -23,7 +23,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from ..dynamics.simulation import Simulation, State
+from ..dynamics.simulation import LinearRangeReport, Simulation, State
 from ..wire.ground_station import PX4_AUTO_MISSION, FlightWatch, GroundStation, UploadTimeout, WatchEnd
 from ..wire.mavlink import PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_SUB_MODE_AUTO_MISSION, enum_name, mavlink
 from ..wire.mission_file import RELATIVE_ALT_FRAMES, Mission, load_mission
@@ -172,6 +172,7 @@ class FlySummary:
     max_blade_deflection_m: float
     final_position_ned_m: tuple[float, float, float]
     landed: bool  # touched down after the flight (FlightLog.landing_s), as opposed to stopped in the air
+    linear_range: LinearRangeReport
     warnings: tuple[str, ...] = ()  # the firmware's STATUSTEXTs of severity WARNING or worse
 
     @property
@@ -199,6 +200,7 @@ class FlySummary:
             f"  max arm tip deflection {1e3 * self.max_arm_deflection_m:.1f} mm, "
             f"max blade tip deflection {1e3 * self.max_blade_deflection_m:.1f} mm",
             f"  {where}",
+            *([f"  {self.linear_range.text()}"] if self.linear_range.exceeded else []),
             *(f"  firmware warning: {text}" for text in self.warnings),
         ])
 
@@ -207,7 +209,8 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
                 speed: float = 0.0, csv_path: str | None = None, record: dict | None = None, quiet: bool = False,
                 ground_truth: bool = False, log: Callable[[str], None] | None = None,
                 trajectory_observers: Sequence[Callable[[State], None]] = (),
-                gcs_outputs: Sequence[str] = (), instance: int = 0) -> FlySummary:
+                gcs_outputs: Sequence[str] = (), instance: int = 0,
+                stop_outside_linear_range: bool = False) -> FlySummary:
     """Fly one mission file end to end; see the module docstring.
 
     ``trajectory_observers`` are called with the same true states as the CSV rows (every exchange, up to 0.5 s
@@ -215,10 +218,11 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
     ``gcs_outputs``: where the firmware streams telemetry (its ``--gcs-output`` values, HOST:PORT or "none"; empty:
     UDP 127.0.0.1:14550 only, where ground stations listen: an offboard API port such as MAVSDK's 14540 + N is
     another vehicle's business).  ``instance`` N (PX4's ``-i N``): the vehicle is MAVLink system N + 1 (MAV_SYS_ID);
-    the HIL and ground-station ports are any free ones, bound by their owners and reported, so runs never collide."""
+    the HIL and ground-station ports are any free ones, bound by their owners and reported, so runs never collide.
+    ``stop_outside_linear_range``: a tip beyond the linear-beam range stops the simulation (``Simulation``)."""
     log = log or (lambda line: print(line, file=sys.stderr, flush=True))
     mission = load_mission(mission_path_file)
-    sim = Simulation(vehicle, model)
+    sim = Simulation(vehicle, model, stop_outside_linear_range=stop_outside_linear_range)
     flight = FlightLog(start_ned=sim.state.position_ned_m.copy())
     flight.path_ned = mission_path(mission, DEFAULT_HOME)
     wall0 = time.monotonic()
@@ -330,6 +334,7 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
         max_blade_deflection_m=flight.max_blade_m,
         final_position_ned_m=tuple(float(v) for v in final),
         landed=flight.landing_s is not None,
+        linear_range=sim.linear_range,
         warnings=tuple(warnings),
     )
 

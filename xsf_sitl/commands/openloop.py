@@ -10,7 +10,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ..dynamics.simulation import Simulation
+from ..dynamics.simulation import LinearRangeReport, Simulation
 from ..recording.trajectory import TrajectoryWriter
 from ..vehicle import Vehicle
 from ..wire.hil import EXCHANGE_PERIOD_S  # commands are held this long, CSV rows at most this often
@@ -27,6 +27,7 @@ class OpenLoopSummary:
     max_blade_tip_deflection_m: float
     final_rotor_speed_rad_s: tuple[float, ...]
     wall_s: float
+    linear_range: LinearRangeReport
 
     @property
     def realtime_factor(self) -> float:
@@ -42,6 +43,7 @@ class OpenLoopSummary:
                 f"max arm tip deflection {1e3 * self.max_arm_tip_deflection_m:.3f} mm, "
                 f"max blade tip deflection {1e3 * self.max_blade_tip_deflection_m:.3f} mm",
                 f"rotor speeds [rad/s]: {speeds}",
+                *([self.linear_range.text()] if self.linear_range.exceeded else []),
                 f"wall time {self.wall_s:.2f} s, real-time factor {self.realtime_factor:.2f}",
             ]
         )
@@ -56,12 +58,14 @@ def run_open_loop(
     csv_path: str | Path | None = None,
     csv_interval_s: float = EXCHANGE_PERIOD_S,
     record: dict | None = None,
+    stop_outside_linear_range: bool = False,
 ) -> OpenLoopSummary:
     """Hold the commands from rest on the ground for ``duration_s``; CSV rows every ``csv_interval_s``;
-    ``record``: Rerun sink options (``recording.Recorder``), every state logged."""
+    ``record``: Rerun sink options (``recording.Recorder``), every state logged; ``stop_outside_linear_range``:
+    a tip beyond the linear-beam range stops the run (``Simulation``)."""
     if not (duration_s > 0 and math.isfinite(duration_s)):
         raise ValueError(f"duration must be positive and finite, got {duration_s}")
-    sim = Simulation(vehicle, model)
+    sim = Simulation(vehicle, model, stop_outside_linear_range=stop_outside_linear_range)
     chunk = EXCHANGE_PERIOD_S
     n_chunks = max(1, round(duration_s / chunk))
     every = max(1, round(csv_interval_s / chunk))
@@ -103,4 +107,5 @@ def run_open_loop(
         max_blade_tip_deflection_m=max_blade,
         final_rotor_speed_rad_s=tuple(float(w) for w in state.rotor_speed_rad_s),
         wall_s=wall,
+        linear_range=sim.linear_range,
     )

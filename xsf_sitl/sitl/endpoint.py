@@ -40,7 +40,7 @@ from ..wire.hil import (
 )
 from ..wire.mavlink import mavlink as mavlink2
 from .sensors import ImuSample, SensorSuite
-from ..dynamics.simulation import Simulation, SimulationError, State
+from ..dynamics.simulation import LinearRangeReport, Simulation, SimulationError, State
 
 TCP_BASE_PORT = 4560
 UDP_BASE_PORT = 14560
@@ -213,6 +213,7 @@ class SitlSummary:
     connections: int
     received: dict[str, int]
     dropped: dict[str, int]
+    linear_range: LinearRangeReport
 
     @property
     def realtime_factor(self) -> float:
@@ -225,6 +226,7 @@ class SitlSummary:
             f"  simulated {self.sim_time_s:.3f} s in {self.wall_time_s:.2f} s wall ({self.realtime_factor:.2f} x real time), "
             f"{self.exchanges} exchanges, {self.lockstep_exchanges} in lockstep, {self.connections} connection(s)\n"
             f"  dropped or clamped: {dropped}"
+            + (f"\n  {self.linear_range.text()}" if self.linear_range.exceeded else "")
         )
 
 
@@ -432,6 +434,7 @@ class SitlVehicle:
             connections=connections,
             received=dict(self.stats.received),
             dropped=dict(self.stats.dropped),
+            linear_range=self.sim.linear_range,
         )
 
     def _serve_connection(self) -> tuple[EndReason, str]:
