@@ -313,3 +313,23 @@ def test_the_builtin_firmware_flips_a_miswired_vehicle_and_the_sitl_keeps_answer
     assert_finite(end)
     assert end.rotation_body_to_ned[2, 2] < -math.cos(math.radians(25.0))
     assert 0.0 < lowest_depth(end) < 1e-2
+
+
+def test_the_summaries_print_the_counts_only_when_the_range_was_left() -> None:
+    from xsf_sitl.commands.fly import FlySummary
+    from xsf_sitl.commands.openloop import OpenLoopSummary
+    from xsf_sitl.sitl.endpoint import SitlSummary
+    from xsf_sitl.dynamics.simulation import LinearRangeReport
+
+    inside = LinearRangeReport(0.0, 0.12, "arm2", None)
+    outside = LinearRangeReport(0.536, 0.84, "blade2a", 1.004)
+    line = "outside the linear-beam range for 0.536 s from t = 1.004 s; worst blade2a at 0.84 of its length (range 0.25)"
+    summaries = [
+        lambda r: FlySummary("m", "flexible", 0, Outcome.DONE, "done", 1.0, 1.0, None, None, None, 0.0, 0.0, 0.0,
+                             (0.0, 0.0, 0.0), True, r),
+        lambda r: SitlSummary(EndReason.STOPPED, "stopped", 1.0, 1.0, 1, 1, 1, {}, {}, r),
+        lambda r: OpenLoopSummary("flexible", 1.0, 1e-4, (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, (0.0,) * 4, 1.0, r),
+    ]
+    for summary in summaries:
+        assert "linear-beam" not in summary(inside).text()
+        assert summary(outside).text().count(line) == 1
