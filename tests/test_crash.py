@@ -194,10 +194,11 @@ def forced(stop: bool = False) -> Simulation:
     sim = Simulation(VEHICLE, "flexible", stop_outside_linear_range=stop)
     q = sim.state.modal_coords.copy()
     vertical = sim.layout.arm(0) - 6 + sim.layout.arm_modes  # arm 1's first vertical mode
+    sagging = sim.state.arm_tip_deflection_m[0, 1]
     unit = q.copy()
     unit[vertical] += 1e-3
     sim.set_state(modal_coords=unit)
-    per_q = (sim.state.arm_tip_deflection_m[0, 1] - Simulation(VEHICLE, "flexible").state.arm_tip_deflection_m[0, 1]) / 1e-3
+    per_q = (sim.state.arm_tip_deflection_m[0, 1] - sagging) / 1e-3
     q[vertical] += 0.3 * VEHICLE.arm.length_m / per_q
     sim.set_state(modal_coords=q)
     assert abs(sim.state.arm_tip_deflection_m[0, 1]) > LINEAR_BEAM_LIMIT * VEHICLE.arm.length_m
@@ -323,7 +324,8 @@ def test_the_summaries_print_the_counts_only_when_the_range_was_left() -> None:
 
     inside = LinearRangeReport(0.0, 0.12, "arm2", None)
     outside = LinearRangeReport(0.536, 0.84, "blade2a", 1.004)
-    line = "outside the linear-beam range for 0.536 s from t = 1.004 s; worst blade2a at 0.84 of its length (range 0.25)"
+    line = ("outside the linear-beam range for 0.536 s from t = 1.004 s; worst blade2a at 0.84 of its length "
+            "(range 0.25)")
     summaries = [
         lambda r: FlySummary("m", "flexible", 0, Outcome.DONE, "done", 1.0, 1.0, None, None, None, 0.0, 0.0, 0.0,
                              (0.0, 0.0, 0.0), True, r),

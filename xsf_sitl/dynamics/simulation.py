@@ -62,8 +62,8 @@ class LinearRangeReport:
         """One line for a summary: "within the linear-beam range" or the counts."""
         if not self.exceeded:
             return "within the linear-beam range"
-        return (f"outside the linear-beam range for {self.time_outside_s:.3f} s from t = {self.first_exceeded_s:.3f} s; "
-                f"worst {self.worst_body} at {self.worst_ratio:.2f} of its length (range {LINEAR_BEAM_LIMIT:g})")
+        return (f"outside the linear-beam range for {self.time_outside_s:.3f} s from t = {self.first_exceeded_s:.3f} "
+                f"s; worst {self.worst_body} at {self.worst_ratio:.2f} of its length (range {LINEAR_BEAM_LIMIT:g})")
 
 
 @dataclass(frozen=True)

@@ -43,8 +43,8 @@ HUB_RING_POINTS = 4  # the spinning hub as 4 equal masses on a ring: isotropic i
 
 class Field(NamedTuple):
     """One entry of a kernel table: its name, shape (symbols: Na arm and Nb blade quadrature points, nam arm modes,
-    nbm blade flap modes, Ns stator and Nh hub points, Nf feet, Np other contact points; "" for a float, "int" for an integer, or the name
-    of a nested table), units and meaning."""
+    nbm blade flap modes, Ns stator and Nh hub points, Nf feet, Np other contact points; "" for a float, "int" for
+    an integer, or the name of a nested table), units and meaning."""
 
     name: str
     shape: str
@@ -90,8 +90,8 @@ GROUND_FIELDS = (
     Field("friction", "", "-", "Coulomb friction coefficient"),
     Field("friction_speed", "", "m/s", "regularisation speed of the friction (``ground.py``)"),
 )
-GroundTables = table_type("GroundTables", GROUND_FIELDS,
-                          "The landing gear and the airframe's other contact points on the ground plane (``ground.py``).")
+GroundTables = table_type("GroundTables", GROUND_FIELDS, "The landing gear and the airframe's other contact "
+                          "points on the ground plane (``ground.py``).")
 
 FLEXIBLE_FIELDS = (
     Field("arm_frame", "(4, 3, 3)", "-", "columns: arm x (along the arm), y, z (down) in body axes"),
