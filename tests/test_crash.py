@@ -236,6 +236,7 @@ def test_a_forced_deflection_is_counted_and_warned_once_or_stops_when_asked() ->
 SOFT_ARMS = 1.5e8  # 8 x softer than the paper's arm: full throttle bends it past 0.25 L in about 36 ms
 
 
+@pytest.mark.slow  # two processes (about 10-20 s on the shared machine): the flight tier
 def test_simulate_goes_on_and_counts_or_stops_with_the_flag(tmp_path: Path) -> None:
     # End to end through the CLI: simulate 0.3 s at full throttle with soft arms; references as above.
     vehicle = tmp_path / "soft.toml"
@@ -258,7 +259,7 @@ def test_simulate_goes_on_and_counts_or_stops_with_the_flag(tmp_path: Path) -> N
                         r"at t = [\d.]+ s; last good state kept \(t = [\d.]+ s\)", proc.stderr.strip()), proc.stderr
 
 
-@pytest.mark.slow
+@pytest.mark.slow  # real sockets and threads: the flight tier
 def test_the_sitl_keeps_answering_after_a_flip_onto_the_back() -> None:
     # Real HIL link (TCP loopback) and endpoint, a PX4-like autopilot that flips the vehicle then cuts the motors
     # (still armed, as an autopilot that has not detected the crash) and answers 1000 frames (4 s).  Every frame is
@@ -285,7 +286,7 @@ def test_the_sitl_keeps_answering_after_a_flip_onto_the_back() -> None:
     assert end.rotation_body_to_ned[2, 2] < -0.999 and 0.0 < lowest_depth(end) < 2e-3
 
 
-@pytest.mark.slow
+@pytest.mark.slow  # the firmware's own process: the flight tier
 def test_the_builtin_firmware_flips_a_miswired_vehicle_and_the_sitl_keeps_answering(tmp_path: Path) -> None:
     # The built-in firmware (its own process, real MAVLink on loopback) takes off a vehicle whose rotors 1 and 3
     # are wired to each other's outputs, a bad-wiring crash: its roll control pushes the wrong way and the vehicle
