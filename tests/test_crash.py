@@ -34,7 +34,6 @@ from .firmware_rig import ANSWER_S, FirmwareRig, mavlink, serve_autopilot, stati
 from .helpers import command, until
 from .px4_autopilot import Px4LikeAutopilot
 
-ROOT = Path(__file__).resolve().parents[1]
 VEHICLE = load_vehicle(default_vehicle_path())
 DT = EXCHANGE_PERIOD_S
 FLIP = [1.0, 0.7, 0.0, 0.7]  # rotor 1 (arm +y) full, rotor 3 (arm -y) off: rolls the vehicle over in about 0.3 s
@@ -119,9 +118,9 @@ def test_a_flip_ends_resting_upside_down_on_the_body_top() -> None:
 
 
 def test_a_flip_of_the_flexible_model_goes_on_beyond_the_linear_range_and_comes_to_rest() -> None:
-    # The same flip on the flexible model: the blades hit the ground far beyond the linear-beam range (counted, not
-    # an error) and the vehicle bounces until it rests on some contact point.  Tolerances: resting = the lowest
-    # contact point within 0 and 3 mm of penetration (static squeeze 0.9-3.6 mm on 4..1 points), speed below 5 cm/s
+    # The same flip on the flexible model: the impacts bend the blades far beyond the linear-beam range (counted,
+    # not an error) and the vehicle bounces until it rests on some contact points.  Tolerances: resting = the lowest
+    # contact point within 0 and 4 mm of penetration (static squeeze 0.9-3.6 mm on 4..1 points), speed below 5 cm/s
     # (blade and arm vibration, 1-2 % damped, still rings after 3 s).
     sim = Simulation(VEHICLE, "flexible")
     with warnings.catch_warnings(record=True) as caught:
