@@ -10,7 +10,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ..dynamics.simulation import Simulation
+from ..dynamics.simulation import LinearRangeReport, Simulation
 from ..dynamics.wind import WindSpec, wind_model
 from ..recording.trajectory import TrajectoryWriter
 from ..vehicle import Vehicle
@@ -28,6 +28,7 @@ class OpenLoopSummary:
     max_blade_tip_deflection_m: float
     final_rotor_speed_rad_s: tuple[float, ...]
     wall_s: float
+    linear_range: LinearRangeReport
 
     @property
     def realtime_factor(self) -> float:
@@ -43,6 +44,7 @@ class OpenLoopSummary:
                 f"max arm tip deflection {1e3 * self.max_arm_tip_deflection_m:.3f} mm, "
                 f"max blade tip deflection {1e3 * self.max_blade_tip_deflection_m:.3f} mm",
                 f"rotor speeds [rad/s]: {speeds}",
+                *([self.linear_range.text()] if self.linear_range.exceeded else []),
                 f"wall time {self.wall_s:.2f} s, real-time factor {self.realtime_factor:.2f}",
             ]
         )
@@ -59,13 +61,15 @@ def run_open_loop(
     record: dict | None = None,
     wind: WindSpec | None = None,
     seed: int = 0,
+    stop_outside_linear_range: bool = False,
 ) -> OpenLoopSummary:
     """Hold the commands from rest on the ground for ``duration_s``; CSV rows every ``csv_interval_s``;
     ``record``: Rerun sink options (``recording.Recorder``), every state logged; ``wind``: the air's motion
-    (``dynamics.wind``), its turbulence seeded by ``seed``."""
+    (``dynamics.wind``), its turbulence seeded by ``seed``; ``stop_outside_linear_range``: a tip beyond the
+    linear-beam range stops the run (``Simulation``)."""
     if not (duration_s > 0 and math.isfinite(duration_s)):
         raise ValueError(f"duration must be positive and finite, got {duration_s}")
-    sim = Simulation(vehicle, model, wind=wind_model(wind, seed))
+    sim = Simulation(vehicle, model, wind=wind_model(wind, seed), stop_outside_linear_range=stop_outside_linear_range)
     chunk = EXCHANGE_PERIOD_S
     n_chunks = max(1, round(duration_s / chunk))
     every = max(1, round(csv_interval_s / chunk))
@@ -107,4 +111,5 @@ def run_open_loop(
         max_blade_tip_deflection_m=max_blade,
         final_rotor_speed_rad_s=tuple(float(w) for w in state.rotor_speed_rad_s),
         wall_s=wall,
+        linear_range=sim.linear_range,
     )
