@@ -1,0 +1,325 @@
+"""The vehicle linearised about hover: its damped modes as it flies (free) or on a test stand (body clamped).
+
+The model's equations M(x) A^T dv/dt... , in short M(x) udot = f(x, u, t) (``models.Equations``), are linearised
+by central finite differences of whatever ``model.assemble(context)`` returns, so every load the model has (elastic,
+centrifugal, gyroscopic, gravity, rotor aerodynamics with its dependence on the air's velocity) enters without
+being named here.
+
+Trim.  The vehicle is level at rest, 100 m above the ground (no contact), rotors at the given speed, azimuths
+advancing at it, swivels at zero; the modal coordinates are at their static equilibrium q0 under the loads of
+that speed (gravity, thrust, centrifugal), found by Newton iterations with the model's tangent stiffness.  A free
+vehicle whose thrust does not equal its weight accelerates: the trim is then the vehicle at rest in that uniformly
+accelerating frame (rigid acceleration a0, body components, from M a = f), which is hover under the apparent
+gravity g - a0; at the file's hover speed a0 is zero to the file's rounding of k_L.  The residual linearised is
+
+    g(x, u) = f(x, u) - M(x) [A(x)^T A0 a0_v, a0_w, 0]
+
+about x0 = (position, attitude, q0), u0 = 0, with the perturbation of the attitude a body-frame rotation vector
+(the integrator's own, ``integrator``), so that d(dx)/dt = du at u0 = 0 and
+
+    M0 ddx'' + C dx' + K dx = 0,   K = -dg/dx,   C = -dg/du     (C includes the gyroscopic coupling of the rotors)
+
+On the stand (``fixed_base``) the body's six coordinates are clamped and only the modal ones remain.
+
+Periodicity.  Each two-blade rotor makes the coefficients periodic in its azimuth (period one revolution, the blade
+coordinates being labelled a and b).  M, C and K are averaged over ``AZIMUTH_SAMPLES`` evenly spaced azimuths of a
+revolution, every rotor advanced by its own spin direction, each sample at its own trim: the constant-coefficient
+(first harmonic-balance) approximation of the periodic system.  It is chosen over Floquet theory because it keeps
+the modes' shapes, energy shares and frequencies unambiguous (Floquet exponents are defined modulo 2/rev) and
+because the periodic part varies at 2/rev, far above the arm, body and first flap modes it shifts (at hover
+193 Hz against 9-15 Hz for the paper's vehicle): the tests compare the averaged modes with free decays of the full
+periodic simulation.  With the rotors stopped there is nothing to average: the azimuths are those of the context.
+
+Modes.  The state-space eigenproblem of z = [dx, du], z' = [[0, I], [-M^-1 K, -M^-1 C]] z gives eigenvalues
+lambda = -zeta w_n +- i w_d: each oscillatory mode is reported with its damped frequency w_d / 2 pi (what a free
+decay and a notch filter see), its damping ratio zeta = -Re(lambda) / |lambda| and its dominant bodies by modal
+kinetic energy share: body b's share of the mode shape v is Re(v_b^H (M0 v)_b) / Re(v^H M0 v), summed over b's
+coordinates (the central body's six are "body").  Modes with w_d / 2 pi below ``MIN_MODE_HZ`` are the free
+vehicle's rigid-body motions (zero-frequency without control) and are left out.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+import scipy.linalg
+
+from .context import Context
+from .flexible import R_AZIMUTH, R_SPEED
+from .models import FlexibleModel, Model
+from .rotation import quat_mul_exp, quat_to_matrix
+from ..vehicle import Vehicle
+
+AZIMUTH_SAMPLES = 64  # azimuth samples per revolution (Floquet monodromy; averages for the component modes)
+TRIM_ALTITUDE_M = 100.0  # above the ground: no contact
+STEP_COORDINATE = 1e-6  # central-difference step for positions (m), angles (rad) and modal coordinates (m)
+STEP_SPEED = 1e-6  # for velocities (m/s, rad/s)
+MIN_MODE_HZ = 0.5  # slower modes are the free vehicle's rigid-body motions
+DOMINANT_SHARE = 0.8  # the dominant bodies: the fewest whose kinetic energy shares reach this fraction
+TRIM_ITERATIONS = 30
+FLOQUET_SUBSTEPS = 4  # trapezoidal steps per azimuth sample in the monodromy matrix
+AVERAGE_SAMPLES = 8  # azimuth samples of the averaged matrices of the component modes (exact to the 7th harmonic)
+
+
+@dataclass(frozen=True)
+class Linearisation:
+    """M0 q'' + C q' + K q = 0 over the free coordinates of a trimmed vehicle (module docstring).
+
+    ``samples``: (M, C, K) at the azimuth samples of a revolution (midpoints of equal intervals, from azimuth 0);
+    ``mass``, ``damping``, ``stiffness``: their averages (the one sample itself with the rotors stopped).
+
+    ``coordinates``: indices of the free generalised coordinates (all 6 + modal free, modal only on the stand);
+    ``bodies``: their owner, "body" or the flexible body's name (``structure.body_names``), one per coordinate;
+    ``directions``: the body's direction ("rigid", "lateral", "vertical", "lag", "flap"), one per coordinate.
+    """
+
+    rotor_speed_rad_s: float
+    fixed_base: bool
+    mass: np.ndarray
+    damping: np.ndarray
+    stiffness: np.ndarray
+    samples: tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]
+    coordinates: np.ndarray
+    bodies: tuple[str, ...]
+    directions: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class VehicleMode:
+    """One damped mode: damped frequency (Hz), damping ratio, kinetic energy share by body, dominant bodies
+    (largest share first), the eigenvalue and the displacement shape over the linearisation's coordinates."""
+
+    hz: float
+    damping_ratio: float
+    energy_share: dict[str, float]
+    dominant: tuple[str, ...]
+    eigenvalue: complex
+    shape: np.ndarray
+
+
+def hover_context(model: Model, rotor_speed_rad_s: float, azimuth_rad: float = 0.0) -> Context:
+    """A context of ``model`` level at rest TRIM_ALTITUDE_M above the ground, undeformed, every rotor at
+    ``rotor_speed_rad_s`` and at azimuth spin_sign_j * ``azimuth_rad`` (commands holding that speed)."""
+    if not (rotor_speed_rad_s >= 0.0 and math.isfinite(rotor_speed_rad_s)):
+        raise ValueError(f"rotor speed must be a finite speed >= 0 rad/s, got {rotor_speed_rad_s}")
+    context = model.new_context()
+    context.x[2] = -TRIM_ALTITUDE_M
+    context.rotor[:, R_SPEED] = rotor_speed_rad_s
+    context.rotor[:, R_AZIMUTH] = np.asarray(model.tables.spin_sign, dtype=float) * azimuth_rad
+    return context
+
+
+def trim(model: Model, context: Context) -> np.ndarray:
+    """Put the context's modal coordinates at static equilibrium (no modal acceleration) and return the rigid
+    acceleration a0 (6, body components) that goes with it: the fixed point of M_rr a0 = f_r(q),
+    K_t,qq dq = f_q(q) - M_qr a0 (the model's tangent stiffness K_t as Newton matrix)."""
+    nq = model.layout.flexible_dofs
+    for _ in range(TRIM_ITERATIONS):
+        eq = model.assemble(context)
+        a0 = np.linalg.solve(eq.mass[:6, :6], eq.rhs[:6])
+        if nq == 0:
+            return a0
+        dq = np.linalg.solve(eq.kt[6:, 6:], eq.rhs[6:] - eq.mass[6:, :6] @ a0)
+        context.x[7:] += dq
+        if np.max(np.abs(dq)) <= 1e-13 * max(1.0, float(np.max(np.abs(context.x[7:])))):
+            break
+    eq = model.assemble(context)
+    return np.linalg.solve(eq.mass[:6, :6], eq.rhs[:6])
+
+
+def linearise_at(model: Model, context: Context, trim_acceleration: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(M0, C, K) over all generalised coordinates at the context's state (u0 = 0), by central differences of
+    g(x, u) = f - M [A^T A0 a0_v, a0_w, 0] (module docstring)."""
+    n = model.layout.total
+    base = context.copy()
+    att0 = np.empty((3, 3))
+    quat_to_matrix(base.x[3:7], att0)
+    a_ned = att0 @ trim_acceleration[:3]
+    att = np.empty((3, 3))
+
+    def residual(c: Context) -> np.ndarray:
+        eq = model.assemble(c)
+        quat_to_matrix(c.x[3:7], att)
+        acc = np.zeros(n)
+        acc[:3] = att.T @ a_ned
+        acc[3:6] = trim_acceleration[3:6]
+        return eq.rhs - eq.mass @ acc
+
+    def perturbed_x(i: int, step: float) -> Context:
+        c = base.copy()
+        if i < 3:
+            c.x[i] += step
+        elif i < 6:
+            rot = np.zeros(3)
+            rot[i - 3] = step
+            quat_mul_exp(base.x[3:7], rot, c.x[3:7])
+        else:
+            c.x[7 + i - 6] += step
+        return c
+
+    def perturbed_u(i: int, step: float) -> Context:
+        c = base.copy()
+        c.u[i] += step
+        return c
+
+    stiffness = np.empty((n, n))
+    damping = np.empty((n, n))
+    for i in range(n):
+        h = STEP_COORDINATE
+        stiffness[:, i] = -(residual(perturbed_x(i, h)) - residual(perturbed_x(i, -h))) / (2.0 * h)
+        h = STEP_SPEED
+        damping[:, i] = -(residual(perturbed_u(i, h)) - residual(perturbed_u(i, -h))) / (2.0 * h)
+    return model.assemble(base).mass, damping, stiffness
+
+
+def linearise_hover(model: Model, rotor_speed_rad_s: float, azimuth_samples: int = AZIMUTH_SAMPLES
+                    ) -> Linearisation:
+    """The model trimmed at ``rotor_speed_rad_s`` (``hover_context``, ``trim``) and linearised (``linearise_at``)
+    at ``azimuth_samples`` evenly spaced azimuths of a revolution, the midpoints of its intervals (one sample at the
+    context's azimuths with the rotors stopped); the stand's body coordinates (``model.fixed_base``) dropped."""
+    samples = azimuth_samples if rotor_speed_rad_s > 0.0 else 1
+    n = model.layout.total
+    free = np.arange(6 if model.fixed_base else 0, n)
+    sub = np.ix_(free, free)
+    matrices = []
+    for k in range(samples):
+        azimuth = 2.0 * math.pi * (k + 0.5) / samples if samples > 1 else 0.0
+        context = hover_context(model, rotor_speed_rad_s, azimuth)
+        matrices.append(tuple(m[sub] for m in linearise_at(model, context, trim(model, context))))
+    bodies = ["body"] * 6
+    directions = ["rigid"] * 6
+    for name, kind, first, counts in model.flexible_bodies:
+        names = ("lateral", "vertical") if kind == "arm" else ("lag", "flap")
+        for d, count in zip(names, counts):
+            bodies += [name] * count
+            directions += [d] * count
+    mass, damping, stiffness = (sum(m[i] for m in matrices) / samples for i in range(3))
+    return Linearisation(float(rotor_speed_rad_s), bool(model.fixed_base), mass, damping, stiffness,
+                         tuple(matrices), free, tuple(bodies[i] for i in free), tuple(directions[i] for i in free))
+
+
+def _state_matrix(mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray) -> np.ndarray:
+    """[[0, I], [-M^-1 K, -M^-1 C]]: z' = A z for z = [q, q']."""
+    n = mass.shape[0]
+    return np.block([[np.zeros((n, n)), np.eye(n)],
+                     [-np.linalg.solve(mass, stiffness), -np.linalg.solve(mass, damping)]])
+
+
+def _mode(lam: complex, shape: np.ndarray, mass: np.ndarray, owners: Sequence[str]) -> VehicleMode:
+    """The mode of eigenvalue ``lam`` and displacement ``shape``, its kinetic energy shared by ``owners``."""
+    weighted = np.real(np.conj(shape) * (mass @ shape))
+    total = float(weighted.sum())
+    share: dict[str, float] = {}
+    for name, w in zip(owners, weighted):
+        share[name] = share.get(name, 0.0) + float(w) / total
+    dominant, acc = [], 0.0
+    for name in sorted(share, key=lambda b: -share[b]):
+        dominant.append(name)
+        acc += share[name]
+        if acc >= DOMINANT_SHARE:
+            break
+    return VehicleMode(hz=float(lam.imag / (2.0 * math.pi)), damping_ratio=float(-lam.real / abs(lam)),
+                       energy_share=share, dominant=tuple(dominant), eigenvalue=complex(lam), shape=shape)
+
+
+def damped_modes(mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray, owners: Sequence[str],
+                 min_hz: float = MIN_MODE_HZ) -> list[VehicleMode]:
+    """The oscillatory modes of M q'' + C q' + K q = 0 with constant coefficients (state-space eigenproblem), by
+    increasing frequency; the energy shares are by ``owners`` (one name per coordinate)."""
+    n = mass.shape[0]
+    if n == 0:
+        return []
+    values, vectors = scipy.linalg.eig(_state_matrix(mass, damping, stiffness))
+    modes = [_mode(lam, vec[:n], mass, owners) for lam, vec in zip(values, vectors.T)
+             if lam.imag > 2.0 * math.pi * min_hz]
+    return sorted(modes, key=lambda m: m.hz)
+
+
+def floquet_modes(lin: Linearisation, min_hz: float = MIN_MODE_HZ) -> list[VehicleMode]:
+    """The oscillatory modes of the periodic linearisation (rotors spinning) by Floquet theory.
+
+    Over one revolution T = 2 pi / Omega the monodromy matrix is the product over the N azimuth samples of the
+    transition of z' = A_k z over the sample's interval T / N (A_k held: the sample is the interval's midpoint,
+    second order in T / N), each by FLOQUET_SUBSTEPS steps of the trapezoidal rule (Cayley transform
+    (I - A h/2)^-1 (I + A h/2): moduli of the multipliers kept, phase error (w h)^2 / 12, 5e-4 at 300 Hz at hover
+    with 64 samples).  Each multiplier mu gives the exponent
+    lambda_0 = ln(mu) / T, defined modulo i Omega; its eigenvector z(t) = exp(lambda_0 t) p(t) with p periodic,
+    p = sum_h c_h exp(i h Omega t), and the frequency reported is that of the harmonic carrying the most modal
+    kinetic energy Re(c_h^H M c_h) (the dominant-harmonic rule): fixed-frame for the arms and the body, the rotating
+    frame for modes carried by the blades, whose coordinates rotate.  The damping ratio follows from
+    Re(lambda_0) = ln|mu| / T, which is unambiguous; energy shares are those of the dominant harmonic.
+    """
+    n = lin.mass.shape[0]
+    if n == 0:
+        return []
+    samples = len(lin.samples)
+    if lin.rotor_speed_rad_s == 0.0 or samples == 1:
+        return damped_modes(lin.mass, lin.damping, lin.stiffness, lin.bodies, min_hz)
+    omega = lin.rotor_speed_rad_s
+    period = 2.0 * math.pi / omega
+    dt = period / samples
+    h = dt / FLOQUET_SUBSTEPS
+    steps = []
+    for m in lin.samples:  # the trapezoidal rule (Cayley transform) over the sample's interval
+        a = _state_matrix(*m) * (0.5 * h)
+        eye = np.eye(2 * n)
+        step = np.linalg.solve(eye - a, eye + a)
+        steps.append(np.linalg.matrix_power(step, FLOQUET_SUBSTEPS))
+    partial = [np.eye(2 * n)]  # Phi(t_k, 0) at the interval boundaries t_k = k dt
+    for step in steps:
+        partial.append(step @ partial[-1])
+    multipliers, vectors = scipy.linalg.eig(partial[-1])
+    times = dt * np.arange(samples)
+    harmonics = np.fft.fftfreq(samples, 1.0 / samples)  # h = 0, 1, ..., -1
+    displacement = np.array(partial[:samples])[:, :n, :]
+    trajectories = (displacement @ vectors.real) + 1j * (displacement @ vectors.imag)  # (sample, coordinate, mode)
+    modes = []
+    for i, mu in enumerate(multipliers):
+        lam0 = complex(np.log(mu)) / period
+        periodic = trajectories[:, :, i] * np.exp(-lam0 * times)[:, None]
+        coefficients = np.fft.fft(periodic, axis=0) / samples  # c_h, rows in the order of ``harmonics``
+        energy = np.real(np.einsum("hi,ij,hj->h", np.conj(coefficients), lin.mass, coefficients))
+        best = int(np.argmax(energy))
+        lam = complex(lam0.real, lam0.imag + harmonics[best] * omega)
+        if lam.imag > 2.0 * math.pi * min_hz:
+            modes.append(_mode(lam, coefficients[best], lin.mass, lin.bodies))
+    return sorted(modes, key=lambda m: m.hz)
+
+
+def vehicle_modes(lin: Linearisation, min_hz: float = MIN_MODE_HZ) -> list[VehicleMode]:
+    """The damped modes of a linearisation (``floquet_modes``), energy shared by body."""
+    return floquet_modes(lin, min_hz)
+
+
+def component_damping(lin: Linearisation, body: str) -> dict[str, list[tuple[float, float]]]:
+    """(hz, damping ratio) of one flexible body's modes in the linearised vehicle, by direction, by increasing
+    frequency: the body alone in the linearisation (every other coordinate held at its trim, so a clamped arm
+    carries its rotor's inertia, gyroscopic coupling and loads), each mode assigned to the direction of its
+    largest kinetic energy share."""
+    idx = [i for i, b in enumerate(lin.bodies) if b == body]
+    sub = np.ix_(idx, idx)
+    owners = [lin.directions[i] for i in idx]
+    out: dict[str, list[tuple[float, float]]] = {d: [] for d in dict.fromkeys(owners)}
+    for mode in damped_modes(lin.mass[sub], lin.damping[sub], lin.stiffness[sub], owners, min_hz=0.0):
+        out[mode.dominant[0]].append((mode.hz, mode.damping_ratio))
+    return out
+
+
+def vehicle_modes_report(vehicle: Vehicle, rotor_speeds: Sequence[float], stand: bool) -> list[dict[str, Any]]:
+    """``[{"rotor_speed_rad_s", "modes": [{"hz", "damping_ratio", "dominant", "energy_share"}]}]``: the flexible
+    model's modes at each rotor speed, free or on the stand (the JSON of ``xsf-sitl modes --coupled``)."""
+    model = FlexibleModel(vehicle, fixed_base=stand)
+    out = []
+    for speed in rotor_speeds:
+        modes = vehicle_modes(linearise_hover(model, float(speed)))
+        out.append({
+            "rotor_speed_rad_s": float(speed),
+            "modes": [{"hz": m.hz, "damping_ratio": m.damping_ratio, "dominant": list(m.dominant),
+                       "energy_share": {b: s for b, s in m.energy_share.items() if abs(s) >= 1e-4}}
+                      for m in modes],
+        })
+    return out
