@@ -182,10 +182,22 @@ def _cmd_modes(args: argparse.Namespace) -> int:
     for speed in args.rotor_speed or ():
         if not 0.0 <= speed < math.inf:
             raise ValueError(f"--rotor-speed must be a finite speed >= 0 rad/s, got {speed}")
+    if args.stand and not args.coupled:
+        raise ValueError("--stand is an option of --coupled (the component modes are clamped already)")
     vehicle = load_vehicle(find_vehicle(args.vehicle))
     speeds = args.rotor_speed if args.rotor_speed else [0.0, vehicle.rotor.hover_speed_rad_s]
     report = modes_report(vehicle, speeds)
-    print(json.dumps(report, indent=2) if args.json else modes_table(report))
+    if args.coupled:
+        from ..dynamics.linearize import vehicle_modes_report, vehicle_modes_table
+
+        report["vehicle_modes"] = vehicle_modes_report(vehicle, speeds, stand=args.stand)
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print(modes_table(report))
+        if args.coupled:
+            print()
+            print(vehicle_modes_table(report, stand=args.stand))
     return exit_code(Outcome.DONE)
 
 
@@ -358,6 +370,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("modes", help="component modes of every arm and blade (Campbell-diagram data)")
     _add_vehicle(p)
     p.add_argument("--rotor-speed", type=float, action="append", help="rotor speed rad/s (repeatable; default 0 and hover)")
+    p.add_argument("--coupled", action="store_true",
+                   help="also the modes of the whole vehicle linearised about hover (frequency, damping, bodies)")
+    p.add_argument("--stand", action="store_true", help="with --coupled: the central body clamped (a test stand)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=_cmd_modes)
 

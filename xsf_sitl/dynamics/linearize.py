@@ -90,7 +90,9 @@ class Linearisation:
 @dataclass(frozen=True)
 class VehicleMode:
     """One damped mode: damped frequency (Hz), damping ratio, kinetic energy share by body, dominant bodies
-    (largest share first), the eigenvalue and the displacement shape over the linearisation's coordinates."""
+    (largest share first), the eigenvalue, the displacement shape over the linearisation's coordinates (of the
+    dominant harmonic for a periodic system) and ``state``, the eigenvector [dx, du] at azimuth 0 (what starts the
+    vehicle in this mode)."""
 
     hz: float
     damping_ratio: float
@@ -98,6 +100,7 @@ class VehicleMode:
     dominant: tuple[str, ...]
     eigenvalue: complex
     shape: np.ndarray
+    state: np.ndarray
 
 
 def hover_context(model: Model, rotor_speed_rad_s: float, azimuth_rad: float = 0.0) -> Context:
@@ -209,7 +212,8 @@ def _state_matrix(mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray) 
                      [-np.linalg.solve(mass, stiffness), -np.linalg.solve(mass, damping)]])
 
 
-def _mode(lam: complex, shape: np.ndarray, mass: np.ndarray, owners: Sequence[str]) -> VehicleMode:
+def _mode(lam: complex, shape: np.ndarray, state: np.ndarray, mass: np.ndarray, owners: Sequence[str]
+          ) -> VehicleMode:
     """The mode of eigenvalue ``lam`` and displacement ``shape``, its kinetic energy shared by ``owners``."""
     weighted = np.real(np.conj(shape) * (mass @ shape))
     total = float(weighted.sum())
@@ -223,7 +227,8 @@ def _mode(lam: complex, shape: np.ndarray, mass: np.ndarray, owners: Sequence[st
         if acc >= DOMINANT_SHARE:
             break
     return VehicleMode(hz=float(lam.imag / (2.0 * math.pi)), damping_ratio=float(-lam.real / abs(lam)),
-                       energy_share=share, dominant=tuple(dominant), eigenvalue=complex(lam), shape=shape)
+                       energy_share=share, dominant=tuple(dominant), eigenvalue=complex(lam), shape=shape,
+                       state=state)
 
 
 def damped_modes(mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray, owners: Sequence[str],
@@ -234,7 +239,7 @@ def damped_modes(mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray, o
     if n == 0:
         return []
     values, vectors = scipy.linalg.eig(_state_matrix(mass, damping, stiffness))
-    modes = [_mode(lam, vec[:n], mass, owners) for lam, vec in zip(values, vectors.T)
+    modes = [_mode(lam, vec[:n], vec, mass, owners) for lam, vec in zip(values, vectors.T)
              if lam.imag > 2.0 * math.pi * min_hz]
     return sorted(modes, key=lambda m: m.hz)
 
@@ -286,7 +291,7 @@ def floquet_modes(lin: Linearisation, min_hz: float = MIN_MODE_HZ) -> list[Vehic
         best = int(np.argmax(energy))
         lam = complex(lam0.real, lam0.imag + harmonics[best] * omega)
         if lam.imag > 2.0 * math.pi * min_hz:
-            modes.append(_mode(lam, coefficients[best], lin.mass, lin.bodies))
+            modes.append(_mode(lam, coefficients[best], vectors[:, i], lin.mass, lin.bodies))
     return sorted(modes, key=lambda m: m.hz)
 
 
@@ -295,18 +300,31 @@ def vehicle_modes(lin: Linearisation, min_hz: float = MIN_MODE_HZ) -> list[Vehic
     return floquet_modes(lin, min_hz)
 
 
-def component_damping(lin: Linearisation, body: str) -> dict[str, list[tuple[float, float]]]:
-    """(hz, damping ratio) of one flexible body's modes in the linearised vehicle, by direction, by increasing
-    frequency: the body alone in the linearisation (every other coordinate held at its trim, so a clamped arm
-    carries its rotor's inertia, gyroscopic coupling and loads), each mode assigned to the direction of its
-    largest kinetic energy share."""
+def component_damping(lin: Linearisation, body: str, slots: Sequence[tuple[str, float]]) -> list[float]:
+    """Damping ratios of one flexible body's modes in the linearised vehicle, one per slot (direction, Hz of the
+    clamped component mode, ``modes.modes_report``).
+
+    The body alone in the averaged linearisation (every other coordinate held at its trim: an arm carries its
+    rotor's inertia, gyroscopic coupling and loads, a blade its centrifugal stiffening and loads); its modes are
+    matched to the slots by the kinetic energy share in the slot's direction, then by the nearest frequency
+    (an assignment problem, so that modes mixed by the rotor's gyroscopic coupling are still each used once)."""
+    from scipy.optimize import linear_sum_assignment
+
     idx = [i for i, b in enumerate(lin.bodies) if b == body]
+    if len(idx) != len(slots):
+        raise ValueError(f"{body}: {len(slots)} component modes for {len(idx)} coordinates")
     sub = np.ix_(idx, idx)
     owners = [lin.directions[i] for i in idx]
-    out: dict[str, list[tuple[float, float]]] = {d: [] for d in dict.fromkeys(owners)}
-    for mode in damped_modes(lin.mass[sub], lin.damping[sub], lin.stiffness[sub], owners, min_hz=0.0):
-        out[mode.dominant[0]].append((mode.hz, mode.damping_ratio))
-    return out
+    modes = damped_modes(lin.mass[sub], lin.damping[sub], lin.stiffness[sub], owners, min_hz=0.0)
+    if len(modes) != len(slots):
+        raise ValueError(f"{body}: {len(modes)} oscillatory modes for {len(slots)} component modes")
+    cost = np.array([[1.0 - m.energy_share.get(d, 0.0) + 1e-3 * abs(math.log(m.hz / hz)) for d, hz in slots]
+                     for m in modes])
+    rows, cols = linear_sum_assignment(cost)
+    ratios = [0.0] * len(slots)
+    for r, c in zip(rows, cols):
+        ratios[c] = modes[r].damping_ratio
+    return ratios
 
 
 def vehicle_modes_report(vehicle: Vehicle, rotor_speeds: Sequence[float], stand: bool) -> list[dict[str, Any]]:
@@ -323,3 +341,17 @@ def vehicle_modes_report(vehicle: Vehicle, rotor_speeds: Sequence[float], stand:
                       for m in modes],
         })
     return out
+
+
+def vehicle_modes_table(report: dict[str, Any], stand: bool) -> str:
+    """Plain-text listing of a report's "vehicle_modes" (``vehicle_modes_report``)."""
+    where = "on the stand (central body clamped)" if stand else "in free flight"
+    lines = [f"Vehicle modes of '{report['vehicle']}' {where}, linearised about hover (Floquet over a revolution)"]
+    for entry in report["vehicle_modes"]:
+        lines.append("")
+        lines.append(f"  rotor speed {entry['rotor_speed_rad_s']:.2f} rad/s")
+        lines.append(f"  {'Hz':>10} {'damping %':>10}  dominant bodies (kinetic energy share)")
+        for mode in entry["modes"]:
+            bodies = ", ".join(f"{b} {100.0 * mode['energy_share'].get(b, 0.0):.0f} %" for b in mode["dominant"])
+            lines.append(f"  {mode['hz']:10.2f} {100.0 * mode['damping_ratio']:10.2f}  {bodies}")
+    return "\n".join(lines)

@@ -3,13 +3,18 @@
 Each arm and blade is clamped at its root; its retained Rayleigh-Ritz modes (``structure.discretise``) give the
 frequencies, with the blades' centrifugal stiffening (and in-plane softening for lag) at each rotor speed.  The
 arms' stiffening comes from the body's own rate, which is zero here, so their frequencies do not change with the
-rotor speed.  The JSON shape is an interface (issue "dynamics core"): keep it stable.
+rotor speed.  Each mode's ``damping_ratio`` is that of the same component in the vehicle linearised on the stand
+at that rotor speed (``linearize.component_damping``): structural damping plus whatever the model's loads add
+(the rotor's aerodynamics), at the frequency the mode has there.  The JSON shape is an interface (issue
+"dynamics core"): keep it stable.
 """
 
 from __future__ import annotations
 
 from typing import Any, Sequence
 
+from .linearize import AVERAGE_SAMPLES, component_damping, linearise_hover
+from .models import FlexibleModel
 from .structure import ARM_DIRECTIONS, BLADE_DIRECTIONS, discretise, retained_frequencies_hz
 from ..vehicle import Vehicle
 
@@ -50,7 +55,22 @@ def modes_report(vehicle: Vehicle, rotor_speeds: Sequence[float]) -> dict[str, A
                         "frequencies": _frequencies(by_speed, "blade", BLADE_DIRECTIONS),
                     }
                 )
+    _add_damping(vehicle, bodies)
     return {"vehicle": vehicle.name, "bodies": bodies}
+
+
+def _add_damping(vehicle: Vehicle, bodies: list[dict[str, Any]]) -> None:
+    """Every mode entry gains "damping_ratio" from the stand's linearisation at its rotor speed."""
+    if not bodies:
+        return
+    stand = FlexibleModel(vehicle, fixed_base=True)
+    for k in range(len(bodies[0]["frequencies"])):
+        lin = linearise_hover(stand, bodies[0]["frequencies"][k]["rotor_speed_rad_s"], AVERAGE_SAMPLES)
+        for body in bodies:
+            modes = body["frequencies"][k]["modes"]
+            ratios = component_damping(lin, body["name"], [(m["direction"], m["hz"]) for m in modes])
+            for mode, ratio in zip(modes, ratios):
+                mode["damping_ratio"] = ratio
 
 
 def _frequencies(by_speed, kind: str, directions: Sequence[str]) -> list[dict[str, Any]]:

@@ -1,0 +1,196 @@
+"""The vehicle's modes linearised about hover (xsf_sitl/dynamics/linearize.py), against independent references.
+
+References: the Euler-Bernoulli clamped-free beam with a tip mass and a tip rotary inertia, its frequency equation
+solved here from the boundary conditions (checked against the tip-mass-free root (b L) = 1.87510 and the equal-mass
+root 1.24792, Blevins, Formulas for Natural Frequency and Mode Shape, tables 8-1 and 8-8); and free decays of the
+full nonlinear simulation (``Simulation``: periodic two-blade rotors, Newmark, no linearisation), whose frequency
+and logarithmic decrement are fitted here.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq, curve_fit
+
+from xsf_sitl.dynamics.linearize import hover_context, linearise_hover, trim, vehicle_modes
+from xsf_sitl.dynamics.models import FlexibleModel
+from xsf_sitl.dynamics.rotation import quat_mul_exp
+from xsf_sitl.dynamics.simulation import Simulation
+from xsf_sitl.vehicle import default_vehicle_path, load_vehicle
+
+EXCHANGE_S = 0.004
+
+
+@pytest.fixture(scope="module")
+def vehicle():
+    return load_vehicle(default_vehicle_path())
+
+
+# ---------------------------------------------------------------- (a) closed form: the arm with its tip body
+def _beam_determinant(beta: float, mass_ratio: float, inertia_ratio: float) -> float:
+    """det of the four boundary conditions of W = a cos + b sin + c cosh + d sinh (of beta x / L): W = W' = 0 at
+    the root, W'' = j beta^4 W' and W''' = -m beta^4 W at the tip (m = M / (rho A L), j = J / (rho A L^3))."""
+    def derivatives(x):
+        c, s, ch, sh = math.cos(beta * x), math.sin(beta * x), math.cosh(beta * x), math.sinh(beta * x)
+        b = beta
+        return np.array([[c, s, ch, sh], [-b * s, b * c, b * sh, b * ch],
+                         [-b * b * c, -b * b * s, b * b * ch, b * b * sh],
+                         [b**3 * s, -b**3 * c, b**3 * sh, b**3 * ch]])
+    root, tip = derivatives(0.0), derivatives(1.0)
+    rows = [root[0], root[1], tip[2] - inertia_ratio * beta**4 * tip[1], tip[3] + mass_ratio * beta**4 * tip[0]]
+    return float(np.linalg.det(np.array(rows)))
+
+
+def _beam_first_hz(ei: float, rho_a: float, length: float, tip_mass: float, tip_inertia: float) -> float:
+    m, j = tip_mass / (rho_a * length), tip_inertia / (rho_a * length**3)
+    grid = np.linspace(0.2, 1.9, 400)
+    values = [_beam_determinant(b, m, j) for b in grid]
+    k = next(i for i in range(len(grid) - 1) if values[i] * values[i + 1] < 0.0)
+    beta = brentq(_beam_determinant, grid[k], grid[k + 1], args=(m, j), xtol=1e-14)
+    return beta**2 * math.sqrt(ei / (rho_a * length**4)) / (2.0 * math.pi)
+
+
+def test_beam_reference_reproduces_the_tabulated_roots():
+    # The test's own reference first: Blevins' clamped-free roots with no tip mass and with M = rho A L.
+    for m, root in ((0.0, 1.87510), (1.0, 1.24792)):
+        f = _beam_first_hz(1.0, 1.0, 1.0, m, 0.0)
+        assert abs(math.sqrt(2.0 * math.pi * f) - root) < 1e-5
+
+
+def test_stopped_rotors_on_the_stand_give_the_arm_with_its_tip_body(vehicle):
+    # Rigid blades (no blade modes), gravity off (no preload), rotors stopped at azimuth 0 (each blade along its arm),
+    # body clamped: each arm is a clamped-free beam carrying a rigid tip body of mass m_tip whose rotary inertia
+    # about the tip is, for vertical bending (about the arm's y axis) J_s + m_h rho^2 / 2 + m_h e^2 + I_b + 2 m_b e^2
+    # and for lateral bending (about z) J_s + m_h rho^2 + I_b (J_s the stator's, m_h and rho the hub's mass and
+    # radius of gyration, I_b = 2 rho_b ((R0 + L)^3 - R0^3) / 3 the blades' second moment about the axis, e the
+    # mast height: the rotor plane's offset from the arm's axis).  The retained Ritz shapes are the exact modes of
+    # the same beam with the azimuth-averaged tip inertia (which differs from these by tens of %), so 0.2 % bounds
+    # the basis error.
+    rigid_blades = vehicle.with_changes(blade={"modes": 0, "lag_modes": 0, "damping_ratio": ()})
+    lin = linearise_hover(FlexibleModel(rigid_blades, fixed_base=True, gravity=False), 0.0)
+    modes = vehicle_modes(lin)
+    arm, blade, rotor = vehicle.arm, vehicle.blade, vehicle.rotor
+    blade_second = 2.0 * blade.mass_per_length_kg_m * ((blade.hub_radius_m + blade.length_m) ** 3
+                                                       - blade.hub_radius_m**3) / 3.0
+    e, hub, rho = rotor.mast_height_m, rotor.hub_mass_kg, rotor.hub_radius_of_gyration_m
+    j_vertical = (arm.tip_rotary_inertia_kg_m2 + 0.5 * hub * rho**2 + hub * e**2 + blade_second
+                  + 2.0 * blade.mass_kg * e**2)
+    j_lateral = arm.tip_rotary_inertia_kg_m2 + hub * rho**2 + blade_second
+    for direction, inertia in (("vertical", j_vertical), ("lateral", j_lateral)):
+        reference = _beam_first_hz(arm.bending_stiffness_nm2, arm.mass_per_length_kg_m, arm.length_m,
+                                   vehicle.mass_at_arm_tip_kg, inertia)
+        ours = [m for m in modes if lin.directions[int(np.argmax(np.abs(m.shape)))] == direction]
+        assert len(ours) >= 4, direction  # the four arms
+        first = min(m.hz for m in ours)
+        print(f"{direction}: linearised {first:.5f} Hz, beam {reference:.5f} Hz")
+        assert abs(first / reference - 1.0) < 2e-3, (direction, first, reference)
+
+
+# ---------------------------------------------------------------- free decays of the full simulation
+def _fit_decay(times: np.ndarray, signal: np.ndarray, hz: float, zeta: float) -> tuple[float, float]:
+    """(frequency Hz, damping ratio) of c0 + c1 t + A exp(-zeta w t) cos(w_d t + phi), least squares."""
+    def model(t, c0, c1, amplitude, w_d, sigma, phase):
+        return c0 + c1 * t + amplitude * np.exp(-sigma * t) * np.cos(w_d * t + phase)
+
+    w_d = 2.0 * math.pi * hz
+    sigma = zeta * w_d
+    best = None
+    for phase in np.linspace(0.0, 2.0 * math.pi, 8, endpoint=False):  # a start per phase octant: no local minimum
+        guess = (signal.mean(), 0.0, np.ptp(signal) / 2.0, w_d, sigma, phase)
+        try:
+            p, _ = curve_fit(model, times, signal, p0=guess, maxfev=20000)
+        except RuntimeError:
+            continue
+        cost = float(np.sum((model(times, *p) - signal) ** 2))
+        if best is None or cost < best[0]:
+            best = (cost, p)
+    p = best[1]
+    w_d, sigma = abs(p[3]), p[4]
+    return w_d / (2.0 * math.pi), sigma / math.hypot(sigma, w_d)
+
+
+def _start_in_mode(sim: Simulation, model: FlexibleModel, mode, lin, speed: float, tip_m: float) -> None:
+    """The simulation at the linearisation's trim at azimuth 0 plus the real part of the mode's state there, scaled
+    so that the largest arm tip moves ``tip_m``."""
+    context = hover_context(model, speed, 0.0)
+    trim(model, context)
+    n = model.layout.total
+    m = len(lin.coordinates)
+    dx, du = np.zeros(n, dtype=complex), np.zeros(n, dtype=complex)
+    dx[lin.coordinates], du[lin.coordinates] = mode.state[:m], mode.state[m:]
+    phi = model.discretisation.arm_table.phi_tip
+    nam = model.layout.arm_modes
+    tips = [phi @ dx[model.layout.arm(j) + d * nam:model.layout.arm(j) + (d + 1) * nam]
+            for j in range(4) for d in range(2)]
+    largest = max(tips, key=abs)
+    scale = tip_m / largest  # complex: the largest tip deflection real and positive
+    dx, du = (dx * scale).real, (du * scale).real
+    quat = np.empty(4)
+    quat_mul_exp(context.x[3:7], dx[3:6], quat)
+    sim.set_state(position_ned_m=context.x[0:3] + dx[0:3], attitude_wxyz=quat, modal_coords=context.x[7:] + dx[6:],
+                  velocity_ned_m_s=du[0:3], angular_velocity_frd_rad_s=du[3:6], modal_rates=du[6:],
+                  rotor_speed_rad_s=[speed] * 4)
+
+
+def _run(sim: Simulation, speed: float, duration_s: float, read) -> tuple[np.ndarray, np.ndarray]:
+    command = [speed / sim.vehicle.rotor.max_speed_rad_s] * 4
+    times, values = [], []
+    for _ in range(round(duration_s / EXCHANGE_S)):
+        state = sim.step(command, [0.0, 0.0], EXCHANGE_S)
+        times.append(state.time_s)
+        values.append(read(state))
+    return np.array(times), np.array(values)
+
+
+def test_stand_arm_mode_at_hover_matches_a_free_decay(vehicle):
+    # The paper vehicle on the stand at hover: its lowest mode is the rotor-arm mode at 8.78 Hz (issue 15's
+    # independent Floquet check), below the 9.44 Hz clamped component (the rotor's gyroscopic coupling to its
+    # flexible blades).  The full simulation started in that mode (1 mm at the tip) decays at the same frequency
+    # within 0.3 % (the fit of 1 s, 9 cycles, with the 2/rev ripple of the two-blade rotors and the neighbouring
+    # 9.5 Hz mode) and with the same damping ratio within 5 % (the log decrement over 9 cycles of a decay to 30 %,
+    # same contamination).
+    speed = vehicle.rotor.hover_speed_rad_s
+    model = FlexibleModel(vehicle, fixed_base=True)
+    lin = linearise_hover(model, speed)
+    mode = vehicle_modes(lin)[0]
+    assert mode.dominant[0].startswith("arm")
+    assert abs(mode.hz - 8.78) < 0.05 * 8.78, mode.hz  # the independent check's number, 5 % (our own test is below)
+    assert mode.hz < 0.95 * 9.44
+    sim = Simulation(vehicle, fixed_base=True)
+    _start_in_mode(sim, model, mode, lin, speed, 1e-3)
+    arm = int(mode.dominant[0][3:]) - 1
+    times, tip = _run(sim, speed, 1.0, lambda s: s.arm_tip_deflection_m[arm])
+    direction = int(np.argmax(np.ptp(tip, axis=0)))
+    hz, zeta = _fit_decay(times, tip[:, direction], mode.hz, mode.damping_ratio)
+    print(f"stand at hover: linearised {mode.hz:.4f} Hz zeta {mode.damping_ratio:.4f}; "
+          f"free decay {hz:.4f} Hz zeta {zeta:.4f}")
+    assert abs(hz / mode.hz - 1.0) < 3e-3
+    assert abs(zeta / mode.damping_ratio - 1.0) < 0.05
+
+
+def test_free_vehicle_roll_pitch_mode_at_hover_matches_a_free_decay(vehicle):
+    # The free vehicle at hover: the lowest mode whose largest kinetic energy share is the central body's is the
+    # coupled roll-pitch mode (about 14.5 Hz by issue 15's independent check).  The full simulation started in it
+    # (1 mm at the largest arm tip, 100 m up, no ground) rocks the body at that frequency: its angular rate is fitted
+    # over 1 s (14 cycles, decay to about 5 %) with a linear trend for the rigid-body drift of an imperfect start;
+    # frequency within 0.3 % and damping ratio within 5 % (the fit; the roll/pitch partner 0.8 % away).  The
+    # simulation runs at a quarter of its default step: at the default step (26 steps per 4 ms exchange) its
+    # integration adds about 0.007 of damping to this mode (measured: 0.040 against 0.033 at this step and below),
+    # which is the integrator's to answer for, not the linearisation's.
+    speed = vehicle.rotor.hover_speed_rad_s
+    model = FlexibleModel(vehicle)
+    lin = linearise_hover(model, speed)
+    mode = next(m for m in vehicle_modes(lin) if m.dominant[0] == "body")
+    assert abs(mode.hz - 14.5) < 0.05 * 14.5, mode.hz
+    sim = Simulation(vehicle, on_ground=False, step_s=model.step_s(EXCHANGE_S) / 4.0)
+    _start_in_mode(sim, model, mode, lin, speed, 1e-3)
+    times, rate = _run(sim, speed, 1.0, lambda s: s.angular_velocity_frd_rad_s)
+    axis = int(np.argmax(np.ptp(rate, axis=0)))
+    hz, zeta = _fit_decay(times, rate[:, axis], mode.hz, mode.damping_ratio)
+    print(f"free at hover: linearised {mode.hz:.4f} Hz zeta {mode.damping_ratio:.4f}; "
+          f"free decay {hz:.4f} Hz zeta {zeta:.4f}")
+    assert abs(hz / mode.hz - 1.0) < 3e-3
+    assert abs(zeta / mode.damping_ratio - 1.0) < 0.05
