@@ -100,7 +100,10 @@ def test_modes_json_has_the_documented_shape(modes_json, vehicle):
         assert [f["rotor_speed_rad_s"] for f in body["frequencies"]] == list(SPEEDS)
         for entry in body["frequencies"]:
             assert set(entry) == {"rotor_speed_rad_s", "modes"}
-            assert all(set(m) == {"direction", "index", "hz"} for m in entry["modes"])
+            assert all(set(m) == {"direction", "index", "hz", "damping_ratio"} for m in entry["modes"])
+            # structural damping (1-3 % in the file, less where the mode's frequency has risen) plus the loads'
+            assert all(isinstance(m["damping_ratio"], float) and 0.0 < m["damping_ratio"] < 1.0
+                       for m in entry["modes"])
             # every direction, indices 1..n per direction, positive finite frequencies
             got = sorted((m["direction"], m["index"]) for m in entry["modes"])
             assert got == sorted((d, i) for d in directions for i in range(1, counts[d] + 1))
@@ -153,7 +156,8 @@ def test_blade_stiffens_with_rotor_speed_and_arms_do_not(modes_json):
             # first flap of a hingeless blade lies above 1/rev (above the rotor's own frequency)
             assert _hz(spinning, "flap") > spinning["rotor_speed_rad_s"] / (2.0 * math.pi)
         else:
-            assert spinning["modes"] == rest["modes"], body["name"]
+            hz = [[(m["direction"], m["index"], m["hz"]) for m in e["modes"]] for e in (rest, spinning)]
+            assert hz[0] == hz[1], body["name"]
 
 
 def test_modes_table_lists_the_frequencies(modes_json):
@@ -171,6 +175,43 @@ def test_modes_table_lists_the_frequencies(modes_json):
         for entry in body["frequencies"]:
             expected = [f"{entry['rotor_speed_rad_s']:.2f}"] + [f"{m['hz']:.2f}" for m in entry["modes"]]
             assert expected in rows, (kind, expected)
+
+
+def test_modes_damping_at_rest_is_the_vehicle_files(modes_json, vehicle):
+    # Rotors stopped, nothing but structural damping: each clamped component's first modes (whose frequency in the
+    # linearised stand is the component's own: the blades are free-standing, the arm's lateral bending sees the
+    # tip inertia it was built with) have the file's damping ratio.  1 % relative: the stand's arm carries its real
+    # two-blade rotor, not the azimuth-averaged tip inertia its modal damping was built with.
+    for body in modes_json["bodies"]:
+        rest = next(f for f in body["frequencies"] if f["rotor_speed_rad_s"] == 0.0)
+        if body["kind"] == "blade":
+            expected = {("flap", 1): vehicle.blade.damping_ratio[0], ("lag", 1): vehicle.blade.damping_ratio[0]}
+        else:
+            expected = {("lateral", 1): vehicle.arm.damping_ratio[0]}
+        for m in rest["modes"]:
+            if (m["direction"], m["index"]) in expected:
+                assert rel(m["damping_ratio"], expected[(m["direction"], m["index"])]) < 1e-2, (body["name"], m)
+
+
+def test_modes_coupled_json_adds_the_vehicle_modes(vehicle):
+    # --coupled keeps every key of the component report and adds "vehicle_modes", one entry per rotor speed, each
+    # mode with its frequency, damping ratio and dominant bodies; on the stand at hover the lowest is an arm's.
+    hover = vehicle.rotor.hover_speed_rad_s
+    proc = run(MODULE_CMD, "modes", "--coupled", "--stand", "--json", "--rotor-speed", str(hover))
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    assert set(report) == {"vehicle", "bodies", "vehicle_modes"}
+    assert all(set(b) == BODY_KEYS for b in report["bodies"])
+    (entry,) = report["vehicle_modes"]
+    assert entry["rotor_speed_rad_s"] == hover
+    assert entry["modes"] and all({"hz", "damping_ratio", "dominant"} <= set(m) for m in entry["modes"])
+    names = BODY_NAMES | {"body"}
+    assert all(m["dominant"] and set(m["dominant"]) <= names for m in entry["modes"])
+    hz = [m["hz"] for m in entry["modes"]]
+    assert hz == sorted(hz) and hz[0] > 0.0
+    assert entry["modes"][0]["dominant"][0].startswith("arm")
+    proc = run(MODULE_CMD, "modes", "--stand")
+    assert proc.returncode == 2 and proc.stderr.startswith("xsf-sitl: error: --stand")
 
 
 def test_modes_of_the_carbon_build_keep_one_mode_per_direction():
