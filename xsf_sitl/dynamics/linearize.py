@@ -34,7 +34,8 @@ Modes.  The state-space eigenproblem of z = [dx, du], z' = [[0, I], [-M^-1 K, -M
 lambda = -zeta w_n +- i w_d: each oscillatory mode is reported with its damped frequency w_d / 2 pi (what a free
 decay and a notch filter see), its damping ratio zeta = -Re(lambda) / |lambda| and its dominant bodies by modal
 kinetic energy share: body b's share of the mode shape v is Re(v_b^H (M0 v)_b) / Re(v^H M0 v), summed over b's
-coordinates (the central body's six are "body").  Modes with w_d / 2 pi below ``MIN_MODE_HZ`` are the free
+coordinates (the central body's six are "body"; for the periodic system summed over the harmonics of the
+Floquet eigenvector, ``floquet_modes``).  Modes with w_d / 2 pi below ``MIN_MODE_HZ`` are the free
 vehicle's rigid-body motions (zero-frequency without control) and are left out.
 """
 
@@ -212,10 +213,10 @@ def _state_matrix(mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray) 
                      [-np.linalg.solve(mass, stiffness), -np.linalg.solve(mass, damping)]])
 
 
-def _mode(lam: complex, shape: np.ndarray, state: np.ndarray, mass: np.ndarray, owners: Sequence[str]
+def _mode(lam: complex, shape: np.ndarray, state: np.ndarray, weighted: np.ndarray, owners: Sequence[str]
           ) -> VehicleMode:
-    """The mode of eigenvalue ``lam`` and displacement ``shape``, its kinetic energy shared by ``owners``."""
-    weighted = np.real(np.conj(shape) * (mass @ shape))
+    """The mode of eigenvalue ``lam`` and displacement ``shape``, its kinetic energy (``weighted``: per coordinate)
+    shared by ``owners``."""
     total = float(weighted.sum())
     share: dict[str, float] = {}
     for name, w in zip(owners, weighted):
@@ -239,7 +240,8 @@ def damped_modes(mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray, o
     if n == 0:
         return []
     values, vectors = scipy.linalg.eig(_state_matrix(mass, damping, stiffness))
-    modes = [_mode(lam, vec[:n], vec, mass, owners) for lam, vec in zip(values, vectors.T)
+    modes = [_mode(lam, vec[:n], vec, np.real(np.conj(vec[:n]) * (mass @ vec[:n])), owners)
+             for lam, vec in zip(values, vectors.T)
              if lam.imag > 2.0 * math.pi * min_hz]
     return sorted(modes, key=lambda m: m.hz)
 
@@ -256,7 +258,8 @@ def floquet_modes(lin: Linearisation, min_hz: float = MIN_MODE_HZ) -> list[Vehic
     p = sum_h c_h exp(i h Omega t), and the frequency reported is that of the harmonic carrying the most modal
     kinetic energy Re(c_h^H M c_h) (the dominant-harmonic rule): fixed-frame for the arms and the body, the rotating
     frame for modes carried by the blades, whose coordinates rotate.  The damping ratio follows from
-    Re(lambda_0) = ln|mu| / T, which is unambiguous; energy shares are those of the dominant harmonic.
+    Re(lambda_0) = ln|mu| / T, which is unambiguous; the energy shares are over all harmonics (the average over a
+    revolution of p^H M p, by Parseval), since the blades' part of a mode sits in other harmonics than the arms'.
     """
     n = lin.mass.shape[0]
     if n == 0:
@@ -291,7 +294,8 @@ def floquet_modes(lin: Linearisation, min_hz: float = MIN_MODE_HZ) -> list[Vehic
         best = int(np.argmax(energy))
         lam = complex(lam0.real, lam0.imag + harmonics[best] * omega)
         if lam.imag > 2.0 * math.pi * min_hz:
-            modes.append(_mode(lam, coefficients[best], vectors[:, i], lin.mass, lin.bodies))
+            weighted = np.real(np.conj(coefficients) * (coefficients @ lin.mass.T)).sum(axis=0)
+            modes.append(_mode(lam, coefficients[best], vectors[:, i], weighted, lin.bodies))
     return sorted(modes, key=lambda m: m.hz)
 
 
