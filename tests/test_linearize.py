@@ -112,21 +112,16 @@ def _fit_decay(times: np.ndarray, signal: np.ndarray, hz: float, zeta: float) ->
     return w_d / (2.0 * math.pi), sigma / math.hypot(sigma, w_d)
 
 
-def _start_in_mode(sim: Simulation, model: FlexibleModel, mode, lin, speed: float, tip_m: float) -> None:
+def _start_in_mode(sim: Simulation, model: FlexibleModel, mode, lin, speed: float, amplitude: float) -> None:
     """The simulation at the linearisation's trim at azimuth 0 plus the real part of the mode's state there, scaled
-    so that the largest arm tip moves ``tip_m``."""
+    so that its largest modal coordinate is ``amplitude`` (m) and real."""
     context = hover_context(model, speed, 0.0)
     trim(model, context)
     n = model.layout.total
     m = len(lin.coordinates)
     dx, du = np.zeros(n, dtype=complex), np.zeros(n, dtype=complex)
     dx[lin.coordinates], du[lin.coordinates] = mode.state[:m], mode.state[m:]
-    phi = model.discretisation.arm_table.phi_tip
-    nam = model.layout.arm_modes
-    tips = [phi @ dx[model.layout.arm(j) + d * nam:model.layout.arm(j) + (d + 1) * nam]
-            for j in range(4) for d in range(2)]
-    largest = max(tips, key=abs)
-    scale = tip_m / largest  # complex: the largest tip deflection real and positive
+    scale = amplitude / dx[6 + int(np.argmax(np.abs(dx[6:])))]
     dx, du = (dx * scale).real, (du * scale).real
     quat = np.empty(4)
     quat_mul_exp(context.x[3:7], dx[3:6], quat)
@@ -135,11 +130,12 @@ def _start_in_mode(sim: Simulation, model: FlexibleModel, mode, lin, speed: floa
                   rotor_speed_rad_s=[speed] * 4)
 
 
-def _run(sim: Simulation, speed: float, duration_s: float, read) -> tuple[np.ndarray, np.ndarray]:
+def _run(sim: Simulation, speed: float, duration_s: float, read, dt: float = EXCHANGE_S
+         ) -> tuple[np.ndarray, np.ndarray]:
     command = [speed / sim.vehicle.rotor.max_speed_rad_s] * 4
     times, values = [], []
-    for _ in range(round(duration_s / EXCHANGE_S)):
-        state = sim.step(command, [0.0, 0.0], EXCHANGE_S)
+    for _ in range(round(duration_s / dt)):
+        state = sim.step(command, [0.0, 0.0], dt)
         times.append(state.time_s)
         values.append(read(state))
     return np.array(times), np.array(values)
@@ -148,7 +144,7 @@ def _run(sim: Simulation, speed: float, duration_s: float, read) -> tuple[np.nda
 def test_stand_arm_mode_at_hover_matches_a_free_decay(vehicle):
     # The paper vehicle on the stand at hover: its lowest mode is the rotor-arm mode at 8.78 Hz (issue 15's
     # independent Floquet check), below the 9.44 Hz clamped component (the rotor's gyroscopic coupling to its
-    # flexible blades).  The full simulation started in that mode (1 mm at the tip) decays at the same frequency
+    # flexible blades).  The full simulation started in that mode (1 mm in its largest modal coordinate) decays at the same frequency
     # within 0.3 % (the fit of 1 s, 9 cycles, with the 2/rev ripple of the two-blade rotors and the neighbouring
     # 9.5 Hz mode) and with the same damping ratio within 5 % (the log decrement over 9 cycles of a decay to 30 %,
     # same contamination).
@@ -174,7 +170,7 @@ def test_stand_arm_mode_at_hover_matches_a_free_decay(vehicle):
 def test_free_vehicle_roll_pitch_mode_at_hover_matches_a_free_decay(vehicle):
     # The free vehicle at hover: the lowest mode whose largest kinetic energy share is the central body's is the
     # coupled roll-pitch mode (about 14.5 Hz by issue 15's independent check).  The full simulation started in it
-    # (1 mm at the largest arm tip, 100 m up, no ground) rocks the body at that frequency: its angular rate is fitted
+    # (1 mm in its largest modal coordinate, 100 m up, no ground) rocks the body at that frequency: its angular rate is fitted
     # over 1 s (14 cycles, decay to about 5 %) with a linear trend for the rigid-body drift of an imperfect start;
     # frequency within 0.3 % and damping ratio within 5 % (the fit; the roll/pitch partner 0.8 % away).  The
     # simulation runs at a quarter of its default step: at the default step (26 steps per 4 ms exchange) its
@@ -194,3 +190,26 @@ def test_free_vehicle_roll_pitch_mode_at_hover_matches_a_free_decay(vehicle):
           f"free decay {hz:.4f} Hz zeta {zeta:.4f}")
     assert abs(hz / mode.hz - 1.0) < 3e-3
     assert abs(zeta / mode.damping_ratio - 1.0) < 0.05
+
+
+def test_stand_blade_flap_mode_at_hover_matches_a_free_decay(vehicle):
+    # The blades' first flap mode on the stand at hover (the lowest mode whose largest kinetic energy share is a
+    # blade's; rotating frame, where the blade's own coordinates live): its damping is the file's 1 % scaled by the
+    # rest/hover frequency ratio (modal damping built at rest, docs/model.md "Modes in flight"), about 0.3 %.  The
+    # simulation started in it (0.2 mm) and sampled every two integration steps (the mode sits near the 4 ms
+    # exchange's Nyquist frequency) decays at the same frequency within 0.3 % and damping within 10 % over 0.3 s
+    # (35 cycles, decay to 80 %: the log decrement of a lightly damped mode is the fit's weakest number).
+    speed = vehicle.rotor.hover_speed_rad_s
+    model = FlexibleModel(vehicle, fixed_base=True)
+    lin = linearise_hover(model, speed)
+    mode = next(m for m in vehicle_modes(lin) if m.dominant[0].startswith("blade"))
+    assert mode.damping_ratio < 0.5 * vehicle.blade.damping_ratio[0]
+    sim = Simulation(vehicle, fixed_base=True)
+    _start_in_mode(sim, model, mode, lin, speed, 2e-4)
+    j, b = int(mode.dominant[0][5]) - 1, "ab".index(mode.dominant[0][6])
+    times, tip = _run(sim, speed, 0.3, lambda s: s.blade_tip_deflection_m[j, b, 1], dt=2.0 * sim.step_s)
+    hz, zeta = _fit_decay(times, tip, mode.hz, mode.damping_ratio)
+    print(f"stand blade flap at hover: linearised {mode.hz:.4f} Hz zeta {mode.damping_ratio:.5f}; "
+          f"free decay {hz:.4f} Hz zeta {zeta:.5f}")
+    assert abs(hz / mode.hz - 1.0) < 3e-3
+    assert abs(zeta / mode.damping_ratio - 1.0) < 0.10
