@@ -1,16 +1,17 @@
 """The vehicle linearised about hover: its damped modes as it flies (free) or on a test stand (body clamped).
 
-The model's equations M(x) A^T dv/dt... , in short M(x) udot = f(x, u, t) (``models.Equations``), are linearised
-by central finite differences of whatever ``model.assemble(context)`` returns, so every load the model has (elastic,
-centrifugal, gyroscopic, gravity, rotor aerodynamics with its dependence on the air's velocity) enters without
-being named here.
+The model's equations M(x) udot = f(x, u, t) (``models.Equations``; the translational unknown is A^T dv/dt) are
+linearised by central finite differences of whatever ``model.assemble(context)`` returns, so every load the model
+has (elastic, centrifugal, gyroscopic, gravity, rotor aerodynamics with its dependence on the air's velocity)
+enters without being named here.
 
-Trim.  The vehicle is level at rest, 100 m above the ground (no contact), rotors at the given speed, azimuths
-advancing at it, swivels at zero; the modal coordinates are at their static equilibrium q0 under the loads of
-that speed (gravity, thrust, centrifugal), found by Newton iterations with the model's tangent stiffness.  A free
+Trim.  The vehicle is level at rest, TRIM_ALTITUDE_M above the ground (no contact), rotors at the given speed,
+swivels at zero; the modal coordinates are at their static equilibrium q0 under the loads of that speed and
+azimuth (gravity, thrust, centrifugal), found by Newton iterations with the model's tangent stiffness.  A free
 vehicle whose thrust does not equal its weight accelerates: the trim is then the vehicle at rest in that uniformly
-accelerating frame (rigid acceleration a0, body components, from M a = f), which is hover under the apparent
-gravity g - a0; at the file's hover speed a0 is zero to the file's rounding of k_L.  The residual linearised is
+accelerating frame (rigid acceleration a0, body components, from M_rr a0 = f_r), which is hover under the apparent
+gravity g - a0; at the file's hover speed a0 is nearly zero (0.024 m/s^2 for the paper vehicle: the bent arms tilt
+the rotor axes).  The residual linearised is
 
     g(x, u) = f(x, u) - M(x) [A(x)^T A0 a0_v, a0_w, 0]
 
@@ -19,24 +20,24 @@ about x0 = (position, attitude, q0), u0 = 0, with the perturbation of the attitu
 
     M0 ddx'' + C dx' + K dx = 0,   K = -dg/dx,   C = -dg/du     (C includes the gyroscopic coupling of the rotors)
 
-On the stand (``fixed_base``) the body's six coordinates are clamped and only the modal ones remain.
+On the stand (``fixed_base``) the body's six coordinates are clamped and only the modal ones remain.  The rotor
+states (speed, azimuth: the motor model's) are prescribed, not perturbed; any other state of the context is held
+at the trim context's value.
 
-Periodicity.  Each two-blade rotor makes the coefficients periodic in its azimuth (period one revolution, the blade
-coordinates being labelled a and b).  M, C and K are averaged over ``AZIMUTH_SAMPLES`` evenly spaced azimuths of a
-revolution, every rotor advanced by its own spin direction, each sample at its own trim: the constant-coefficient
-(first harmonic-balance) approximation of the periodic system.  It is chosen over Floquet theory because it keeps
-the modes' shapes, energy shares and frequencies unambiguous (Floquet exponents are defined modulo 2/rev) and
-because the periodic part varies at 2/rev, far above the arm, body and first flap modes it shifts (at hover
-193 Hz against 9-15 Hz for the paper's vehicle): the tests compare the averaged modes with free decays of the full
-periodic simulation.  With the rotors stopped there is nothing to average: the azimuths are those of the context.
+Periodicity.  Each two-blade rotor makes the coefficients periodic in its azimuth, period one revolution.  The blade
+coordinates turn with the rotor, so their coupling to the arms and the body varies at 1/rev: averaging M, C and K
+over a revolution would remove it (on the stand at hover it puts the arm mode at 9.42 Hz where the simulation rings
+at 8.81 Hz).  The vehicle's modes are therefore those of Floquet theory (``floquet_modes``) over AZIMUTH_SAMPLES
+samples of a revolution, every rotor advanced by its own spin direction, each sample at its own quasi-static
+trim.  Averaged matrices serve one component alone (``component_damping``), whose coefficients vary at 2/rev at
+most.  With the rotors stopped the system is time-invariant: one sample at the context's azimuths.
 
-Modes.  The state-space eigenproblem of z = [dx, du], z' = [[0, I], [-M^-1 K, -M^-1 C]] z gives eigenvalues
-lambda = -zeta w_n +- i w_d: each oscillatory mode is reported with its damped frequency w_d / 2 pi (what a free
-decay and a notch filter see), its damping ratio zeta = -Re(lambda) / |lambda| and its dominant bodies by modal
-kinetic energy share: body b's share of the mode shape v is Re(v_b^H (M0 v)_b) / Re(v^H M0 v), summed over b's
-coordinates (the central body's six are "body"; for the periodic system summed over the harmonics of the
-Floquet eigenvector, ``floquet_modes``).  Modes with w_d / 2 pi below ``MIN_MODE_HZ`` are the free
-vehicle's rigid-body motions (zero-frequency without control) and are left out.
+Modes.  Each oscillatory mode is reported with its damped frequency w_d / 2 pi (what a free decay and a notch filter
+see), its damping ratio zeta = -Re(lambda) / |lambda| and its dominant bodies by modal kinetic energy share: body
+b's share of the mode shape v is Re(v_b^H (M0 v)_b) / Re(v^H M0 v), summed over b's coordinates (the central
+body's six are "body"; for the periodic system summed over the harmonics of the Floquet eigenvector).  Modes with
+w_d / 2 pi below ``MIN_MODE_HZ`` are the free vehicle's rigid-body motions (zero-frequency without control) and
+are left out.
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ from .models import FlexibleModel, Model
 from .rotation import quat_mul_exp, quat_to_matrix
 from ..vehicle import Vehicle
 
-AZIMUTH_SAMPLES = 64  # azimuth samples per revolution (Floquet monodromy; averages for the component modes)
+AZIMUTH_SAMPLES = 64  # azimuth samples per revolution of the Floquet monodromy matrix (128: within 0.01 % in Hz)
 TRIM_ALTITUDE_M = 100.0  # above the ground: no contact
 STEP_COORDINATE = 1e-6  # central-difference step for positions (m), angles (rad) and modal coordinates (m)
 STEP_SPEED = 1e-6  # for velocities (m/s, rad/s)
@@ -106,7 +107,7 @@ class VehicleMode:
 
 def hover_context(model: Model, rotor_speed_rad_s: float, azimuth_rad: float = 0.0) -> Context:
     """A context of ``model`` level at rest TRIM_ALTITUDE_M above the ground, undeformed, every rotor at
-    ``rotor_speed_rad_s`` and at azimuth spin_sign_j * ``azimuth_rad`` (commands holding that speed)."""
+    ``rotor_speed_rad_s`` and at azimuth spin_sign_j * ``azimuth_rad``."""
     if not (rotor_speed_rad_s >= 0.0 and math.isfinite(rotor_speed_rad_s)):
         raise ValueError(f"rotor speed must be a finite speed >= 0 rad/s, got {rotor_speed_rad_s}")
     context = model.new_context()
@@ -130,6 +131,9 @@ def trim(model: Model, context: Context) -> np.ndarray:
         context.x[7:] += dq
         if np.max(np.abs(dq)) <= 1e-13 * max(1.0, float(np.max(np.abs(context.x[7:])))):
             break
+    else:
+        raise ValueError(f"no static equilibrium of the modal coordinates in {TRIM_ITERATIONS} Newton iterations "
+                         f"at {context.rotor[0, R_SPEED]:g} rad/s (last correction {np.max(np.abs(dq)):.3g} m)")
     eq = model.assemble(context)
     return np.linalg.solve(eq.mass[:6, :6], eq.rhs[:6])
 
