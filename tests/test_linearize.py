@@ -17,6 +17,7 @@ from scipy.optimize import brentq, curve_fit
 
 from xsf_sitl.dynamics.linearize import hover_context, linearise_hover, trim, vehicle_modes
 from xsf_sitl.dynamics.models import FlexibleModel
+from xsf_sitl.dynamics.modes import modes_report
 from xsf_sitl.dynamics.rotation import quat_mul_exp
 from xsf_sitl.dynamics.simulation import Simulation
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle
@@ -213,3 +214,32 @@ def test_stand_blade_flap_mode_at_hover_matches_a_free_decay(vehicle):
           f"free decay {hz:.4f} Hz zeta {zeta:.5f}")
     assert abs(hz / mode.hz - 1.0) < 3e-3
     assert abs(zeta / mode.damping_ratio - 1.0) < 0.10
+
+
+def test_modes_blade_flap_damping_at_hover_matches_a_free_decay(vehicle):
+    # `modes --json`'s damping_ratio of a blade's first flap mode at hover is the component's in the linearised
+    # stand, the rest of the vehicle held.  With rigid arms (arm.modes = 0) the stand holds the rest exactly, so a
+    # free decay of the full simulation with blade 1a's first flap coordinate displaced (0.2 mm; its shape at
+    # hover is nearly the rest shape, so little of flap 2 is excited) must show it: frequency within 0.3 % of the
+    # component's and damping ratio within 5 % (fit of 0.3 s, 34 cycles, decay to 85 %).  The number is the file's
+    # 1 % times the rest/hover frequency ratio (28.3 / 113.5 Hz, docs/model.md "Modes in flight"), within 5 %.
+    speed = vehicle.rotor.hover_speed_rad_s
+    rigid_arms = vehicle.with_changes(arm={"modes": 0, "damping_ratio": ()})
+    report = modes_report(rigid_arms, [0.0, speed])
+    blade = next(b for b in report["bodies"] if b["name"] == "blade1a")
+    rest, hover = (next(m for m in f["modes"] if (m["direction"], m["index"]) == ("flap", 1))
+                   for f in blade["frequencies"])
+    scaled = vehicle.blade.damping_ratio[0] * rest["hz"] / hover["hz"]
+    assert abs(hover["damping_ratio"] / scaled - 1.0) < 0.05, (hover, scaled)
+    sim = Simulation(rigid_arms, fixed_base=True)
+    context = hover_context(sim.system, speed, 0.0)
+    trim(sim.system, context)
+    q = context.x[7:].copy()
+    q[sim.layout.blade(0, 0) - 6 + sim.layout.blade_lag_modes] += 2e-4
+    sim.set_state(modal_coords=q, rotor_speed_rad_s=[speed] * 4)
+    times, tip = _run(sim, speed, 0.3, lambda s: s.blade_tip_deflection_m[0, 0, 1], dt=2.0 * sim.step_s)
+    hz, zeta = _fit_decay(times, tip, hover["hz"], hover["damping_ratio"])
+    print(f"modes blade flap 1 at hover: {hover['hz']:.4f} Hz zeta {hover['damping_ratio']:.5f} "
+          f"(file ratio scaled {scaled:.5f}); free decay {hz:.4f} Hz zeta {zeta:.5f}")
+    assert abs(hz / hover["hz"] - 1.0) < 3e-3
+    assert abs(zeta / hover["damping_ratio"] - 1.0) < 0.05
