@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq, curve_fit
 
-from xsf_sitl.dynamics.linearize import hover_context, linearise_hover, trim, vehicle_modes
+from xsf_sitl.dynamics.linearize import (AVERAGE_SAMPLES, component_damping, hover_context, linearise_hover, trim,
+                                         vehicle_modes)
 from xsf_sitl.dynamics.models import FlexibleModel
 from xsf_sitl.dynamics.modes import modes_report
 from xsf_sitl.dynamics.rotation import quat_mul_exp
@@ -195,16 +196,13 @@ def test_free_vehicle_roll_pitch_mode_at_hover_matches_a_free_decay(vehicle):
 
 def test_stand_blade_flap_mode_at_hover_matches_a_free_decay(vehicle):
     # The blades' first flap mode on the stand at hover (the lowest mode whose largest kinetic energy share is a
-    # blade's; rotating frame, where the blade's own coordinates live): its damping is the file's 1 % scaled by the
-    # rest/hover frequency ratio (modal damping built at rest, docs/model.md "Modes in flight"), about 0.3 %.  The
-    # simulation started in it (0.2 mm) and sampled every two integration steps (the mode sits near the 4 ms
+    # blade's; rotating frame, where the blade's own coordinates live), collective with the arm.  The simulation started in it (0.2 mm) and sampled every two integration steps (the mode sits near the 4 ms
     # exchange's Nyquist frequency) decays at the same frequency within 0.3 % and damping within 10 % over 0.3 s
     # (35 cycles, decay to 80 %: the log decrement of a lightly damped mode is the fit's weakest number).
     speed = vehicle.rotor.hover_speed_rad_s
     model = FlexibleModel(vehicle, fixed_base=True)
     lin = linearise_hover(model, speed)
     mode = next(m for m in vehicle_modes(lin) if m.dominant[0].startswith("blade"))
-    assert mode.damping_ratio < 0.5 * vehicle.blade.damping_ratio[0]
     sim = Simulation(vehicle, fixed_base=True)
     _start_in_mode(sim, model, mode, lin, speed, 2e-4)
     j, b = int(mode.dominant[0][5]) - 1, "ab".index(mode.dominant[0][6])
@@ -221,16 +219,21 @@ def test_modes_blade_flap_damping_at_hover_matches_a_free_decay(vehicle):
     # stand, the rest of the vehicle held.  With rigid arms (arm.modes = 0) the stand holds the rest exactly, so a
     # free decay of the full simulation with blade 1a's first flap coordinate displaced (0.2 mm; its shape at
     # hover is nearly the rest shape, so little of flap 2 is excited) must show it: frequency within 0.3 % of the
-    # component's and damping ratio within 5 % (fit of 0.3 s, 34 cycles, decay to 85 %).  The number is the file's
-    # 1 % times the rest/hover frequency ratio (28.3 / 113.5 Hz, docs/model.md "Modes in flight"), within 5 %.
+    # component's and damping ratio within 5 % (fit of 0.3 s, 34 cycles, decay to 85 %).  Without the rotor's
+    # aerodynamics the ratio is the file's 1 % times the rest/hover frequency ratio (28.3 / 113.5 Hz: modal damping
+    # built at rest, docs/model.md "Modes in flight"), within 5 % (the hover mode shape is not the rest one).
     speed = vehicle.rotor.hover_speed_rad_s
     rigid_arms = vehicle.with_changes(arm={"modes": 0, "damping_ratio": ()})
     report = modes_report(rigid_arms, [0.0, speed])
     blade = next(b for b in report["bodies"] if b["name"] == "blade1a")
     rest, hover = (next(m for m in f["modes"] if (m["direction"], m["index"]) == ("flap", 1))
                    for f in blade["frequencies"])
+    structural = linearise_hover(FlexibleModel(rigid_arms, fixed_base=True, aerodynamics=False), speed,
+                                 AVERAGE_SAMPLES)
+    slots = [(m["direction"], m["hz"]) for m in blade["frequencies"][1]["modes"]]
+    structural_ratio = component_damping(structural, "blade1a", slots)[slots.index(("flap", hover["hz"]))]
     scaled = vehicle.blade.damping_ratio[0] * rest["hz"] / hover["hz"]
-    assert abs(hover["damping_ratio"] / scaled - 1.0) < 0.05, (hover, scaled)
+    assert abs(structural_ratio / scaled - 1.0) < 0.05, (structural_ratio, scaled)
     sim = Simulation(rigid_arms, fixed_base=True)
     context = hover_context(sim.system, speed, 0.0)
     trim(sim.system, context)
@@ -240,6 +243,7 @@ def test_modes_blade_flap_damping_at_hover_matches_a_free_decay(vehicle):
     times, tip = _run(sim, speed, 0.3, lambda s: s.blade_tip_deflection_m[0, 0, 1], dt=2.0 * sim.step_s)
     hz, zeta = _fit_decay(times, tip, hover["hz"], hover["damping_ratio"])
     print(f"modes blade flap 1 at hover: {hover['hz']:.4f} Hz zeta {hover['damping_ratio']:.5f} "
-          f"(file ratio scaled {scaled:.5f}); free decay {hz:.4f} Hz zeta {zeta:.5f}")
+          f"(structural {structural_ratio:.5f}, file ratio scaled {scaled:.5f}); free decay {hz:.4f} Hz "
+          f"zeta {zeta:.5f}")
     assert abs(hz / hover["hz"] - 1.0) < 3e-3
     assert abs(zeta / hover["damping_ratio"] - 1.0) < 0.05
