@@ -1,16 +1,14 @@
 """Compile the dynamics kernels once before any test, so no test's time-outs include numba's first compile
-(about a minute on a fresh machine; cached on disk afterwards)."""
+(about a minute on a fresh machine; cached on disk afterwards), in a child process as the commands do
+(``xsf_sitl.dynamics.precompile``): the tests run the same compiled code as every command run."""
 
 from __future__ import annotations
 
 
 def pytest_sessionstart(session) -> None:
-    from xsf_sitl.dynamics.simulation import Simulation
-    from xsf_sitl.vehicle import default_vehicle_path, load_vehicle
+    from xsf_sitl.dynamics.precompile import ensure_compiled
 
-    vehicle = load_vehicle(default_vehicle_path())
-    for model in ("flexible", "rigid"):
-        Simulation(vehicle, model).step([0.0] * 4, [0.0, 0.0], 0.004)
+    ensure_compiled()
 
 
 # Tiers (README, "Tests"): ``unit`` tests run in this process on the model, the wire code or the firmware's

@@ -175,11 +175,17 @@ def test_a_wheel_in_a_fresh_venv_flies_a_shipped_mission_by_name(tmp_path: Path)
     command = str(tmp_path / "venv" / "bin" / "xsf-sitl")
     # the first command of a fresh install: its numba cache is empty, so the flight starts by compiling the
     # kernels while the firmware waits (issue #13: the firmware must not time out on that first compile)
-    done = subprocess.run([command, "fly", "hover", "--model", "rigid", "--quiet"], cwd=run, env=env,
-                          capture_output=True, text=True, timeout=FLIGHT_TIMEOUT_S)
+    done = subprocess.run([command, "fly", "hover", "--model", "rigid", "--quiet", "--csv", "first.csv"], cwd=run,
+                          env=env, capture_output=True, text=True, timeout=FLIGHT_TIMEOUT_S)
     assert done.returncode == 0, done.stdout + done.stderr[-3000:]
     assert done.stdout.startswith("mission hover: completed"), done.stdout
     assert "compiling the dynamics kernels (first run only" in done.stderr, done.stderr[-3000:]
+    # the first flight is the one every later run flies: the kernels it ran were loaded from the cache, as later
+    # runs load them (code compiled in the running process would differ at the last bit: dynamics/precompile.py)
+    again = _run([command, "fly", "hover", "--model", "rigid", "--quiet", "--csv", "again.csv"], run, FLIGHT_TIMEOUT_S,
+                 env)
+    assert again.startswith("mission hover: completed"), again
+    assert (run / "first.csv").read_bytes() == (run / "again.csv").read_bytes()
     assert "CA_ROTOR_COUNT=4" in _run([command, "px4-params"], run, 120.0, env)
     assert "blade" in _run([command, "modes"], run, 300.0, env)
 

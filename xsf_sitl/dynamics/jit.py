@@ -34,10 +34,21 @@ def _cache_dir() -> str:
     return str(root / f"numba-{digest.hexdigest()[:16]}")
 
 
-def kernels_cached() -> bool:
-    """True when numba's cache directory holds compiled kernels (an empty one: this run compiles them, about a
-    minute on a fresh machine)."""
-    return any(Path(numba.config.CACHE_DIR).rglob("*.nbi"))  # numba keeps one folder per source file
+def _marker(model: str) -> Path:
+    """The file ``precompile`` writes into the cache directory once every kernel of ``model`` is in it."""
+    return Path(numba.config.CACHE_DIR) / f"complete-{model}"
+
+
+def kernels_cached(model: str) -> bool:
+    """True when numba's cache directory holds every compiled kernel of ``model`` ("flexible", "rigid":
+    ``precompile.compile_kernels`` ran with it); False on a fresh install, where they compile (about a minute)."""
+    return _marker(model).is_file()
+
+
+def mark_complete(model: str) -> None:
+    """Mark numba's cache directory as holding every kernel of ``model`` (after ``precompile.compile_kernels``)."""
+    _marker(model).parent.mkdir(parents=True, exist_ok=True)
+    _marker(model).touch()
 
 
 if "NUMBA_CACHE_DIR" not in os.environ:
