@@ -17,6 +17,7 @@ import math
 import numpy as np
 import pytest
 
+from xsf_sitl.dynamics.aero import AERO_COLUMNS, AIR_INFLOW
 from xsf_sitl.dynamics.linalg import block_arrow_solve, cholesky_solve
 from xsf_sitl.dynamics.models import FlexibleModel
 from xsf_sitl.dynamics.simulation import Simulation
@@ -25,6 +26,8 @@ from xsf_sitl.vehicle import default_vehicle_path, load_vehicle
 from .reference.flexible_reference import ReferenceModel
 
 ASSEMBLY_TOL = 1e-12  # relative to each matrix's scale (see the module docstring)
+DAMPING_TOL = 1e-7  # C_t: the reference takes the blade elements' damping derivatives by central differences
+# (step 1e-6 of the air speed: truncation ~1e-12, round-off ~1e-10 of the derivative); measured 3e-10
 SOLVE_TOL = 1e-10  # relative, x = S^-1 r: round-off times the condition number of S (2.4e4 here); measured 1e-15
 H = 4e-3 / 74
 
@@ -48,8 +51,10 @@ def random_state(rng, nq, on_ground=False):
         rng.normal(size=4) * 2.0,  # swivel rate
         rng.normal(size=4) * 50.0,  # swivel acceleration
     ])
+    aero = np.zeros((4, AERO_COLUMNS))
+    aero[:, AIR_INFLOW] = rng.uniform(-2.0, 12.0, 4)  # the induced inflow state, some in reversed flow
     return (pos, quat, rng.normal(size=3), rng.normal(size=3) * 2.0, rng.normal(size=nq) * 5e-3,
-            rng.normal(size=nq) * 0.5, np.ascontiguousarray(rotor))
+            rng.normal(size=nq) * 0.5, np.ascontiguousarray(rotor), rng.normal(size=3) * 3.0, aero)
 
 
 def assemble(model, state):
@@ -74,8 +79,8 @@ def assert_same_system(ref, fast, tol=ASSEMBLY_TOL):
     # f: in the metric of M (an error in f as an error in acceleration)
     w = np.sqrt(np.diag(m_ref))
     assert np.max(np.abs(f - f_ref) / w) < tol * np.max(np.abs(f_ref) / w)
-    for a, b in ((k, k_ref), (c, c_ref)):
-        assert np.max(np.abs(a - b)) <= tol * max(np.max(np.abs(b)), 1e-300)
+    assert np.max(np.abs(k - k_ref)) <= tol * max(np.max(np.abs(k_ref)), 1e-300)
+    assert np.max(np.abs(c - c_ref)) <= DAMPING_TOL * max(np.max(np.abs(c_ref)), 1e-300)
     assert np.allclose(np.linalg.solve(m, f), np.linalg.solve(m_ref, f_ref), rtol=1e-10, atol=1e-10)
 
 

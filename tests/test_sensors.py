@@ -65,6 +65,7 @@ def make_state(**values) -> State:
         "swivel_rad": np.zeros(4),
         "rotor_thrust_n": np.zeros(4),
         "rotor_torque_nm": np.zeros(4),
+        "rotor_inflow_m_s": np.zeros(4),
     }
     fields.update({k: np.asarray(v, dtype=float) if k != "time_s" else float(v) for k, v in values.items()})
     return State(**fields)

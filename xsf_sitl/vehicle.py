@@ -141,6 +141,21 @@ class Rotor:
 
 
 @dataclass(frozen=True)
+class Aerodynamics:
+    """Air, blade section and body drag (``dynamics/aero.py``); the collective pitch and the profile drag are
+    calibrated from the rotor's k_L and k_D (``aero.calibrate``)."""
+
+    air_density_kg_m3: float
+    lift_slope_per_rad: float
+    zero_lift_angle_rad: float
+    stall_angle_rad: float  # |alpha - alpha_0| where the attached polar starts blending into the flat plate
+    stall_blend_rad: float  # width of that blend
+    twist_rad: float  # blade pitch at the tip less at the root (linear)
+    ground_effect_min_height_ratio: float  # Cheeseman-Bennett is bounded at this rotor height / radius
+    body_drag_area_m2: tuple[float, float, float]  # C_D A of the central body and arms along body x, y, z
+
+
+@dataclass(frozen=True)
 class RotorPlacement:
     """Where rotor j sits and how it turns: arm azimuth from x_c towards y_c, spin sense seen from above."""
 
@@ -238,6 +253,7 @@ class Vehicle:
     arm: Arm
     blade: Blade
     rotor: Rotor
+    aerodynamics: Aerodynamics
     rotors: tuple[RotorPlacement, ...]
     landing_gear: LandingGear
     imu: Imu
@@ -564,6 +580,19 @@ def _vehicle_from_dict(data: dict[str, Any], source: str) -> Vehicle:
     )
     s.finish()
 
+    s = top.table("aerodynamics")
+    aerodynamics = Aerodynamics(
+        air_density_kg_m3=s.number("air_density_kg_m3", non_negative=True),
+        lift_slope_per_rad=s.number("lift_slope_per_rad", positive=True),
+        zero_lift_angle_rad=s.number("zero_lift_angle_rad"),
+        stall_angle_rad=s.number("stall_angle_rad", positive=True),
+        stall_blend_rad=s.number("stall_blend_rad", positive=True),
+        twist_rad=s.number("twist_rad"),
+        ground_effect_min_height_ratio=s.number("ground_effect_min_height_ratio", positive=True),
+        body_drag_area_m2=s.vector("body_drag_area_m2", 3),  # type: ignore[arg-type]
+    )
+    s.finish()
+
     placements = top._raw("rotors")
     if not isinstance(placements, list) or len(placements) != 4:
         raise VehicleError("rotors must be a list of exactly four [[rotors]] tables (the XSF is a quadrotor)", "rotors")
@@ -653,6 +682,7 @@ def _vehicle_from_dict(data: dict[str, Any], source: str) -> Vehicle:
         arm=arm,
         blade=blade,
         rotor=rotor,
+        aerodynamics=aerodynamics,
         rotors=tuple(rotors),
         landing_gear=gear,
         imu=imu,

@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 import numpy as np
 
+from xsf_sitl.dynamics.aero import inflow_update
 from xsf_sitl.dynamics.ground import ground_contact
 from xsf_sitl.dynamics.integrator import iteration_system, newmark_steps
 from xsf_sitl.dynamics.jit import kernel
@@ -63,6 +64,29 @@ def _cross3(a, b):
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
+@kernel
+def _polar(alpha, air):
+    """(C_L, C_D) of the section: linear within the stall angle of the zero-lift line, the flat plate (C_L = 2 sin
+    cos, C_D = C_d0 + 2 sin^2) beyond the blend, and between them the smoothstep 3 s^2 - 2 s^3 of the way across."""
+    x = (alpha - air.zero_lift_angle + math.pi) % (2.0 * math.pi) - math.pi
+    linear = (air.lift_slope * x, air.profile_drag)
+    plate = (2.0 * math.sin(x) * math.cos(x), air.profile_drag + 2.0 * math.sin(x) ** 2)
+    across = min(max((abs(x) - air.stall_angle) / air.stall_blend, 0.0), 1.0)
+    blend = across * across * (3.0 - 2.0 * across)
+    return (1.0 - blend) * linear[0] + blend * plate[0], (1.0 - blend) * linear[1] + blend * plate[1]
+
+
+@kernel
+def _element(u_t, u_p, pitch, k_ge, air):
+    """Force per unit span of a blade section, along its motion and along the rotor axis (down): lift (ground
+    effect k_ge on it) perpendicular to the relative air, drag along it; the air meets the blade at u_t against its
+    motion and u_p down through the disc."""
+    speed = math.sqrt(u_t * u_t + u_p * u_p)
+    cl, cd = _polar(pitch - math.atan2(u_p, u_t), air)
+    half = 0.5 * air.density * air.chord * speed
+    return half * (-k_ge * cl * u_p - cd * u_t), half * (-k_ge * cl * u_t + cd * u_p)
+
+
 # ---------------------------------------------------------------- Kane's terms of one point
 @kernel
 def _add_point(m, s, sd, sb, force, jac, idx, omega, mass, rhs):
@@ -94,17 +118,17 @@ def _add_point(m, s, sd, sb, force, jac, idx, omega, mass, rhs):
 
 @kernel
 def _elastic(first, n, k_mat, kg_mat, c_mat, rate2, q, qd, kt, ct, rhs):
-    """K_t = K + rate2 K_g, C_t = C on coordinates first..first+n and f -= K_t q + C qdot."""
+    """K_t += K + rate2 K_g, C_t += C on coordinates first..first+n and f -= K_t q + C qdot."""
     for k in range(n):
         for l in range(n):
             kk = k_mat[k, l] + rate2 * kg_mat[k, l]
-            kt[first + k, first + l] = kk
-            ct[first + k, first + l] = c_mat[k, l]
+            kt[first + k, first + l] += kk
+            ct[first + k, first + l] += c_mat[k, l]
             rhs[first + k] -= kk * q[first - 6 + l] + c_mat[k, l] * qd[first - 6 + l]
 
 
 @kernel
-def assemble_reference(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct, work):
+def assemble_reference(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass, rhs, kt, ct, work):
     """Fill M, f, K_t and C_t of the flexible XSF at one state, point by point (module docstring); ``T``:
     ``structure.FlexibleTables``."""
     R = T.layout
@@ -116,6 +140,11 @@ def assemble_reference(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct
     quat_to_matrix(quat, att)
     g_body = T.gravity * att[2, :].copy()  # A^T (0, 0, g)
     om = omega.copy()
+    v_body = att.T @ vel
+    wind_body = att.T @ wind
+    air = T.aero
+    drag_speed = math.sqrt(np.sum((v_body - wind_body) ** 2))
+    rhs[0:3] -= 0.5 * air.density * drag_speed * air.body_drag_area * (v_body - wind_body)
     # central body
     for i in range(3):
         mass[i, i] += T.body_mass
@@ -193,10 +222,18 @@ def assemble_reference(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct
             w, wd, wb, _ = _rotor_point(rx0, rx1, rx2, m0, psi, psid, psidd, beta, betad, betadd, rho, np.zeros(3))
             mi = T.hub_m[i]
             carried(w, wd, wb, none, arm_idx, mi, mi * g_body)
-        thrust_blade = 0.5 * T.lift_coefficient * speed * speed
-        drag_blade = 0.5 * T.drag_coefficient * speed * speed
         n_blades = R.blade_first.shape[1]
         flap_axis = ru @ rx0 @ ez  # arm axes
+        # the rotor centre: its height (ground effect) and velocity relative to the air, body axes
+        w_c, wd_c, _, _ = _rotor_point(rx0, rx1, rx2, m0, psi, psid, psidd, beta, betad, betadd, np.zeros(3),
+                                       np.zeros(3))
+        s_c = root + c @ (t + ru @ w_c)
+        v_c = v_body + _cross3(om, s_c) + c @ (td + rud @ w_c + ru @ wd_c) - wind_body
+        height = max(-(pos[2] + att[2, :] @ s_c), air.ground_min_height)
+        k_ge = 1.0 / (1.0 - (air.radius / (4.0 * height)) ** 2)
+        axis_b = c @ flap_axis
+        inflow = aero[j, 0]
+        thrust = torque = 0.0
         for bl in range(n_blades):
             ob = R.blade_first[j, bl]
             ps = psi + 2.0 * math.pi * bl / n_blades
@@ -218,8 +255,31 @@ def assemble_reference(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct
                     jw[:, nbl + k] = ph * (rx0 @ rz @ ez)
                 w, wd, wb, _ = _rotor_point(rx0, rx1, rx2, m0, ps, psid, psidd, beta, betad, betadd, rho, rhod)
                 mi = T.blade_m[i]
-                aero = -thrust_blade * T.blade_thrust_w[i] * flap_axis - sgn * drag_blade * T.blade_drag_w[i] * lag_axis
-                carried(w, wd, wb, jw, idx, mi, mi * g_body + c @ aero)
+                # blade element: the air at the point relative to it, in the plane of the blade's motion and the axis
+                s_p = root + c @ (t + ru @ w)
+                v_p = v_body + _cross3(om, s_p) + c @ (td + rud @ w + ru @ wd)
+                u = wind_body + inflow * axis_b - v_p
+                motion = sgn * (c @ lag_axis)
+                u_t, u_p = -(u @ motion), u @ axis_b
+                pitch, dr = air.station_pitch[i], air.station_dr[i]
+                f_t, f_n = _element(u_t, u_p, pitch, k_ge, air)
+                load = dr * (f_t * motion + f_n * axis_b)
+                # damping derivatives by central differences (the flap rate enters u_p with -phi, the lag rate u_t
+                # with sgn phi), at least 0 as in the iteration matrix of the fast kernel
+                step = 1e-6 * (abs(u_t) + abs(u_p)) + 1e-9
+                c_n = max((_element(u_t, u_p + step, pitch, k_ge, air)[1]
+                           - _element(u_t, u_p - step, pitch, k_ge, air)[1]) / (2.0 * step), 0.0)
+                c_t = max(-(_element(u_t + step, u_p, pitch, k_ge, air)[0]
+                            - _element(u_t - step, u_p, pitch, k_ge, air)[0]) / (2.0 * step), 0.0)
+                for k in range(nbm):
+                    for l in range(nbm):
+                        ct[ob + nbl + k, ob + nbl + l] += dr * c_n * T.blade_phi[k, i] * T.blade_phi[l, i]
+                for k in range(nbl):
+                    for l in range(nbl):
+                        ct[ob + k, ob + l] += dr * c_t * T.blade_phi[k, i] * T.blade_phi[l, i]
+                thrust -= load @ axis_b
+                torque -= sgn * (_cross3(s_p - s_c, load) @ axis_b)
+                carried(w, wd, wb, jw, idx, mi, mi * g_body + load)
             # centrifugal stiffening by the rotor frame's rate perpendicular to the span
             rot = ru @ rx0 @ rz
             rot_d = rud @ rx0 @ rz + ru @ (rx1 * betad) @ rz + ru @ rx0 @ (_rot(2, ps, 1) * psid)
@@ -228,6 +288,8 @@ def assemble_reference(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct
             rate2 = rate @ rate - (rate @ span) ** 2
             _elastic(ob, nbl, T.blade_k[0], T.blade_kg, T.blade_c[0], rate2, q, qd, kt, ct, rhs)
             _elastic(ob + nbl, nbm, T.blade_k[1], T.blade_kg, T.blade_c[1], rate2, q, qd, kt, ct, rhs)
+        v_axial = -(v_c @ axis_b)
+        inflow_update(aero, j, thrust, torque, k_ge, v_axial, math.sqrt(max(v_c @ v_c - v_axial**2, 0.0)), air)
         axis = c[:, 0].copy()
         rate2 = om @ om - (om @ axis) ** 2
         for d in range(2):
@@ -264,11 +326,11 @@ def dense_iteration(mass, rhs, kt, ct, d, c1, c2, blocks, r, s):
 
 
 @kernel
-def reference_steps(tables, blocks, x, u, a, a_prev, rotor, command, actuator, h, n_steps, n_corrections, work,
-                    scratch):
+def reference_steps(tables, blocks, x, u, a, a_prev, rotor, command, wind, aero, actuator, h, n_steps,
+                    n_corrections, work, scratch):
     """The production Newmark loop with the reference assembly and the dense solve."""
     return newmark_steps(assemble_reference, dense_iteration, tables, blocks, x, u, a, a_prev, rotor, command,
-                         actuator, h, n_steps, n_corrections, work, scratch)
+                         wind, aero, actuator, h, n_steps, n_corrections, work, scratch)
 
 
 class ReferenceModel(FlexibleModel):

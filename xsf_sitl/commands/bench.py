@@ -2,13 +2,13 @@
 
 ``python tools/bench.py`` (or ``xsf-sitl bench``) prints a table; ``--json`` prints
 ``{"results": [{"model", "modes_per_body", "lag_modes", "default_vehicle", "dofs", "step_s", "realtime_factor",
-"us_per_step", "steps_per_s", "assembly_us", "solve_us", "rest_us", ...}], "lockstep": [{"model", "transport",
+"us_per_step", "steps_per_s", "assembly_us", "aero_us", "solve_us", "rest_us", ...}], "lockstep": [{"model", "transport",
 "exchange_hz", "realtime_factor", "exchanges_per_s"}], "recording": [{"model", "sim_seconds", "recorder_percent",
 "logging_percent", "open_close_s", "overhead_percent"}], "peak_rss_mb": ...}``.
 Each case hovers in the air at 607 rad/s (its default step for that mode count) and is timed after a warm-up, in
 chunks of 0.1 s of simulated time so the Python call overhead is amortised as in a long run.  The step is then
 split (``step_split``): the assembly of M and f (with the tangent stiffness and damping; the forces are computed in
-the same pass, so they are not timed apart), the block solve of the iteration matrix, and the rest (predictor,
+the same pass, so they are not timed apart, except the aerodynamics, ``aero_us``, part of the assembly), the block solve of the iteration matrix, and the rest (predictor,
 Newmark update, rotor and servo models).  Numbers, not a test: run it on a quiet machine.
 """
 
@@ -49,14 +49,15 @@ class BenchResult:
     steps_per_s: float
     us_per_step: float
     assembly_us: float  # M, f, K_t, C_t at one state (the model's ``assemble_kernel``)
+    aero_us: float  # of which the rotor and body aerodynamics (blade elements, inflow, ground effect, drag)
     solve_us: float  # the block-arrow Cholesky solve of the iteration matrix
     rest_us: float  # us_per_step less the two: predictor, residual, Newmark update, rotors and servos
 
 
 @njit
-def _time_assembly(n, assemble, tables, x, u, rotor, mass, rhs, kt, ct, work):
+def _time_assembly(n, assemble, tables, x, u, rotor, wind, aero, mass, rhs, kt, ct, work):
     for _ in range(n):
-        assemble(x[0:3], x[3:7], u[0:3], u[3:6], x[7:], u[6:], rotor, tables, mass, rhs, kt, ct, work)
+        assemble(x[0:3], x[3:7], u[0:3], u[3:6], x[7:], u[6:], rotor, wind, aero, tables, mass, rhs, kt, ct, work)
     return rhs[0]
 
 
@@ -84,16 +85,20 @@ def hovering(vehicle: Vehicle, model: str) -> tuple[Simulation, list[float]]:
     return sim, [hover / vehicle.rotor.max_speed_rad_s] * 4
 
 
-def step_split(sim: Simulation, repeats: int = 3) -> tuple[float, float]:
-    """Microseconds of one assembly and of one block solve at ``sim``'s current state, each timed in a compiled
-    loop (no Python call per evaluation); best of ``repeats``."""
+def step_split(sim: Simulation, repeats: int = 3) -> tuple[float, float, float]:
+    """Microseconds of one assembly, of its aerodynamic part (the assembly less the same with the air density set
+    to 0, which skips the blade elements) and of one block solve at ``sim``'s current state, each timed in a
+    compiled loop (no Python call per evaluation); best of ``repeats``."""
     model, context = sim.system, sim.context
     work = model.workspace()
     mass, kt, ct, _ = work.matrices
     rhs = np.zeros(sim.layout.total)
-    args = (model.assemble_kernel, model.tables, context.x, context.u, context.rotor, mass, rhs, kt, ct,
-            work.scratch)
+    state = (context.x, context.u, context.rotor, context.wind_ned_m_s, context.aero.copy(), mass, rhs, kt, ct,
+             work.scratch)
+    args = (model.assemble_kernel, model.tables) + state
+    still = (model.assemble_kernel, model.tables._replace(aero=model.tables.aero._replace(density=0.0))) + state
     _time_assembly(1, *args)
+    _time_assembly(1, *still)
     h = sim.step_s
     s0 = mass + 0.5 * h * ct + 0.25 * h * h * kt  # the iteration matrix (Newmark gamma h, beta h^2)
     r0 = rhs.copy()
@@ -101,17 +106,20 @@ def step_split(sim: Simulation, repeats: int = 3) -> tuple[float, float]:
     sizes = model.blocks
     _time_solve(1, s0, s, r0, r, *sizes, False)
     count = SPLIT_EVALUATIONS
-    assembly = solve = math.inf
+    assembly = solve = without_aero = math.inf
     for _ in range(repeats):
         start = time.perf_counter()
         _time_assembly(count, *args)
         assembly = min(assembly, (time.perf_counter() - start) / count)
         start = time.perf_counter()
+        _time_assembly(count, *still)
+        without_aero = min(without_aero, (time.perf_counter() - start) / count)
+        start = time.perf_counter()
         _time_solve(count, s0, s, r0, r, *sizes, False)
         middle = time.perf_counter()
         _time_solve(count, s0, s, r0, r, *sizes, True)
         solve = min(solve, (2.0 * middle - start - time.perf_counter()) / count)
-    return 1e6 * assembly, 1e6 * solve
+    return 1e6 * assembly, 1e6 * max(assembly - without_aero, 0.0), 1e6 * solve
 
 
 def bench_dynamics(vehicle: Vehicle, model: str, sim_seconds: float, default: bool = False) -> BenchResult:
@@ -127,7 +135,7 @@ def bench_dynamics(vehicle: Vehicle, model: str, sim_seconds: float, default: bo
     steps = chunks * round(CHUNK_S / sim.step_s)
     simulated = chunks * CHUNK_S
     us_per_step = 1e6 * wall / steps
-    assembly, solve = step_split(sim)
+    assembly, aero, solve = step_split(sim)
     return BenchResult(
         model=model,
         modes_per_body=vehicle.arm.modes if model == "flexible" else 0,
@@ -141,6 +149,7 @@ def bench_dynamics(vehicle: Vehicle, model: str, sim_seconds: float, default: bo
         steps_per_s=steps / wall,
         us_per_step=us_per_step,
         assembly_us=assembly,
+        aero_us=aero,
         solve_us=solve,
         rest_us=us_per_step - assembly - solve,
     )
@@ -255,14 +264,14 @@ def table(report: dict) -> str:
     lines = [
         f"vehicle {report['vehicle']}; {report['machine']}",
         f"{'model':<11}{'modes':>6}{'DOF':>5}{'step [us]':>11}{'us/step':>9}{'steps/s':>9}{'x real time':>13}"
-        f"  {'assembly':>9}{'solve':>7}{'rest':>7}  [us]",
+        f"  {'assembly':>9}{'(aero)':>7}{'solve':>7}{'rest':>7}  [us]",
     ]
     for r in report["results"]:
         modes = f"{r['modes_per_body']}/{r['lag_modes']}" if r["model"] == "flexible" else "-"
         lines.append(
             f"{r['model'] + (' *' if r['default_vehicle'] else ''):<11}{modes:>6}{r['dofs']:>5}"
             f"{1e6 * r['step_s']:>11.2f}{r['us_per_step']:>9.2f}{r['steps_per_s']:>9.0f}{r['realtime_factor']:>13.2f}"
-            f"  {r['assembly_us']:>9.2f}{r['solve_us']:>7.2f}{r['rest_us']:>7.2f}"
+            f"  {r['assembly_us']:>9.2f}{r['aero_us']:>7.2f}{r['solve_us']:>7.2f}{r['rest_us']:>7.2f}"
         )
     lines.append("* the vehicle file as given; modes: arm per direction and blade flap / blade lag")
     lines.append("lockstep with a PX4-like autopilot process (loopback), the vehicle file as given:")

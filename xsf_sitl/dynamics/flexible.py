@@ -18,8 +18,11 @@ Kane's equations sum_p P_p^T m_p (a_p - F_p / m_p) = 0 with P_p = [I, -[s]x, J] 
 
 which is the Lagrangian system of paper eq. 32 with its centrifugal, Coriolis and gyroscopic terms (the rotor's
 gyroscopic moment, eq. 41, is part of a_b of the spinning masses, not added separately).  The external loads F_p
-are gravity and, on the blade points, the thrust and drag of eq. 39-40 distributed ~ r^2 along the span, so the
-generalised forces on body (eq. 33-34), arm modes (eq. 35) and blade modes (eq. 36) all come from the same loads.
+are gravity and, at the blade quadrature points, the blade-element loads of paper eq. 38 (``aero.py``) in the air
+each point meets: its own velocity (rigid-body motion, spin, swivel, the arm's and the blade's elastic rates) less
+the wind and the rotor's induced inflow; so the generalised forces on body (eq. 33-34), arm modes (eq. 35) and blade
+modes (eq. 36) all come from the same loads, and the aerodynamic damping and stiffness with them.  The body's
+parasitic drag acts at O_c.
 
 Kinematic chain of a point carried by rotor j (arm axes, then rotated to body axes by the constant C_j):
 
@@ -42,6 +45,7 @@ from typing import NamedTuple
 import numpy as np
 from .jit import kernel
 
+from .aero import AIR_INFLOW, blade_element, body_drag, ground_factor, inflow_update
 from .ground import ground_contact
 from .rotation import quat_to_matrix
 from .structure import ROTORS, DofLayout
@@ -71,10 +75,16 @@ NO_MOMENTS = Moments(0.0, ZERO3, (0.0,) * 6, ZERO3, ZERO3)
 W_ATT, W_SCRATCH, WORK_ROWS = 0, 3, 6
 
 
-def workspace(layout: DofLayout) -> np.ndarray:
+@kernel
+def _moment_rows(arm_modes, blade_modes):
+    """Rows of the per-mode moments in the workspace."""
+    return max(1, 2 * arm_modes + 4 * blade_modes)
+
+
+def workspace(layout: DofLayout, stations: int) -> np.ndarray:
     """Scratch of ``assemble_flexible`` for this layout: per rotor, the arm's per-mode moments (2 rows per arm mode)
-    and each blade's (2 rows per flap mode)."""
-    return np.zeros((WORK_ROWS + max(1, 2 * layout.arm_modes + 4 * layout.blade_modes), 3))
+    and each blade's (2 rows per flap mode), then one row per blade-element station (its damping derivatives)."""
+    return np.zeros((WORK_ROWS + _moment_rows(layout.arm_modes, layout.blade_modes) + stations, 3))
 
 
 # ---------------------------------------------------------------- 3-vectors as tuples (stay in registers)
@@ -481,32 +491,78 @@ def _beam_add(acc, mom, row, rot, wo, go, omega, alpha, q, qd, oy, ny, oz, nz, s
 
 
 @kernel
-def _blade_aero_add(acc, mom, row, rot, wo, q, oy, ny, oz, nz, thrust, drag, T):
-    """Add a blade's thrust and drag (paper eq. 39-40) to its moments, in closed form like ``_beam_add``.
+def _blade_aero_add(acc, mom, row, rot, wo, v_hub, om_h, q, qd, oy, ny, oz, nz, sgn, inflow, k_ge, T, damp):
+    """Add a blade's blade-element loads (``aero.blade_element``) at its quadrature stations to its moments.
 
-    In blade axes (x span, y lag, z flap = the rotor axis, down) point i carries F_i = (0, drag w_d,i, -thrust
-    w_t,i) with the r^2 spanwise weights of ``structure`` (``drag`` signed against the spin).  With the constant
-    sums of the weights ``blade_load_sums`` = [sum w_t, sum w_t r, sum w_d, sum w_d r] and per mode
-    ``blade_thrust_phi`` = sum w_t phi_k, ``blade_drag_phi`` = sum w_d phi_k: sum F, sum rho x F (rho x (0, F_y,
-    F_z) = (rho_y F_z - rho_z F_y, -x F_z, x F_y)) and per mode sum phi_k F, rotated by R; sum W x F adds W_o x sum F.
+    In blade axes (x span, y lag = towards increasing azimuth, z flap = the rotor axis, down; R = ``rot`` to arm
+    axes) station i sits at rho_i = (r_i, sum phi_k q_lag,k, sum phi_k q_flap,k) from the rotor centre and moves
+    relative to the air at V_i = R^T v_hub + R^T om_h x rho_i + rhodot_i (``v_hub``: the rotor centre's velocity
+    relative to the air, ``om_h`` the rotor frame's angular velocity, arm axes: rigid-body motion, spin, swivel and
+    the arm's deflection rates), so the air meets it at u = (0, 0, inflow) - V_i: u_t = -sgn u_y against the
+    blade's motion (it moves along sgn e_y), u_p = u_z through the disc.  Its load F_i = dr_i (0, sgn f_t, f_n)
+    enters like a point load in ``_blade_aero_add``'s predecessor: sum F, sum rho x F, per mode sum phi_k F (rotated
+    by R); sum W x F adds W_o x sum F.  Writes each station's damping derivatives dr_i (c_n, c_t) into
+    ``damp[i]`` (``_blade_aero_damping``).  Returns the moments, the blade's thrust (N, along -z) and its torque
+    against the spin (N m).
     """
-    ls = T.blade_load_sums
-    tp, dp = T.blade_thrust_phi, T.blade_drag_phi
-    ty = dz = 0.0
-    for k in range(ny):
-        ty += tp[k] * q[oy + k]
-    for k in range(nz):
-        dz += dp[k] * q[oz + k]
+    A = T.aero
+    nb = T.blade_r.shape[0]
+    phi = T.blade_phi
     n = max(ny, nz)
-    for k in range(n):
-        fk = _matvec(rot, (0.0, drag * dp[k], -thrust * tp[k]))
-        for r in range(3):
-            mom[row + n + k, r] += fk[r]
-    f = _matvec(rot, (0.0, drag * ls[2], -thrust * ls[0]))
-    t = _axpy(1.0, _cross(wo, f), _matvec(rot, (-thrust * ty - drag * dz, thrust * ls[1], drag * ls[3])))
+    ob = _to_local(rot, om_h)
+    vb = _to_local(rot, v_hub)
+    fy_tot = fz_tot = 0.0
+    tx = ty = tz = 0.0
+    for i in range(nb):
+        r = T.blade_r[i]
+        y = yd = z = zd = 0.0
+        for k in range(ny):
+            y += phi[k, i] * q[oy + k]
+            yd += phi[k, i] * qd[oy + k]
+        for k in range(nz):
+            z += phi[k, i] * q[oz + k]
+            zd += phi[k, i] * qd[oz + k]
+        vy = vb[1] + ob[2] * r - ob[0] * z + yd
+        vz = vb[2] + ob[0] * y - ob[1] * r + zd
+        u_t = sgn * vy
+        u_p = inflow - vz
+        f_t, f_n, c_n, c_t = blade_element(u_t, u_p, A.station_pitch[i], k_ge, A)
+        w = A.station_dr[i]
+        fy = sgn * f_t * w
+        fz = f_n * w
+        damp[i, 0] = c_n * w
+        damp[i, 1] = c_t * w
+        fy_tot += fy
+        fz_tot += fz
+        tx += y * fz - z * fy
+        ty -= r * fz
+        tz += r * fy
+        for k in range(n):
+            fk = _matvec(rot, (0.0, phi[k, i] * fy, phi[k, i] * fz))
+            for c in range(3):
+                mom[row + n + k, c] += fk[c]
+    f = _matvec(rot, (0.0, fy_tot, fz_tot))
+    t = _axpy(1.0, _cross(wo, f), _matvec(rot, (tx, ty, tz)))
     a3, a4 = acc.load, acc.torque
-    return Moments(acc.mass, acc.first, acc.second, (a3[0] + f[0], a3[1] + f[1], a3[2] + f[2]),
-                   (a4[0] + t[0], a4[1] + t[1], a4[2] + t[2]))
+    return (Moments(acc.mass, acc.first, acc.second, (a3[0] + f[0], a3[1] + f[1], a3[2] + f[2]),
+                    (a4[0] + t[0], a4[1] + t[1], a4[2] + t[2])), -fz_tot, -sgn * tz)
+
+
+@kernel
+def _blade_aero_damping(first_lag, nbl, first_flap, nbm, T, damp, ct):
+    """The blade's aerodynamic damping in the iteration matrix: C_t += sum_i dr_i c_n,i phi_k phi_l on its flap
+    block, sum_i dr_i c_t,i phi_k phi_l on its lag block (station rates enter u_p and u_t with phi_k: the partial
+    derivatives of ``_blade_aero_add``'s generalised forces; the loads themselves are exact, this only steers the
+    Newton correction)."""
+    phi = T.blade_phi
+    for i in range(T.blade_r.shape[0]):
+        cn, cl = damp[i, 0], damp[i, 1]
+        for k in range(nbm):
+            for l in range(nbm):
+                ct[first_flap + k, first_flap + l] += cn * phi[k, i] * phi[l, i]
+        for k in range(nbl):
+            for l in range(nbl):
+                ct[first_lag + k, first_lag + l] += cl * phi[k, i] * phi[l, i]
 
 
 @kernel
@@ -561,8 +617,12 @@ def _blade_columns(T, frame, base, bo, rb, nbl, nj, rot, c0, ey1, mom, mass, rhs
 
 
 @kernel
-def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
-    """Rotor j's contribution to M, f, K_t and C_t by mass moments (see ``assemble_flexible``)."""
+def _rotor_block(j, q, qd, rotor, T, omega, g_body, v_air, down, height, aero, mass, rhs, kt, ct, mom, damp):
+    """Rotor j's contribution to M, f, K_t and C_t by mass moments (see ``assemble_flexible``).
+
+    ``v_air``: O_c's velocity relative to the air, ``down`` the NED down axis (both body axes), ``height``: O_c's
+    height above the ground; ``aero``: the rotors' inflow states, and where rotor j's outputs go
+    (``aero.inflow_update``)."""
     lay = T.layout
     nam = lay.arm_modes
     nbm = lay.flap_modes
@@ -599,7 +659,11 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
     # g - a_b(H) per unit mass from its kinematics
     w, wd, wb = _rotor_offset(ZERO3, ZERO3, cpsi, spsi, psid, psidd, cb, sbeta, betad, betadd, mast)
     w_h, pd, pb = _tip_point(tipd, ru, omu, omub, w, wd, wb)
-    go = _bias_load(1.0, _axpy(1.0, w_h, c0), pd, pb, ga, om)
+    s_h = _axpy(1.0, w_h, c0)
+    go = _bias_load(1.0, s_h, pd, pb, ga, om)
+    # its velocity relative to the air and its height (arm axes)
+    v_hub = _axpy(1.0, _axpy(1.0, _to_arm(frame, v_air), _cross(om, s_h)), pd)
+    z_hub = height - _dot(_to_arm(frame, down), s_h)
     hmo = T.hub_moments
     mh = hmo[0]
     # rotor frame relative to the tip section: nu = betad e_x + psid n, n = R_x e_z; its rate (e_x x n = (0, -cb, -sb))
@@ -613,8 +677,10 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
     car = _cloud_add(car, mh, w_h, (mh * go[0], mh * go[1], mh * go[2]), sd, om_h, al_h)
     # ---- the blades in closed form: blade b's axes R_u R_x(beta) R_z(psi + pi b) (x span, y lag, z flap), origin
     # the rotor centre H, the rotor frame's motion (om_h, al_h)
-    thrust_blade = 0.5 * T.lift_coefficient * speed * speed
-    drag_blade = -sgn * 0.5 * T.drag_coefficient * speed * speed  # against the spin
+    inflow = aero[j, AIR_INFLOW]
+    k_ge = ground_factor(z_hub, T.aero)
+    thrust = torque = 0.0
+    airborne = T.aero.density > 0.0  # else no aerodynamics (validation runs): the blade elements are skipped
     # the blades' centrifugal stiffening: K + w_perp^2 K_g1, w_perp the rotor frame's rate om_h off the span axis
     for bl in range(lay.blade_first.shape[1]):
         bo = lay.blade_first[j, bl] - base  # local index of this blade's first coordinate (its lag, then flap modes)
@@ -626,12 +692,22 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
                (f * rot_h[2][0], f * rot_h[2][1], rot_h[2][2]))
         car = _beam_add(car, mom, rb, rot, w_h, go, om_h, al_h, q, qd, o + bo, nbl, o + bo + nbl, nbm,
                         T.blade_sums, T.blade_mphi, T.blade_mxphi, T.blade_mphiphi)
-        car = _blade_aero_add(car, mom, rb, rot, w_h, q, o + bo, nbl, o + bo + nbl, nbm, thrust_blade, drag_blade, T)
+        if airborne:
+            car, tb, qb = _blade_aero_add(car, mom, rb, rot, w_h, v_hub, om_h, q, qd, o + bo, nbl, o + bo + nbl,
+                                          nbm, sgn, inflow, k_ge, T, damp)
+            thrust += tb
+            torque += qb
         _blade_columns(T, frame, base, bo, rb, nbl, nj, rot, c0, ey1, mom, mass, rhs)
         ax = om_h[0] * rot[0][0] + om_h[1] * rot[1][0] + om_h[2] * rot[2][0]  # along the span axis R e_x
         wperp2 = _dot(om_h, om_h) - ax * ax
         _elastic_block(base + bo, nbl, T.blade_k[0], T.blade_kg, T.blade_c[0], wperp2, q, qd, kt, ct, rhs)
         _elastic_block(base + bo + nbl, nbm, T.blade_k[1], T.blade_kg, T.blade_c[1], wperp2, q, qd, kt, ct, rhs)
+        if airborne:
+            _blade_aero_damping(base + bo, nbl, base + bo + nbl, nbm, T, damp, ct)
+    axis = (rot_h[0][2], rot_h[1][2], rot_h[2][2])
+    v_c = -_dot(v_hub, axis)  # the air through the disc, down the axis
+    v_ip = math.sqrt(max(_dot(v_hub, v_hub) - v_c * v_c, 0.0))
+    inflow_update(aero, j, thrust, torque, k_ge, v_c, v_ip, T.aero)
 
     # ---- rigid-rigid block and the body's generalised forces: all points, moments about O_c, then body axes
     mc, s1, s2, ec, tc = car
@@ -717,7 +793,7 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, mass, rhs, kt, ct, mom):
 
 
 @kernel
-def assemble_flexible(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct, work):
+def assemble_flexible(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass, rhs, kt, ct, work):
     """Fill M (mass), f (rhs), the tangent stiffness kt and damping ct of the flexible XSF at one state.
 
     The equations of the module docstring, organised so that each point set enters through its moments (the tests
@@ -760,8 +836,11 @@ def assemble_flexible(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct,
 
     (om = C^T omega_c).  -(I alpha + Omega x I Omega), I = tr(S_d) 1 - S_d, is Euler's equation of the cloud about its
     centroid: for the hub it carries the ring's gyroscopic moment.  The arms and blades deform, but their offsets are
-    linear in the modal coordinates, so their moments too follow in closed form, from constant modal integrals
-    (``_beam_add``, ``_blade_aero_add``): no point is visited in the step.
+    linear in the modal coordinates, so their mass moments too follow in closed form, from constant modal integrals
+    (``_beam_add``); only the aerodynamic loads, which are not linear in the state, visit the blade stations one by
+    one (``_blade_aero_add``), and put their damping derivatives on the blades' blocks of C_t
+    (``_blade_aero_damping``).  ``wind``: the air's velocity (NED); ``aero``: per rotor the inflow state, and
+    where the rotors' thrust, torque and inflow target go (``aero.AIR_*``).
 
     ``work`` is ``workspace(layout)``.  Only the block-arrow pattern is written: the 6 x 6 rigid block, each rotor
     block and its coupling to the rigid block (M and f in full there; K_t and C_t: each body direction's modal block
@@ -778,9 +857,18 @@ def assemble_flexible(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct,
             kt[i, k] = 0.0
             ct[i, k] = 0.0
     _central_body(om, g_body, T, mass, rhs)
-    mom = work[WORK_ROWS:]
+    n_mom = _moment_rows(T.layout.arm_modes, T.layout.flap_modes)
+    mom = work[WORK_ROWS:WORK_ROWS + n_mom]
+    damp = work[WORK_ROWS + n_mom:]
+    rel = (vel[0] - wind[0], vel[1] - wind[1], vel[2] - wind[2])
+    v_air = (_dot((att[0, 0], att[1, 0], att[2, 0]), rel), _dot((att[0, 1], att[1, 1], att[2, 1]), rel),
+             _dot((att[0, 2], att[1, 2], att[2, 2]), rel))  # A^T (v - wind)
+    down = (att[2, 0], att[2, 1], att[2, 2])  # A^T e_z
     for j in range(ROTORS):
-        _rotor_block(j, q, qd, rotor, T, om, g_body, mass, rhs, kt, ct, mom)
+        _rotor_block(j, q, qd, rotor, T, om, g_body, v_air, down, -pos[2], aero, mass, rhs, kt, ct, mom, damp)
+    drag = body_drag(v_air, T.aero)
+    for i in range(3):
+        rhs[i] += drag[i]
     if T.fixed_base > 0.0:
         _clamp_base(mass, rhs)
         return

@@ -31,6 +31,7 @@ import numpy as np
 from .jit import generic_kernel, kernel
 
 from .actuators import advance_rotors
+from .aero import relax_inflow
 from .linalg import block_arrow_solve
 from .rotation import quat_mul_exp, quat_to_matrix
 
@@ -103,16 +104,18 @@ def block_arrow_iteration(mass, rhs, kt, ct, d, c1, c2, blocks, r, s):
 
 
 @generic_kernel
-def newmark_steps(assemble, iterate, tables, blocks, x, u, a, a_prev, rotor, command, actuator, h, n_steps,
-                  n_corrections, work, scratch):
+def newmark_steps(assemble, iterate, tables, blocks, x, u, a, a_prev, rotor, command, wind, aero, actuator, h,
+                  n_steps, n_corrections, work, scratch):
     """Advance the state (x = [pos, quat, q], u = [v_NED, omega_body, qdot], a = du/dt) by n_steps of h.
 
-    ``assemble(pos, quat, vel, omega, q, qd, rotor, tables, mass, rhs, kt, ct, scratch)`` fills the model's
+    ``assemble(pos, quat, vel, omega, q, qd, rotor, wind, aero, tables, mass, rhs, kt, ct, scratch)`` fills the model's
     system (``flexible.assemble_flexible``); ``iterate(mass, rhs, kt, ct, d, c1, c2, blocks, r, s)`` forms the
     residual r = f - M d and the iteration matrix S = M + c1 C_t + c2 K_t and overwrites r with S^-1 r
     (``block_arrow_iteration``), returning False if S is not positive definite.  Both are compiled functions,
     passed in by a model's entry kernel (``models.flexible_steps``) so that each pair compiles into one plain
-    function.  ``command``: the 4 motor + 2 swivel commands held over the steps; ``work``: four n x n arrays
+    function.  ``command``: the 4 motor + 2 swivel commands held over the steps; ``wind``: the air's velocity (NED),
+    held; ``aero``: the rotors' inflow states and outputs (``aero.AIR_*``; the assembly writes the outputs, the
+    inflow is relaxed after each step, ``aero.relax_inflow``); ``work``: four n x n arrays
     (M, K_t, C_t, S) that are zero where the assembly does not write; ``scratch``: the assembly's workspace.
     Returns (code, steps done): code OK, NON_FINITE (state blew up) or NOT_POSITIVE_DEFINITE.
     """
@@ -138,7 +141,7 @@ def newmark_steps(assemble, iterate, tables, blocks, x, u, a, a_prev, rotor, com
             anew[i] = 2.0 * a[i] - a_prev[i]
         for _ in range(n_corrections):
             _configure(x, u, a, anew, h, nq, pos, quat, vel, omega, q, qd, d)
-            assemble(pos, quat, vel, omega, q, qd, rotor, tables, mass, rhs, kt, ct, scratch)
+            assemble(pos, quat, vel, omega, q, qd, rotor, wind, aero, tables, mass, rhs, kt, ct, scratch)
             quat_to_matrix(quat, att)
             # the kernel's translational unknown is A^T dv/dt (body components): r = f - M [A^T a_v, a_w, a_q]
             for i in range(3):
@@ -170,6 +173,7 @@ def newmark_steps(assemble, iterate, tables, blocks, x, u, a, a_prev, rotor, com
         for i in range(n):
             a_prev[i] = a[i]
             a[i] = anew[i]
+        relax_inflow(aero, h)
     return OK, n_steps
 
 
@@ -183,7 +187,8 @@ def advance(model: Model, context: Context, step_s: float, n_steps: int, correct
     """
     work = workspace if workspace is not None else model.workspace()
     code, done = model.steps_kernel(model.tables, model.blocks, context.x, context.u, context.a, context.a_prev,
-                                    context.rotor, context.command, model.actuator, step_s, n_steps, corrections,
+                                    context.rotor, context.command, context.wind_ned_m_s, context.aero,
+                                    model.actuator, step_s, n_steps, corrections,
                                     work.matrices, work.scratch)
     context.steps += done
     context.time_s = context.steps * step_s

@@ -61,18 +61,19 @@ class Workspace(NamedTuple):
 
 
 @kernel
-def flexible_steps(tables, blocks, x, u, a, a_prev, rotor, command, actuator, h, n_steps, n_corrections, work,
-                   scratch):
+def flexible_steps(tables, blocks, x, u, a, a_prev, rotor, command, wind, aero, actuator, h, n_steps, n_corrections,
+                   work, scratch):
     """``integrator.newmark_steps`` with the flexible assembly and the block-arrow solve."""
     return newmark_steps(assemble_flexible, block_arrow_iteration, tables, blocks, x, u, a, a_prev, rotor, command,
-                         actuator, h, n_steps, n_corrections, work, scratch)
+                         wind, aero, actuator, h, n_steps, n_corrections, work, scratch)
 
 
 @kernel
-def rigid_steps(tables, blocks, x, u, a, a_prev, rotor, command, actuator, h, n_steps, n_corrections, work, scratch):
+def rigid_steps(tables, blocks, x, u, a, a_prev, rotor, command, wind, aero, actuator, h, n_steps, n_corrections,
+                work, scratch):
     """``integrator.newmark_steps`` with the Newton-Euler assembly (its 6 x 6 system by the same solve)."""
     return newmark_steps(assemble_rigid, block_arrow_iteration, tables, blocks, x, u, a, a_prev, rotor, command,
-                         actuator, h, n_steps, n_corrections, work, scratch)
+                         wind, aero, actuator, h, n_steps, n_corrections, work, scratch)
 
 
 class _Model:
@@ -86,9 +87,10 @@ class _Model:
     discretisation: Discretisation
     actuator: np.ndarray  # ``actuators.actuator_parameters``
     stiffness: np.ndarray
-    steps_kernel: object  # compiled: (tables, blocks, x, u, a, a_prev, rotor, command, actuator, h, n, corrections,
-    #                                  work, scratch) -> (code, steps done), see ``integrator.newmark_steps``
-    assemble_kernel: object  # compiled: (pos, quat, vel, omega, q, qd, rotor, tables, mass, rhs, kt, ct, scratch)
+    steps_kernel: object  # compiled: (tables, blocks, x, u, a, a_prev, rotor, command, wind, aero, actuator, h, n,
+    #                                  corrections, work, scratch) -> (code, steps done), ``integrator.newmark_steps``
+    assemble_kernel: object  # compiled: (pos, quat, vel, omega, q, qd, rotor, wind, aero, tables, mass, rhs, kt, ct,
+    #                                     scratch)
 
     def _common(self, vehicle: Vehicle, fixed_base: bool, gravity: bool, aerodynamics: bool,
                 centrifugal_stiffening: bool) -> None:
@@ -97,7 +99,7 @@ class _Model:
         if not gravity:
             changes["gravity"] = 0.0
         if not aerodynamics:
-            changes["lift_coefficient"] = changes["drag_coefficient"] = 0.0
+            changes["aero"] = flex.aero._replace(density=0.0)
         if not centrifugal_stiffening:
             changes["arm_kg"] = np.zeros_like(flex.arm_kg)
             changes["blade_kg"] = np.zeros_like(flex.blade_kg)
@@ -122,15 +124,17 @@ class _Model:
 
     def workspace(self) -> Workspace:
         n = self.layout.total
-        return Workspace(tuple(np.zeros((n, n)) for _ in range(4)), workspace(self.layout))
+        return Workspace(tuple(np.zeros((n, n)) for _ in range(4)),
+                         workspace(self.layout, self.flexible_tables.blade_r.shape[0]))
 
     def assemble(self, context: Context) -> Equations:
         """M, f, K_t and C_t at the context's state (fresh arrays)."""
         n = self.layout.total
         out = Equations(np.zeros((n, n)), np.zeros(n), np.zeros((n, n)), np.zeros((n, n)))
         x, u = context.x, context.u
-        self.assemble_kernel(x[0:3], x[3:7], u[0:3], u[3:6], x[7:], u[6:], context.rotor, self.tables, *out,
-                             workspace(self.layout))
+        self.assemble_kernel(x[0:3], x[3:7], u[0:3], u[3:6], x[7:], u[6:], context.rotor, context.wind_ned_m_s,
+                             context.aero, self.tables, *out,
+                             workspace(self.layout, self.flexible_tables.blade_r.shape[0]))
         return out
 
     def tip_deflections(self, context: Context) -> tuple[np.ndarray, np.ndarray]:

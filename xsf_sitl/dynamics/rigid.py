@@ -5,10 +5,13 @@ zero, rotors averaged over azimuth), carrying four spinning rotors treated as di
 
     [m I, -m[c]x; m[c]x, I_O] [A^T dv/dt; domega/dt] = [F; M_O] - [m omega x (omega x c); omega x I_O omega]
 
-with F = m g + sum_j T_j + contact, T_j = -k_L w_j^2 n_j along rotor j's axis n_j (swivelled), and
-M_O = c x m g + sum_j (r_j x T_j - s_j k_D w_j^2 n_j - omega x H_j - dH_j/dt) + contact, where
-H_j = I_R s_j w_j n_j is rotor j's angular momentum relative to the body: the gyroscopic moment of eq. 41 and the
-reaction to spinning the rotor up.  Same rotors, aerodynamics, gravity and ground as the flexible model.
+with F = m g + sum_j F_j + drag + contact and M_O = c x m g + sum_j (r_j x F_j + M_j - omega x H_j - dH_j/dt)
++ contact, where F_j, M_j are rotor j's aerodynamic force and moment about its centre: the same blade elements,
+inflow and ground effect as the flexible model (``aero.disc_loads``), on rigid blades integrated over the disc, so
+they hold the thrust, the torque, the H-force and the hub moment of edgewise flight (the rigid-blade limit of the
+flapping moment: the flexible blades' own flap response is what the flexible model adds).  H_j = I_R s_j w_j n_j is
+rotor j's angular momentum relative to the body: the gyroscopic moment of eq. 41 and the reaction to spinning the
+rotor up.  Same rotors, aerodynamics, gravity and ground as the flexible model.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import math
 import numpy as np
 from .jit import kernel
 
+from .aero import AIR_INFLOW, body_drag, disc_loads, ground_factor, inflow_update
 from .flexible import R_SPEED, R_SPEED_DOT, R_SWIVEL, R_SWIVEL_RATE
 from .ground import ground_contact
 from .rotation import cross, quat_to_matrix
@@ -32,11 +36,10 @@ RIGID_FIELDS = (
     Field("rotor_centre", "(4, 3)", "m", "rotor hub centre, body axes"),
     Field("spin_sign", "(4,)", "-", "+1 clockwise seen from above"),
     Field("rotor_inertia", "", "kg m^2", "polar inertia of one rotor"),
-    Field("lift_coefficient", "", "N s^2", "rotor thrust per speed squared"),
-    Field("drag_coefficient", "", "N m s^2", "rotor drag torque per speed squared"),
     Field("gravity", "", "m/s^2", "acceleration of gravity (0 switches it off)"),
     Field("fixed_base", "", "-", "1 clamps the body (test stand), else 0"),
     Field("ground", "GroundTables", "", "the landing gear"),
+    Field("aero", "AeroTables", "", "rotor and body aerodynamics, the flexible model's"),
 )
 RigidTables = table_type("RigidTables", RIGID_FIELDS, "Everything the rigid kernel reads.")
 
@@ -90,16 +93,15 @@ def build_rigid_tables(vehicle: Vehicle, flex: FlexibleTables) -> RigidTables:
         rotor_centre=centres,
         spin_sign=flex.spin_sign.copy(),
         rotor_inertia=rotor_polar_inertia(vehicle),
-        lift_coefficient=flex.lift_coefficient,
-        drag_coefficient=flex.drag_coefficient,
         gravity=flex.gravity,
         fixed_base=flex.fixed_base,
         ground=flex.ground,
+        aero=flex.aero,
     )
 
 
 @kernel
-def assemble_rigid(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct, jac):
+def assemble_rigid(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass, rhs, kt, ct, jac):
     """Fill the 6 x 6 Newton-Euler system (same interface as ``flexible.assemble_flexible``)."""
     att = np.empty((3, 3))
     quat_to_matrix(quat, att)
@@ -144,29 +146,56 @@ def assemble_rigid(pos, quat, vel, omega, q, qd, rotor, T, mass, rhs, kt, ct, ja
         rhs[3 + i] -= tmp[i]
     axis = np.empty(3)
     axis_rate = np.empty(3)
+    lateral = np.empty(3)
     h_rel = np.empty(3)
+    v_air = np.empty(3)
+    v_hub = np.empty(3)
+    moment = np.empty(3)
     i_r = T.rotor_inertia
+    for i in range(3):
+        v_air[i] = (att[0, i] * (vel[0] - wind[0]) + att[1, i] * (vel[1] - wind[1])
+                    + att[2, i] * (vel[2] - wind[2]))  # A^T (v - wind)
     for j in range(T.arm_frame.shape[0]):
         frame = T.arm_frame[j]
+        centre = T.rotor_centre[j]
         beta, betad = rotor[j, R_SWIVEL], rotor[j, R_SWIVEL_RATE]
         w, wd = rotor[j, R_SPEED], rotor[j, R_SPEED_DOT]
         sgn = T.spin_sign[j]
-        # n = C R_x(beta) e_z (down), dn/dt = C (betad e_x x R_x(beta) e_z)
+        cb, sb = math.cos(beta), math.sin(beta)
+        # rotor axes: e_1 = C e_x (the swivel axis), e_2 = C R_x(beta) e_y, n = C R_x(beta) e_z (down);
+        # dn/dt = C (betad e_x x R_x(beta) e_z)
         for i in range(3):
-            axis[i] = -math.sin(beta) * frame[i, 1] + math.cos(beta) * frame[i, 2]
-            axis_rate[i] = betad * (-math.cos(beta) * frame[i, 1] - math.sin(beta) * frame[i, 2])
-        thrust = T.lift_coefficient * w * w
-        drag = T.drag_coefficient * w * w
+            lateral[i] = cb * frame[i, 1] + sb * frame[i, 2]
+            axis[i] = -sb * frame[i, 1] + cb * frame[i, 2]
+            axis_rate[i] = betad * (-cb * frame[i, 1] - sb * frame[i, 2])
+        cross(omega, centre, tmp)
         for i in range(3):
-            force[i] = -thrust * axis[i]
+            v_hub[i] = v_air[i] + tmp[i]
+        v_loc = (frame[0, 0] * v_hub[0] + frame[1, 0] * v_hub[1] + frame[2, 0] * v_hub[2],
+                 lateral[0] * v_hub[0] + lateral[1] * v_hub[1] + lateral[2] * v_hub[2],
+                 axis[0] * v_hub[0] + axis[1] * v_hub[1] + axis[2] * v_hub[2])
+        om_loc = (frame[0, 0] * omega[0] + frame[1, 0] * omega[1] + frame[2, 0] * omega[2] + betad,
+                  lateral[0] * omega[0] + lateral[1] * omega[1] + lateral[2] * omega[2],
+                  axis[0] * omega[0] + axis[1] * omega[1] + axis[2] * omega[2])
+        height = -(pos[2] + att[2, 0] * centre[0] + att[2, 1] * centre[1] + att[2, 2] * centre[2])
+        k_ge = ground_factor(height, T.aero)
+        f_loc, m_loc = disc_loads(v_loc, om_loc, sgn * w, aero[j, AIR_INFLOW], k_ge, T.aero)
+        inflow_update(aero, j, -f_loc[2], -sgn * m_loc[2], k_ge, -v_loc[2],
+                      math.sqrt(v_loc[0] ** 2 + v_loc[1] ** 2), T.aero)
+        for i in range(3):
+            force[i] = f_loc[0] * frame[i, 0] + f_loc[1] * lateral[i] + f_loc[2] * axis[i]
+            moment[i] = m_loc[0] * frame[i, 0] + m_loc[1] * lateral[i] + m_loc[2] * axis[i]
             rhs[i] += force[i]
             h_rel[i] = i_r * sgn * w * axis[i]
-        cross(T.rotor_centre[j], force, tmp)
+        cross(centre, force, tmp)
         for i in range(3):
-            rhs[3 + i] += tmp[i] - sgn * drag * axis[i] - i_r * sgn * (wd * axis[i] + w * axis_rate[i])
+            rhs[3 + i] += tmp[i] + moment[i] - i_r * sgn * (wd * axis[i] + w * axis_rate[i])
         cross(omega, h_rel, tmp)
         for i in range(3):
             rhs[3 + i] -= tmp[i]
+    drag = body_drag(v_air, T.aero)
+    for i in range(3):
+        rhs[i] += drag[i]
     if T.fixed_base > 0.0:
         for i in range(6):
             rhs[i] = 0.0

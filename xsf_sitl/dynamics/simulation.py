@@ -16,6 +16,7 @@ from typing import Sequence
 import numpy as np
 
 from .actuators import A_MAX_SPEED, N_COMMANDS
+from .aero import AIR_INFLOW, AIR_TARGET, AIR_THRUST, AIR_TORQUE
 from .flexible import R_AZIMUTH, R_SPEED, R_SPEED_DOT, R_SWIVEL
 from .integrator import NON_FINITE, NOT_POSITIVE_DEFINITE, advance
 from .kinematics import DeformedShapes
@@ -55,8 +56,9 @@ class State:
     rotor_speed_rad_s: np.ndarray
     rotor_azimuth_rad: np.ndarray
     swivel_rad: np.ndarray
-    rotor_thrust_n: np.ndarray
-    rotor_torque_nm: np.ndarray
+    rotor_thrust_n: np.ndarray  # (4,) aerodynamic thrust applied, N (along -axis: up when level)
+    rotor_torque_nm: np.ndarray  # (4,) aerodynamic torque against the spin, N m
+    rotor_inflow_m_s: np.ndarray  # (4,) induced velocity, m/s, positive through the disc (down when level)
 
     @property
     def euler_rad(self) -> tuple[float, float, float]:
@@ -172,7 +174,16 @@ class Simulation:
             c.rotor[:, R_SPEED] = speeds
             c.rotor[:, R_SPEED_DOT] = 0.0
             c.command[:4] = speeds / self.system.actuator[A_MAX_SPEED]
+            self._settle_inflow()
         self._initial_acceleration()
+
+    def _settle_inflow(self, passes: int = 30) -> None:
+        """Each rotor's induced inflow at its quasi-steady value for the current state (fixed point of the
+        momentum balance and the blade loads: ``passes`` assemblies; it contracts by about 0.3 per pass in hover)."""
+        aero = self.context.aero
+        for _ in range(passes):
+            self.system.assemble(self.context)
+            aero[:, AIR_INFLOW] = aero[:, AIR_TARGET]
 
     def _initial_acceleration(self) -> None:
         """a_0 from M(r_0) a_0 = f(r_0, u_0): Newmark needs a consistent starting acceleration."""
@@ -269,7 +280,6 @@ class Simulation:
         x, u, a = c.x, c.u, c.a
         arm_tip, blade_tip = self.system.tip_deflections(c)
         speed = c.rotor[:, R_SPEED].copy()
-        rotor = self.vehicle.rotor
         return State(
             time_s=c.time_s,
             position_ned_m=x[0:3].copy(),
@@ -285,8 +295,9 @@ class Simulation:
             rotor_speed_rad_s=speed,
             rotor_azimuth_rad=c.rotor[:, R_AZIMUTH].copy(),
             swivel_rad=c.rotor[:, R_SWIVEL].copy(),
-            rotor_thrust_n=rotor.lift_coefficient_n_s2 * speed**2,
-            rotor_torque_nm=rotor.drag_coefficient_nm_s2 * speed**2,
+            rotor_thrust_n=c.aero[:, AIR_THRUST].copy(),
+            rotor_torque_nm=c.aero[:, AIR_TORQUE].copy(),
+            rotor_inflow_m_s=c.aero[:, AIR_INFLOW].copy(),
         )
 
     @property

@@ -89,6 +89,25 @@ GROUND_FIELDS = (
 )
 GroundTables = table_type("GroundTables", GROUND_FIELDS, "The landing gear on the ground plane (``ground.py``).")
 
+AERO_FIELDS = (
+    Field("density", "", "kg/m^3", "air density (0 switches the aerodynamics off)"),
+    Field("lift_slope", "", "1/rad", "section lift-curve slope a"),
+    Field("zero_lift_angle", "", "rad", "section zero-lift angle alpha_0"),
+    Field("stall_angle", "", "rad", "|alpha - alpha_0| where the attached polar ends"),
+    Field("stall_blend", "", "rad", "width of the blend into the flat plate"),
+    Field("profile_drag", "", "-", "section profile drag C_d0 (calibrated, ``aero.calibrate``)"),
+    Field("chord", "", "m", "blade chord"),
+    Field("radius", "", "m", "rotor tip radius R"),
+    Field("disc_area", "", "m^2", "pi R^2"),
+    Field("blades", "", "-", "blades per rotor"),
+    Field("ground_min_height", "", "m", "lowest rotor height the ground effect is evaluated at"),
+    Field("station_r", "(Nb,)", "m", "blade-element stations: the blade quadrature points' radii"),
+    Field("station_dr", "(Nb,)", "m", "span of each station (the Gauss weight)"),
+    Field("station_pitch", "(Nb,)", "rad", "pitch at each station: calibrated collective + linear twist"),
+    Field("body_drag_area", "(3,)", "m^2", "C_D A of the central body and arms along body x, y, z"),
+)
+AeroTables = table_type("AeroTables", AERO_FIELDS, "Rotor and body aerodynamics (``aero.py``).")
+
 FLEXIBLE_FIELDS = (
     Field("arm_frame", "(4, 3, 3)", "-", "columns: arm x (along the arm), y, z (down) in body axes"),
     Field("arm_root", "(4, 3)", "m", "root of arm j in body axes"),
@@ -122,20 +141,14 @@ FLEXIBLE_FIELDS = (
     Field("blade_mphiphi", "(nbm, nbm)", "kg", "sum_i m_i phi_k phi_l over the blade points: the modal mass"),
     Field("blade_mxphi", "(nbm,)", "kg m", "sum_i m_i r_i phi_k(r_i)"),
     Field("blade_sums", "(3,)", "kg, kg m, kg m^2", "sum_i m_i, sum_i m_i r_i, sum_i m_i r_i^2 (r from the axis)"),
-    Field("blade_thrust_w", "(Nb,)", "-", "share of one blade's thrust at each point, ~ w_i r_i^2, sums to 1"),
-    Field("blade_drag_w", "(Nb,)", "1/m", "drag force per unit drag torque at each point, ~ w_i r_i^2 / sum w r^3"),
-    Field("blade_load_sums", "(4,)", "-, m, 1/m, -", "sum thrust_w, sum thrust_w r, sum drag_w, sum drag_w r"),
-    Field("blade_thrust_phi", "(nbm,)", "-", "sum_i thrust_w_i phi_k(r_i)"),
-    Field("blade_drag_phi", "(nbm,)", "1/m", "sum_i drag_w_i phi_k(r_i)"),
     Field("body_inertia", "(3, 3)", "kg m^2", "central body about O_c"),
     Field("arm_length", "", "m", "arm length, root to tip"),
     Field("mast", "", "m", "height of the rotor plane above the arm's axis"),
-    Field("lift_coefficient", "", "N s^2", "rotor thrust per speed squared, k_L (paper eq. 39)"),
-    Field("drag_coefficient", "", "N m s^2", "rotor drag torque per speed squared, k_D (paper eq. 40)"),
     Field("body_mass", "", "kg", "central body mass"),
     Field("gravity", "", "m/s^2", "acceleration of gravity (0 switches it off)"),
     Field("fixed_base", "", "-", "1 clamps the central body (test stand), else 0"),
     Field("ground", "GroundTables", "", "the landing gear"),
+    Field("aero", "AeroTables", "", "rotor and body aerodynamics"),
     Field("layout", "LayoutData", "", "where each body's coordinates sit (``DofLayout.data``)"),
 )
 FlexibleTables = table_type("FlexibleTables", FLEXIBLE_FIELDS,
@@ -371,10 +384,6 @@ def build_tables(vehicle: Vehicle, fixed_base: bool = False) -> tuple[FlexibleTa
     blade_r, blade_m, blade_phi, _, _ = table_arrays(
         disc.blade_table, blade.mass_per_length_kg_m, blade.hub_radius_m, blade.length_m
     )
-    # Gauss weights w_i = m_i / rho A; loads per unit span ~ r^2 (paper eq. 39)
-    w = blade_m / blade.mass_per_length_kg_m
-    thrust_w = w * blade_r**2 / np.sum(w * blade_r**2)
-    drag_w = w * blade_r**2 / np.sum(w * blade_r**3)
 
     stator_offset, stator_m = _stator_cloud(arm.tip_mass_kg, arm.tip_rotary_inertia_kg_m2)
     ring = rotor.hub_radius_of_gyration_m
@@ -427,16 +436,9 @@ def build_tables(vehicle: Vehicle, fixed_base: bool = False) -> tuple[FlexibleTa
         blade_mphiphi=_symmetric((blade_phi * blade_m) @ blade_phi.T),
         blade_mxphi=np.ascontiguousarray(blade_phi @ (blade_m * blade_r), dtype=float),
         blade_sums=_sums(blade_m, blade_r),
-        blade_thrust_w=thrust_w,
-        blade_drag_w=drag_w,
-        blade_load_sums=np.array([thrust_w.sum(), thrust_w @ blade_r, drag_w.sum(), drag_w @ blade_r]),
-        blade_thrust_phi=np.ascontiguousarray(blade_phi @ thrust_w, dtype=float),
-        blade_drag_phi=np.ascontiguousarray(blade_phi @ drag_w, dtype=float),
         body_inertia=np.diag(vehicle.central_body_inertia_kg_m2),
         arm_length=arm.length_m,
         mast=rotor.mast_height_m,
-        lift_coefficient=rotor.lift_coefficient_n_s2,
-        drag_coefficient=rotor.drag_coefficient_nm_s2,
         body_mass=vehicle.central_body_mass_kg,
         gravity=GRAVITY_M_S2,
         fixed_base=1.0 if fixed_base else 0.0,
@@ -447,9 +449,43 @@ def build_tables(vehicle: Vehicle, fixed_base: bool = False) -> tuple[FlexibleTa
             friction=gear.friction_coefficient,
             friction_speed=gear.friction_speed_m_s,
         ),
+        aero=aero_tables(vehicle, blade_r, blade_m / blade.mass_per_length_kg_m),
         layout=layout.data(),
     )
     return tables, layout, disc
+
+
+def aero_tables(vehicle: Vehicle, station_r: np.ndarray, station_dr: np.ndarray) -> AeroTables:
+    """The aerodynamic tables of ``vehicle`` at the blade-element stations (r, dr), collective pitch and profile drag
+    calibrated to its k_L and k_D at hover (``aero.calibrate``)."""
+    from .aero import calibrate
+
+    air, blade, rotor = vehicle.aerodynamics, vehicle.blade, vehicle.rotor
+    radius = blade.hub_radius_m + blade.length_m
+    tables = AeroTables(
+        density=air.air_density_kg_m3,
+        lift_slope=air.lift_slope_per_rad,
+        zero_lift_angle=air.zero_lift_angle_rad,
+        stall_angle=air.stall_angle_rad,
+        stall_blend=air.stall_blend_rad,
+        profile_drag=0.0,
+        chord=blade.chord_m,
+        radius=radius,
+        disc_area=math.pi * radius**2,
+        blades=float(BLADES_PER_ROTOR),
+        ground_min_height=air.ground_effect_min_height_ratio * radius,
+        station_r=np.ascontiguousarray(station_r, dtype=float),
+        station_dr=np.ascontiguousarray(station_dr, dtype=float),
+        station_pitch=np.zeros(station_r.size),
+        body_drag_area=np.array(air.body_drag_area_m2, dtype=float),
+    )
+    if air.air_density_kg_m3 <= 0.0:
+        return tables
+    twist = air.twist_rad * (station_r - blade.hub_radius_m) / blade.length_m
+    hover = rotor.hover_speed_rad_s
+    pitch, cd0 = calibrate(tables, twist, hover, rotor.lift_coefficient_n_s2 * hover**2,
+                           rotor.drag_coefficient_nm_s2 * hover**2)
+    return tables._replace(station_pitch=np.ascontiguousarray(pitch), profile_drag=cd0)
 
 
 def retained_frequencies_hz(

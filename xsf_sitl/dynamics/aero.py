@@ -1,0 +1,276 @@
+"""Rotor aerodynamics shared by both models: blade-element sections, induced inflow, ground effect, body drag.
+
+Blade element (paper eq. 38; Leishman, *Principles of Helicopter Aerodynamics*, ch. 3): a section of chord c at
+radius r sees the air at (u_t, u_p) -- u_t against the blade's motion (~ Omega r), u_p through the disc along the
+rotor axis (down: induced + climb + wind - the station's own flap velocity).  With U^2 = u_t^2 + u_p^2, inflow angle
+phi = atan2(u_p, u_t) and angle of attack alpha = theta(r) - phi (pitch theta = collective + linear twist), the
+force per unit span is
+
+    f_t = 1/2 rho c U (-C_L u_p - C_D u_t)     along the blade's motion   (lift tilted back + profile drag)
+    f_n = 1/2 rho c U (-k_ge C_L u_t + C_D u_p) along the rotor axis       (lift up = negative: the axis is down)
+
+Section polar, bounded post-stall model: attached C_L = a (alpha - alpha_0), C_D = C_d0 for |alpha - alpha_0| <=
+alpha_s; over the next ``stall_blend`` radians a smoothstep blends to the flat plate C_L = sin 2 alpha_e,
+C_D = C_d0 + 2 sin^2 alpha_e (alpha_e = alpha - alpha_0, wrapped to (-pi, pi]: reversed flow is a flat plate too),
+so |C_L| <= max(a (alpha_s + blend), 1) and C_D <= C_d0 + 2 at any angle (Hoerner's flat plate: C_D(90 deg) ~ 2).
+
+Induced inflow, uniform over each disc (momentum theory): v_h^2 = |T| / (2 rho A).  Climb or forward flight:
+Glauert's v = v_h^2 / sqrt(V_ip^2 + (V_c + v)^2) (V_c: the air's speed through the disc along the axis, positive
+down as in a climb; V_ip its in-plane speed), solved by Newton from above (its largest root).  Axial descent
+(x = V_c / v_h < 0): Young's linear fit of the measured vortex-ring inflow (Young 1978, in Leishman sec. 2.14 and
+Johnson, *Rotorcraft Aeromechanics* sec. 4.1) v / v_h = 1 - x for -1.5 <= x < 0, 7 + 3x for -2 <= x < -1.5, and
+the windmill-brake root v / v_h = -x/2 - sqrt(x^2/4 - 1) below -2: continuous, at most 2.5 v_h.  It is faded into
+Glauert's solution by w = min(1, -2x) exp(-(V_ip / v_h)^2), so edgewise flight leaves the vortex ring.
+Dynamic inflow (Pitt & Peters 1981, uniform mode): dv/dt = (v_qs - v) / tau, tau = 0.849 R / (4 V_T),
+V_T = sqrt(V_ip^2 + (V_c + v)^2) (the mass-flow speed; 0.849 / (4 lambda Omega) in hover), V_T at least
+INFLOW_MIN_MASS_FLOW_M_S; advanced exactly over each step after it (``relax_inflow``), the loads of a step use the
+inflow at its start.  The wake of one rotor on another is out of scope.
+
+Ground effect (Cheeseman & Bennett 1955): the section lift is multiplied by k_ge = 1 / (1 - (R / 4z)^2), z the
+rotor centre's height above the ground, at least ``ground_min_height`` (0.5 R: k_ge <= 4/3); the inflow is computed
+from T / k_ge, so at a fixed rotor speed the thrust ratio is Cheeseman-Bennett's.
+Body drag: F = -1/2 rho |V| diag(C_D A) V at O_c, V the central body's velocity relative to the air (body axes).
+
+Calibration (``calibrate``): the paper gives only k_L and k_D (eq. 40) and the blade's planform; the collective
+pitch and the profile drag C_d0 are solved so that hover at ``hover_speed_rad_s`` (uniform momentum inflow, the
+model's own quadrature stations) gives exactly k_L w^2 thrust and k_D w^2 torque.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .jit import kernel
+
+PITT_PETERS_TAU = 0.849 / 4.0  # tau = 0.849 / (4 lambda Omega) (Pitt & Peters 1981): tau V_T / R
+INFLOW_MIN_MASS_FLOW_M_S = 1.0  # floor of V_T in tau: a stopped rotor in still air relaxes in <= 0.21 R s/m
+GLAUERT_ITERATIONS = 8  # Newton steps from above: monotone convergence, ~1e-12 relative after 6 in hover
+
+# columns of Context.aero (4, AERO_COLUMNS): the inflow state and per-rotor outputs of the last assembly
+AIR_INFLOW, AIR_TARGET, AIR_TAU, AIR_THRUST, AIR_TORQUE = 0, 1, 2, 3, 4
+AERO_COLUMNS = 5
+DISC_AZIMUTHS = 8  # azimuths of the rigid model's disc integration (``disc_loads``)
+
+
+@kernel
+def section(alpha, A):
+    """(C_L, C_D, dC_L/dalpha, dC_D/dalpha) of the bounded polar at angle of attack ``alpha`` (module docstring);
+    ``A``: ``structure.AeroTables``."""
+    ae = alpha - A.zero_lift_angle
+    ae = ae - 2.0 * math.pi * math.floor((ae + math.pi) / (2.0 * math.pi))  # to [-pi, pi)
+    s = (abs(ae) - A.stall_angle) / A.stall_blend
+    if s <= 0.0:
+        return A.lift_slope * ae, A.profile_drag, A.lift_slope, 0.0
+    sn, cs = math.sin(ae), math.cos(ae)
+    cl_fp = 2.0 * sn * cs
+    cd_fp = A.profile_drag + 2.0 * sn * sn
+    dcl_fp = 2.0 * (cs * cs - sn * sn)
+    dcd_fp = 4.0 * sn * cs
+    if s >= 1.0:
+        return cl_fp, cd_fp, dcl_fp, dcd_fp
+    w = s * s * (3.0 - 2.0 * s)
+    dw = 6.0 * s * (1.0 - s) / A.stall_blend * (1.0 if ae > 0.0 else -1.0)
+    cl_at = A.lift_slope * ae
+    return ((1.0 - w) * cl_at + w * cl_fp, (1.0 - w) * A.profile_drag + w * cd_fp,
+            (1.0 - w) * A.lift_slope + w * dcl_fp + dw * (cl_fp - cl_at), w * dcd_fp + dw * (cd_fp - A.profile_drag))
+
+
+@kernel
+def blade_element(u_t, u_p, theta, k_ge, A):
+    """Force per unit span (f_t along the blade's motion, f_n along the rotor axis, down) of a section at pitch
+    ``theta`` in the relative air (u_t, u_p), and its damping derivatives c_n = df_n/du_p, c_t = -df_t/du_t, each
+    at least 0 (they enter the iteration matrix only, not the loads).  Module docstring."""
+    u2 = u_t * u_t + u_p * u_p
+    if u2 <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    u = math.sqrt(u2)
+    cl, cd, dcl, dcd = section(theta - math.atan2(u_p, u_t), A)
+    cl *= k_ge
+    dcl *= k_ge
+    k = 0.5 * A.density * A.chord
+    f_t = k * u * (-cl * u_p - cd * u_t)
+    f_n = k * u * (-cl * u_t + cd * u_p)
+    # d alpha / du_p = -u_t / U^2, d alpha / du_t = u_p / U^2, dU/du = u / U
+    c_n = k * ((u_p / u) * (-cl * u_t + cd * u_p) + (dcl * u_t * u_t - dcd * u_t * u_p) / u + cd * u)
+    c_t = -k * ((u_t / u) * (-cl * u_p - cd * u_t) - (dcl * u_p * u_p + dcd * u_p * u_t) / u - cd * u)
+    return f_t, f_n, max(c_n, 0.0), max(c_t, 0.0)
+
+
+@kernel
+def ground_factor(height, A):
+    """Cheeseman-Bennett thrust ratio 1 / (1 - (R / 4z)^2), z at least ``ground_min_height``."""
+    z = max(height, A.ground_min_height)
+    x = A.radius / (4.0 * z)
+    return 1.0 / (1.0 - x * x)
+
+
+@kernel
+def _glauert(vh2, vc, vip):
+    """Largest root v of v sqrt(vip^2 + (vc + v)^2) = vh2 (Newton from v_h + max(0, -vc), where f >= vh2)."""
+    v = math.sqrt(vh2) + max(0.0, -vc)
+    for _ in range(GLAUERT_ITERATIONS):
+        s = math.sqrt(vip * vip + (vc + v) * (vc + v))
+        f = v * s - vh2
+        df = s + v * (vc + v) / s
+        if df <= 0.0:
+            break
+        v -= f / df
+    return v
+
+
+@kernel
+def _axial_descent(x):
+    """Young's vortex-ring fit and the windmill-brake root, v / v_h for x = V_c / v_h < 0."""
+    if x >= -1.5:
+        return 1.0 - x
+    if x >= -2.0:
+        return 7.0 + 3.0 * x
+    return -0.5 * x - math.sqrt(0.25 * x * x - 1.0)
+
+
+@kernel
+def induced_velocity(thrust, vc, vip, A):
+    """Quasi-steady uniform induced velocity (m/s, along the axis, down) of a rotor of thrust ``thrust`` (N, up)
+    with the air through its disc at vc (m/s, down) and vip in its plane: module docstring."""
+    sign = 1.0 if thrust >= 0.0 else -1.0
+    vh2 = abs(thrust) / (2.0 * A.density * A.disc_area) if A.density > 0.0 else 0.0
+    if vh2 <= 0.0:
+        return 0.0
+    vc = sign * vc
+    v = _glauert(vh2, vc, vip)
+    if vc < 0.0:
+        vh = math.sqrt(vh2)
+        w = min(1.0, -2.0 * vc / vh) * math.exp(-(vip / vh) ** 2)
+        v = w * vh * _axial_descent(vc / vh) + (1.0 - w) * v
+    return sign * v
+
+
+@kernel
+def inflow_update(aero, j, thrust, torque, k_ge, vc, vip, A):
+    """Rotor j's outputs of this assembly into ``aero`` (``AIR_*`` columns): thrust, torque, the quasi-steady
+    inflow target (from the thrust out of ground effect) and the Pitt-Peters time constant."""
+    aero[j, AIR_THRUST] = thrust
+    aero[j, AIR_TORQUE] = torque
+    target = induced_velocity(thrust / k_ge, vc, vip, A)
+    aero[j, AIR_TARGET] = target
+    vt = math.sqrt(vip * vip + (vc + aero[j, AIR_INFLOW]) ** 2)
+    aero[j, AIR_TAU] = PITT_PETERS_TAU * A.radius / max(vt, INFLOW_MIN_MASS_FLOW_M_S)
+
+
+@kernel
+def relax_inflow(aero, h):
+    """Advance each rotor's inflow state over a step h towards its target (first order, exact for a held target)."""
+    for j in range(aero.shape[0]):
+        tau = aero[j, AIR_TAU]
+        if tau > 0.0:
+            aero[j, AIR_INFLOW] += (aero[j, AIR_TARGET] - aero[j, AIR_INFLOW]) * (1.0 - math.exp(-h / tau))
+
+
+@kernel
+def body_drag(v_rel, A):
+    """Parasitic drag (body axes, N) of the central body and arms moving at ``v_rel`` through the air."""
+    speed = math.sqrt(v_rel[0] ** 2 + v_rel[1] ** 2 + v_rel[2] ** 2)
+    k = -0.5 * A.density * speed
+    cda = A.body_drag_area
+    return (k * cda[0] * v_rel[0], k * cda[1] * v_rel[1], k * cda[2] * v_rel[2])
+
+
+@kernel
+def disc_loads(v_rel, omega, spin_rate, inflow, k_ge, A):
+    """Loads of one rotor with rigid blades, blade elements integrated over the disc (the rigid model).
+
+    Rotor axes (e_1, e_2 in the plane, e_3 = the axis, down), origin the rotor centre: ``v_rel`` the centre's
+    velocity relative to the air, ``omega`` the body's angular velocity, ``spin_rate`` the signed azimuth rate about
+    e_3.  Each blade at azimuth psi (span (cos psi, sin psi, 0), lag (-sin psi, cos psi, 0)) meets the air at
+    u = (0, 0, inflow) - v_rel - (omega + spin_rate e_3) x rho; the loads are averaged over ``DISC_AZIMUTHS``
+    azimuths (exact for the 0-4/rev harmonics of a steady state).  Returns (force (3), moment about the centre (3)),
+    rotor axes, on the rotor.
+    """
+    n_az = DISC_AZIMUTHS
+    sgn = 1.0 if spin_rate >= 0.0 else -1.0
+    fx = fy = fz = mx = my = mz = 0.0
+    wx, wy, wz = omega[0], omega[1], omega[2] + spin_rate
+    share = A.blades / n_az
+    for a in range(n_az):
+        psi = 2.0 * math.pi * (a + 0.5) / n_az
+        cp, sp = math.cos(psi), math.sin(psi)
+        for i in range(A.station_r.shape[0]):
+            r = A.station_r[i]
+            rx, ry = r * cp, r * sp
+            # (omega x rho) with rho = (rx, ry, 0)
+            vx = v_rel[0] - wz * ry
+            vy = v_rel[1] + wz * rx
+            vz = v_rel[2] + wx * ry - wy * rx
+            ux, uy, uz = -vx, -vy, inflow - vz
+            u_t = -sgn * (-sp * ux + cp * uy)
+            f_t, f_n, _, _ = blade_element(u_t, uz, A.station_pitch[i], k_ge, A)
+            wgt = share * A.station_dr[i]
+            gx = -sp * sgn * f_t * wgt
+            gy = cp * sgn * f_t * wgt
+            gz = f_n * wgt
+            fx += gx
+            fy += gy
+            fz += gz
+            mx += ry * gz
+            my -= rx * gz
+            mz += rx * gy - ry * gx
+    return (fx, fy, fz), (mx, my, mz)
+
+
+
+def hover_loads(pitch: np.ndarray, profile_drag: float, speed: float, A, stations: tuple) -> tuple[float, float]:
+    """(thrust, torque) of one rotor in hover at ``speed`` with uniform momentum inflow, by the blade elements at
+    ``stations`` = (r, dr) (numpy; the model's quadrature).  Thrust and inflow are solved together (bisection on
+    v: T(v) = 2 rho A v^2)."""
+    r, dr = stations
+    tables = A._replace(profile_drag=profile_drag)
+
+    def loads(v: float) -> tuple[float, float]:
+        t = q = 0.0
+        for ri, wi, th in zip(r, dr, pitch):
+            f_t, f_n, _, _ = blade_element(speed * ri, v, th, 1.0, tables)
+            t -= A.blades * wi * f_n
+            q -= A.blades * wi * f_t * ri
+        return t, q
+
+    lo, hi = 0.0, speed * float(r[-1])
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        if loads(mid)[0] > 2.0 * A.density * A.disc_area * mid * mid:
+            lo = mid
+        else:
+            hi = mid
+    return loads(0.5 * (lo + hi))
+
+
+def calibrate(A, twist: np.ndarray, speed: float, thrust: float, torque: float) -> tuple[np.ndarray, float]:
+    """Collective pitch and profile drag C_d0 that give ``thrust`` and ``torque`` in hover at ``speed``.
+
+    ``A``: the aero tables with ``station_r``/``station_dr`` set (pitch and C_d0 ignored); ``twist``: each station's
+    pitch relative to the root.  Returns (station pitch, C_d0).  Thrust grows monotonically with the collective
+    below stall: bisection; torque is nearly affine in C_d0 (the inflow moves a little with it): a secant step at the
+    collective, and the two alternated until both hold to 1e-12."""
+    stations = (np.asarray(A.station_r), np.asarray(A.station_dr))
+    cd0 = 0.01
+    pitch = twist.copy()
+    for _ in range(20):
+        lo, hi = -0.2, 0.6
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            if hover_loads(twist + mid, cd0, speed, A, stations)[0] < thrust:
+                lo = mid
+            else:
+                hi = mid
+        pitch = twist + 0.5 * (lo + hi)
+        q0 = hover_loads(pitch, cd0, speed, A, stations)[1]
+        q1 = hover_loads(pitch, cd0 + 0.01, speed, A, stations)[1]
+        cd0 += 0.01 * (torque - q0) / (q1 - q0)
+        t, q = hover_loads(pitch, cd0, speed, A, stations)
+        if abs(t - thrust) < 1e-12 * thrust and abs(q - torque) < 1e-12 * torque:
+            break
+    if not (0.0 < cd0 < 0.2) or pitch.max() > 0.6 - 1e-6:
+        raise ValueError(f"the rotor cannot be calibrated to k_L and k_D at hover (C_d0 {cd0:.4g}, collective at "
+                         f"the root {pitch[0]:.3f} rad): check the blade planform and the aerodynamic section")
+    return pitch, cd0
