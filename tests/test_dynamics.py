@@ -270,7 +270,7 @@ def test_hover_static_arm_deflection(xsf):
     vehicle = xsf.with_changes(arm={"damping_ratio": (0.3, 0.3)}, blade={"damping_ratio": (0.3, 0.3)})
     sim = Simulation(vehicle, fixed_base=True)
     hover = vehicle.rotor.hover_speed_rad_s
-    sim.set_state(rotor_speed_rad_s=[hover] * 4)
+    sim.set_state(position_ned_m=[0.0, 0.0, -100.0], rotor_speed_rad_s=[hover] * 4)  # out of ground effect
     state = sim.step([hover / vehicle.rotor.max_speed_rad_s] * 4, [0.0, 0.0], 1.5)
     arm = vehicle.arm
     ei, length = arm.bending_stiffness_nm2, arm.length_m
