@@ -13,7 +13,8 @@ import subprocess
 import sys
 
 RESULT_KEYS = {"model", "modes_per_body", "lag_modes", "default_vehicle", "dofs", "step_s", "sim_seconds",
-               "wall_seconds", "realtime_factor", "steps_per_s", "us_per_step", "assembly_us", "solve_us", "rest_us"}
+               "wall_seconds", "realtime_factor", "steps_per_s", "us_per_step", "assembly_us", "aero_us", "solve_us",
+               "rest_us"}
 LOCKSTEP_KEYS = {"model", "transport", "exchange_hz", "exchanges_per_s", "realtime_factor"}
 RECORDING_KEYS = {"model", "sim_seconds", "recorder_percent", "logging_percent", "open_close_s", "overhead_percent"}
 
@@ -37,6 +38,7 @@ def test_bench_json_shape():
         assert math.isclose(r["realtime_factor"], r["step_s"] * r["steps_per_s"], rel_tol=1e-9)
         assert math.isclose(r["us_per_step"] * r["steps_per_s"], 1e6, rel_tol=1e-9)
         assert math.isclose(r["assembly_us"] + r["solve_us"] + r["rest_us"], r["us_per_step"], rel_tol=1e-9)
+        assert 0.0 <= r["aero_us"] <= r["assembly_us"]  # a part of the assembly
     assert [(r["model"], r["transport"]) for r in report["lockstep"]] == [
         ("rigid", "udp"), ("rigid", "tcp"), ("flexible", "udp"), ("flexible", "tcp")]
     for r in report["lockstep"]:

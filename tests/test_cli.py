@@ -100,7 +100,8 @@ def test_modes_json_has_the_documented_shape(modes_json, vehicle):
         assert [f["rotor_speed_rad_s"] for f in body["frequencies"]] == list(SPEEDS)
         for entry in body["frequencies"]:
             assert set(entry) == {"rotor_speed_rad_s", "modes"}
-            assert all(set(m) == {"direction", "index", "hz"} for m in entry["modes"])
+            assert all(set(m) == {"direction", "index", "hz", "damping_ratio"} for m in entry["modes"])
+            assert all(0.0 < m["damping_ratio"] < 1.0 for m in entry["modes"])
             # every direction, indices 1..n per direction, positive finite frequencies
             got = sorted((m["direction"], m["index"]) for m in entry["modes"])
             assert got == sorted((d, i) for d in directions for i in range(1, counts[d] + 1))

@@ -717,6 +717,11 @@ def _check_vehicle(v: Vehicle) -> None:
         )
     if v.rotor.max_speed_rad_s <= hover:
         raise VehicleError("rotor.max_speed_rad_s must exceed rotor.hover_speed_rad_s")
+    if v.aerodynamics.ground_effect_min_height_ratio <= 0.25:
+        raise VehicleError("aerodynamics.ground_effect_min_height_ratio must exceed 0.25 (Cheeseman-Bennett diverges "
+                           "at a rotor height of R/4)", "aerodynamics.ground_effect_min_height_ratio")
+    if min(v.aerodynamics.body_drag_area_m2) < 0.0:
+        raise VehicleError("aerodynamics.body_drag_area_m2 must not be negative", "aerodynamics.body_drag_area_m2")
     if v.rotor.swivel_max_deg > 90.0:
         raise VehicleError("rotor.swivel_max_deg must not exceed 90", "rotor.swivel_max_deg")
     if not 0.0 < v.blade.hub_radius_m + v.blade.length_m:

@@ -500,8 +500,8 @@ def _blade_aero_add(acc, mom, row, rot, wo, v_hub, om_h, q, qd, oy, ny, oz, nz, 
     relative to the air, ``om_h`` the rotor frame's angular velocity, arm axes: rigid-body motion, spin, swivel and
     the arm's deflection rates), so the air meets it at u = (0, 0, inflow) - V_i: u_t = -sgn u_y against the
     blade's motion (it moves along sgn e_y), u_p = u_z through the disc.  Its load F_i = dr_i (0, sgn f_t, f_n)
-    enters like a point load in ``_blade_aero_add``'s predecessor: sum F, sum rho x F, per mode sum phi_k F (rotated
-    by R); sum W x F adds W_o x sum F.  Writes each station's damping derivatives dr_i (c_n, c_t) into
+    is a point load at the station: it adds sum F, sum rho x F and per mode sum phi_k F (rotated by R) to the
+    moments; sum W x F adds W_o x sum F.  Writes each station's damping derivatives dr_i (c_n, c_t) into
     ``damp[i]`` (``_blade_aero_damping``).  Returns the moments, the blade's thrust (N, along -z) and its torque
     against the spin (N m).
     """
