@@ -153,8 +153,8 @@ def test_blade_stiffens_with_rotor_speed_and_arms_do_not(modes_json):
                 assert _hz(spinning, "flap", index) > _hz(rest, "flap", index) * 1.05, body["name"]
             # first flap of a hingeless blade lies above 1/rev (above the rotor's own frequency)
             assert _hz(spinning, "flap") > spinning["rotor_speed_rad_s"] / (2.0 * math.pi)
-        else:
-            assert spinning["modes"] == rest["modes"], body["name"]
+        else:  # (their damping does change: the rotor's aerodynamic damping, tests/test_aero.py)
+            assert [m["hz"] for m in spinning["modes"]] == [m["hz"] for m in rest["modes"]], body["name"]
 
 
 def test_modes_table_lists_the_frequencies(modes_json):
