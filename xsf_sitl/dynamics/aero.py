@@ -59,7 +59,8 @@ def section(alpha, A):
     """(C_L, C_D, dC_L/dalpha, dC_D/dalpha) of the bounded polar at angle of attack ``alpha`` (module docstring);
     ``A``: ``structure.AeroTables``."""
     ae = alpha - A.zero_lift_angle
-    ae = ae - 2.0 * math.pi * math.floor((ae + math.pi) / (2.0 * math.pi))  # to [-pi, pi)
+    if ae < -math.pi or ae >= math.pi:  # to [-pi, pi)
+        ae -= 2.0 * math.pi * math.floor((ae + math.pi) / (2.0 * math.pi))
     s = (abs(ae) - A.stall_angle) / A.stall_blend
     if s <= 0.0:
         return A.lift_slope * ae, A.profile_drag, A.lift_slope, 0.0
@@ -114,7 +115,7 @@ def _glauert(vh2, vc, vip):
         s = math.sqrt(vip * vip + (vc + v) * (vc + v))
         f = v * s - vh2
         df = s + v * (vc + v) / s
-        if df <= 0.0:
+        if df <= 0.0 or f <= 1e-13 * vh2:  # converged (from above, f >= 0 up to round-off)
             break
         v -= f / df
     return v

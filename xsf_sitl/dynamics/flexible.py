@@ -83,8 +83,9 @@ def _moment_rows(arm_modes, blade_modes):
 
 def workspace(layout: DofLayout, stations: int) -> np.ndarray:
     """Scratch of ``assemble_flexible`` for this layout: per rotor, the arm's per-mode moments (2 rows per arm mode)
-    and each blade's (2 rows per flap mode), then one row per blade-element station (its damping derivatives)."""
-    return np.zeros((WORK_ROWS + _moment_rows(layout.arm_modes, layout.blade_modes) + stations, 3))
+    and each blade's (2 rows per flap mode), then two rows per blade-element station (its damping derivatives and
+    load, ``_blade_aero_add``)."""
+    return np.zeros((WORK_ROWS + _moment_rows(layout.arm_modes, layout.blade_modes) + 2 * stations, 3))
 
 
 # ---------------------------------------------------------------- 3-vectors as tuples (stay in registers)
@@ -491,7 +492,8 @@ def _beam_add(acc, mom, row, rot, wo, go, omega, alpha, q, qd, oy, ny, oz, nz, s
 
 
 @kernel
-def _blade_aero_add(acc, mom, row, rot, wo, v_hub, om_h, q, qd, oy, ny, oz, nz, sgn, inflow, k_ge, T, damp):
+def _blade_aero_add(acc, mom, row, rot, wo, v_hub, om_h, q, qd, oy, ny, oz, nz, sgn, inflow, k_ge, radii, phi, A,
+                    damp):
     """Add a blade's blade-element loads (``aero.blade_element``) at its quadrature stations to its moments.
 
     In blade axes (x span, y lag = towards increasing azimuth, z flap = the rotor axis, down; R = ``rot`` to arm
@@ -501,20 +503,19 @@ def _blade_aero_add(acc, mom, row, rot, wo, v_hub, om_h, q, qd, oy, ny, oz, nz, 
     the arm's deflection rates), so the air meets it at u = (0, 0, inflow) - V_i: u_t = -sgn u_y against the
     blade's motion (it moves along sgn e_y), u_p = u_z through the disc.  Its load F_i = dr_i (0, sgn f_t, f_n)
     is a point load at the station: it adds sum F, sum rho x F and per mode sum phi_k F (rotated by R) to the
-    moments; sum W x F adds W_o x sum F.  Writes each station's damping derivatives dr_i (c_n, c_t) into
-    ``damp[i]`` (``_blade_aero_damping``).  Returns the moments, the blade's thrust (N, along -z) and its torque
-    against the spin (N m).
+    moments; sum W x F adds W_o x sum F.  ``radii``, ``phi``: the stations' radii and the blade modes there;
+    ``A``: ``structure.AeroTables``.  ``damp`` (2 rows per station): each station's damping derivatives dr_i
+    (c_n, c_t) for ``_blade_aero_damping``, and its load (F_y, F_z).  Returns the moments, the blade's thrust (N,
+    along -z) and its torque against the spin (N m).
     """
-    A = T.aero
-    nb = T.blade_r.shape[0]
-    phi = T.blade_phi
+    pitch, span = A.station_pitch, A.station_dr
     n = max(ny, nz)
     ob = _to_local(rot, om_h)
     vb = _to_local(rot, v_hub)
     fy_tot = fz_tot = 0.0
     tx = ty = tz = 0.0
-    for i in range(nb):
-        r = T.blade_r[i]
+    for i in range(radii.shape[0]):
+        r = radii[i]
         y = yd = z = zd = 0.0
         for k in range(ny):
             y += phi[k, i] * q[oy + k]
@@ -524,23 +525,27 @@ def _blade_aero_add(acc, mom, row, rot, wo, v_hub, om_h, q, qd, oy, ny, oz, nz, 
             zd += phi[k, i] * qd[oz + k]
         vy = vb[1] + ob[2] * r - ob[0] * z + yd
         vz = vb[2] + ob[0] * y - ob[1] * r + zd
-        u_t = sgn * vy
-        u_p = inflow - vz
-        f_t, f_n, c_n, c_t = blade_element(u_t, u_p, A.station_pitch[i], k_ge, A)
-        w = A.station_dr[i]
+        f_t, f_n, c_n, c_t = blade_element(sgn * vy, inflow - vz, pitch[i], k_ge, A)
+        w = span[i]
         fy = sgn * f_t * w
         fz = f_n * w
-        damp[i, 0] = c_n * w
-        damp[i, 1] = c_t * w
+        damp[2 * i, 0] = c_n * w
+        damp[2 * i, 1] = c_t * w
+        damp[2 * i + 1, 0] = fy
+        damp[2 * i + 1, 1] = fz
         fy_tot += fy
         fz_tot += fz
         tx += y * fz - z * fy
         ty -= r * fz
         tz += r * fy
-        for k in range(n):
-            fk = _matvec(rot, (0.0, phi[k, i] * fy, phi[k, i] * fz))
-            for c in range(3):
-                mom[row + n + k, c] += fk[c]
+    for k in range(n):
+        gy = gz = 0.0
+        for i in range(radii.shape[0]):
+            gy += phi[k, i] * damp[2 * i + 1, 0]
+            gz += phi[k, i] * damp[2 * i + 1, 1]
+        fk = _matvec(rot, (0.0, gy, gz))
+        for c in range(3):
+            mom[row + n + k, c] += fk[c]
     f = _matvec(rot, (0.0, fy_tot, fz_tot))
     t = _axpy(1.0, _cross(wo, f), _matvec(rot, (tx, ty, tz)))
     a3, a4 = acc.load, acc.torque
@@ -549,14 +554,13 @@ def _blade_aero_add(acc, mom, row, rot, wo, v_hub, om_h, q, qd, oy, ny, oz, nz, 
 
 
 @kernel
-def _blade_aero_damping(first_lag, nbl, first_flap, nbm, T, damp, ct):
+def _blade_aero_damping(first_lag, nbl, first_flap, nbm, phi, damp, ct):
     """The blade's aerodynamic damping in the iteration matrix: C_t += sum_i dr_i c_n,i phi_k phi_l on its flap
     block, sum_i dr_i c_t,i phi_k phi_l on its lag block (station rates enter u_p and u_t with phi_k: the partial
     derivatives of ``_blade_aero_add``'s generalised forces; the loads themselves are exact, this only steers the
     Newton correction)."""
-    phi = T.blade_phi
-    for i in range(T.blade_r.shape[0]):
-        cn, cl = damp[i, 0], damp[i, 1]
+    for i in range(phi.shape[1]):
+        cn, cl = damp[2 * i, 0], damp[2 * i, 1]
         for k in range(nbm):
             for l in range(nbm):
                 ct[first_flap + k, first_flap + l] += cn * phi[k, i] * phi[l, i]
@@ -694,7 +698,7 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, v_air, down, height, aero, m
                         T.blade_sums, T.blade_mphi, T.blade_mxphi, T.blade_mphiphi)
         if airborne:
             car, tb, qb = _blade_aero_add(car, mom, rb, rot, w_h, v_hub, om_h, q, qd, o + bo, nbl, o + bo + nbl,
-                                          nbm, sgn, inflow, k_ge, T, damp)
+                                          nbm, sgn, inflow, k_ge, T.blade_r, T.blade_phi, T.aero, damp)
             thrust += tb
             torque += qb
         _blade_columns(T, frame, base, bo, rb, nbl, nj, rot, c0, ey1, mom, mass, rhs)
@@ -703,7 +707,7 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, v_air, down, height, aero, m
         _elastic_block(base + bo, nbl, T.blade_k[0], T.blade_kg, T.blade_c[0], wperp2, q, qd, kt, ct, rhs)
         _elastic_block(base + bo + nbl, nbm, T.blade_k[1], T.blade_kg, T.blade_c[1], wperp2, q, qd, kt, ct, rhs)
         if airborne:
-            _blade_aero_damping(base + bo, nbl, base + bo + nbl, nbm, T, damp, ct)
+            _blade_aero_damping(base + bo, nbl, base + bo + nbl, nbm, T.blade_phi, damp, ct)
     axis = (rot_h[0][2], rot_h[1][2], rot_h[2][2])
     v_c = -_dot(v_hub, axis)  # the air through the disc, down the axis
     v_ip = math.sqrt(max(_dot(v_hub, v_hub) - v_c * v_c, 0.0))

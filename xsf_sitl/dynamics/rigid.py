@@ -21,7 +21,7 @@ import numpy as np
 from .jit import kernel
 
 from .aero import AIR_INFLOW, body_drag, disc_loads, ground_factor, inflow_update
-from .flexible import R_SPEED, R_SPEED_DOT, R_SWIVEL, R_SWIVEL_RATE
+from .flexible import R_SPEED, R_SPEED_DOT, R_SWIVEL, R_SWIVEL_RATE, ZERO3
 from .ground import ground_contact
 from .rotation import cross, quat_to_matrix
 from .structure import ROTORS, Field, FlexibleTables, rotor_polar_inertia, table_type
@@ -179,7 +179,10 @@ def assemble_rigid(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass, rhs
                   axis[0] * omega[0] + axis[1] * omega[1] + axis[2] * omega[2])
         height = -(pos[2] + att[2, 0] * centre[0] + att[2, 1] * centre[1] + att[2, 2] * centre[2])
         k_ge = ground_factor(height, T.aero)
-        f_loc, m_loc = disc_loads(v_loc, om_loc, sgn * w, aero[j, AIR_INFLOW], k_ge, T.aero)
+        if T.aero.density <= 0.0:  # no aerodynamics (validation runs)
+            f_loc, m_loc = ZERO3, ZERO3
+        else:
+            f_loc, m_loc = disc_loads(v_loc, om_loc, sgn * w, aero[j, AIR_INFLOW], k_ge, T.aero)
         inflow_update(aero, j, -f_loc[2], -sgn * m_loc[2], k_ge, -v_loc[2],
                       math.sqrt(v_loc[0] ** 2 + v_loc[1] ** 2), T.aero)
         for i in range(3):
