@@ -39,6 +39,7 @@ import pytest  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
 from firmware_bridge.px4.params import gps_age_ms, px4_parameters  # noqa: E402
+from xsf_sitl.dynamics.aero import ekf2_drag_coefficients  # noqa: E402
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle  # noqa: E402
 
 if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # mavutil was imported before MAVLINK20 was set
@@ -56,6 +57,10 @@ TAKEOFF_ALT_M = 3.0  # MIS_TAKEOFF_ALT passed to PX4
 ALT_TOL_M = 0.8  # |mean true height while holding - MIS_TAKEOFF_ALT|
 ALT_SPREAD_M = 0.4  # max - min of the true height while holding
 HOLD_S = 8.0
+# PX4's wind estimate from rotor and body drag: after WIND_HOLD_S of hover in a steady wind (the hold, after 3 s of
+# settling) within WIND_TOL_M_S of the wind blown (the issue's figures: 3 m/s, 20 s, 1 m/s)
+WIND_HOLD_S = 20.0
+WIND_TOL_M_S = 1.0
 MAX_TILT_DEG = 5.0  # roll and pitch while holding
 MAX_YAW_CHANGE_DEG = 10.0  # heading from before take-off to the end of the hold (yaw is the tilt servos' job)
 BOOT_TIMEOUT_S = 120.0  # wall clock: PX4 up, EKF aligned, pre-arm checks passed
@@ -132,6 +137,7 @@ class Px4Link:
         self.roll_deg = self.pitch_deg = self.yaw_deg = 0.0
         self.prearm_ok = False
         self.texts: list[str] = []
+        self.wind_ne_m_s: tuple[float, float] | None = None  # PX4's wind estimate (WIND_COV: the air's velocity)
         self._heartbeat_due = 0.0
 
     def close(self) -> None:
@@ -167,6 +173,8 @@ class Px4Link:
             self.prearm_ok = bool(msg.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK)
         elif kind == "STATUSTEXT":
             self.texts.append(f"[{msg.severity}] {msg.text}")
+        elif kind == "WIND_COV":
+            self.wind_ne_m_s = (msg.wind_x, msg.wind_y)
         return msg
 
     @property
@@ -211,14 +219,23 @@ class Px4Link:
 
 
 @needs_px4
-def test_px4_arms_takes_off_holds_and_lands(tmp_path):
+@pytest.mark.parametrize("wind_ne_m_s", [None, (3.0, 0.0)], ids=["calm", "steady-wind"])
+def test_px4_arms_takes_off_holds_and_lands(tmp_path, wind_ne_m_s):
+    """The flight of the module docstring; with ``steady-wind`` the simulator blows 3 m/s north (``serve
+    --wind``) and PX4, given ``px4-params``' drag coefficients (EKF2_DRAG_CTRL, EKF2_MCOEF, EKF2_BCOEF_X/Y),
+    estimates it from the specific force (WIND_COV) to within WIND_TOL_M_S after WIND_HOLD_S of hover, as the
+    aerodynamics issue asks."""
     build = _px4_build()
     assert build is not None
     vehicle_path = default_vehicle_path()
-    params = px4_parameters(load_vehicle(vehicle_path))
+    vehicle = load_vehicle(vehicle_path)
+    params = px4_parameters(vehicle, ekf2_drag_coefficients(vehicle))
     serve_log, px4_log = tmp_path / "serve.log", tmp_path / "px4.log"
     serve_cmd = [sys.executable, "-m", "xsf_sitl", "serve", "--vehicle", str(vehicle_path), "--model", MODEL,
                  "--instance", str(INSTANCE), "--autopilot-timeout", "60"]
+    if wind_ne_m_s is not None:
+        serve_cmd.append(f"--wind={wind_ne_m_s[0]},{wind_ne_m_s[1]},0")
+    hold_s = HOLD_S if wind_ne_m_s is None else WIND_HOLD_S
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PX4_", "XSF_PX4"))}
     env.update({f"PX4_PARAM_{name}": str(value) for name, value in params})
     env.update(PX4_SIM_MODEL="none_iris", PX4_PARAM_MIS_TAKEOFF_ALT=str(TAKEOFF_ALT_M))
@@ -251,6 +268,8 @@ def test_px4_arms_takes_off_holds_and_lands(tmp_path):
         # the truth, relayed by PX4 from our HIL_STATE_QUATERNION (vehicle_*_groundtruth), 20 Hz
         assert link.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_HIL_STATE_QUATERNION,
                             50000) == mavlink.MAV_RESULT_ACCEPTED
+        assert link.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_WIND_COV,
+                            200000) == mavlink.MAV_RESULT_ACCEPTED
         link.wait(lambda: link.prearm_ok and link.true_alt_m is not None, BOOT_TIMEOUT_S,
                   "PX4's pre-arm checks did not pass")
         rest = []
@@ -276,7 +295,7 @@ def test_px4_arms_takes_off_holds_and_lands(tmp_path):
         while time.monotonic() < settle:
             link.pump()
         heights, tilts, yaw_changes = [], [], []
-        end = time.monotonic() + HOLD_S
+        end = time.monotonic() + hold_s
         while time.monotonic() < end:
             msg = link.pump()
             if msg is not None and msg.get_type() == "HIL_STATE_QUATERNION":
@@ -290,6 +309,11 @@ def test_px4_arms_takes_off_holds_and_lands(tmp_path):
         assert max(heights) - min(heights) < ALT_SPREAD_M, f"holding: {held}"
         assert max(tilts) < MAX_TILT_DEG, f"holding: tilt up to {max(tilts):.1f} deg"
         assert max(yaw_changes) < MAX_YAW_CHANGE_DEG, f"holding: heading off by up to {max(yaw_changes):.1f} deg"
+        wind = link.wind_ne_m_s
+        if wind_ne_m_s is not None:
+            assert wind is not None, "PX4 sent no WIND_COV"
+            error = math.dist(wind, wind_ne_m_s)
+            assert error < WIND_TOL_M_S, f"PX4's wind estimate {wind} after {hold_s:.0f} s, blown {wind_ne_m_s}"
 
         # land where it is; PX4 disarms by itself once it detects the landing
         assert link.command(mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan,
@@ -308,4 +332,4 @@ def test_px4_arms_takes_off_holds_and_lands(tmp_path):
     assert match, f"no summary from serve:\n{summary}"
     assert int(match.group(3)) > 0.9 * int(match.group(2)), f"serve mostly out of lockstep:\n{summary}"
     print(f"lockstep with PX4 at {match.group(1)} x real time ({MODEL} model); held at {held}; "
-          f"PX4 said: {link.texts}")
+          f"wind estimate {wind}; PX4 said: {link.texts}")

@@ -24,6 +24,12 @@ PX4's start-up script sets every environment variable ``PX4_PARAM_<NAME>=<value>
   simulator default of 10 ms wins (seen on PX4 main 2026-03: ``param show EKF2_GPS_DELAY`` gave 10 after
   ``PX4_PARAM_EKF2_GPS_DELAY=110``).
 
+- Wind estimation (``drag`` given, as ``xsf-sitl px4-params`` does): EKF2's multirotor drag fusion
+  (EKF2_DRAG_CTRL 1) with the momentum-drag coefficient EKF2_MCOEF (the rotors' H-force per m/s of edgewise
+  airspeed in hover, over the mass) and the ballistic coefficients EKF2_BCOEF_X/Y = m / (C_D A) of the model's
+  aerodynamics.  PX4 asks for thrust along the body z axis only: true while the tilt servos are used for yaw alone,
+  as here (they stay within a few degrees of centre).
+
 PX4 verified against: PX4-Autopilot main of 2026-03-02 (02e73e3b6f), ``px4_sitl_default``, airframe ``none_iris``
 (README, "Fly it with PX4 SITL").
 """
@@ -38,8 +44,10 @@ from xsf_sitl.wire.hil import EXCHANGE_PERIOD_S
 PX4_SENSOR_RATE_HZ = 1.0 / EXCHANGE_PERIOD_S  # PX4's simulator exchange (IMU_INTEG_RATE 250 in its start-up script)
 
 
-def px4_parameters(vehicle: Vehicle) -> list[tuple[str, float | int]]:
-    """(name, value) pairs, in the order they are best applied."""
+def px4_parameters(vehicle: Vehicle, drag: tuple[float, float, float] | None = None) -> list[tuple[str, float | int]]:
+    """(name, value) pairs, in the order they are best applied; ``drag`` = (EKF2_MCOEF, EKF2_BCOEF_X, EKF2_BCOEF_Y)
+    of the model (``xsf_sitl.dynamics.aero.ekf2_drag_coefficients``, which needs the compiled model: computed by the
+    caller) turns on EKF2's wind estimation from rotor and body drag (EKF2_DRAG_CTRL 1)."""
     rotor = vehicle.rotor
     params: list[tuple[str, float | int]] = [("CA_AIRFRAME", 8), ("CA_ROTOR_COUNT", 4)]
     radius = vehicle.arm.root_radius_m + vehicle.arm.length_m
@@ -81,6 +89,10 @@ def px4_parameters(vehicle: Vehicle) -> list[tuple[str, float | int]]:
     imu = vehicle.imu.position_m
     params += [(f"EKF2_IMU_POS_{axis}", round(float(v), 4) + 0.0) for axis, v in zip("XYZ", imu)]
     params.append(("EKF2_GPS_DELAY", gps_age_ms(vehicle.sensors.gps_delay_s)))
+    if drag is not None:
+        mcoef, bcoef_x, bcoef_y = drag
+        params += [("EKF2_DRAG_CTRL", 1), ("EKF2_MCOEF", round(mcoef, 4)), ("EKF2_BCOEF_X", round(bcoef_x, 1)),
+                   ("EKF2_BCOEF_Y", round(bcoef_y, 1))]
     return params
 
 
@@ -90,10 +102,10 @@ def gps_age_ms(delay_s: float, rate_hz: float = PX4_SENSOR_RATE_HZ) -> float:
     return round(1000.0 * periods / rate_hz, 3)
 
 
-def px4_parameter_lines(vehicle: Vehicle) -> str:
+def px4_parameter_lines(vehicle: Vehicle, drag: tuple[float, float, float] | None = None) -> str:
     """One ``NAME=VALUE`` per line (integers without a decimal point)."""
     lines = []
-    for name, value in px4_parameters(vehicle):
+    for name, value in px4_parameters(vehicle, drag):
         text = str(value) if isinstance(value, int) else f"{value:g}"
         lines.append(f"{name}={text}")
     return "\n".join(lines)

@@ -362,7 +362,10 @@ def _cmd_upload(args: argparse.Namespace) -> int:
 def _cmd_px4_params(args: argparse.Namespace) -> int:
     from firmware_bridge.px4.params import px4_parameter_lines
 
-    print(px4_parameter_lines(load_vehicle(find_vehicle(args.vehicle))))
+    from ..dynamics.aero import ekf2_drag_coefficients
+
+    vehicle = load_vehicle(find_vehicle(args.vehicle))
+    print(px4_parameter_lines(vehicle, ekf2_drag_coefficients(vehicle)))
     return exit_code(Outcome.DONE)
 
 

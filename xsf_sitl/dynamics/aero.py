@@ -275,3 +275,36 @@ def calibrate(A, twist: np.ndarray, speed: float, thrust: float, torque: float) 
         raise ValueError(f"the rotor cannot be calibrated to k_L and k_D at hover (C_d0 {cd0:.4g}, collective at "
                          f"the root {pitch[0]:.3f} rad): check the blade planform and the aerodynamic section")
     return pitch, cd0
+
+
+EDGEWISE_STEP_M_S = 0.5  # the central difference of the H-force in ``ekf2_drag_coefficients``
+
+
+def ekf2_drag_coefficients(vehicle) -> tuple[float, float, float]:
+    """PX4 EKF2's multirotor drag model fitted to this one: (EKF2_MCOEF in 1/s, EKF2_BCOEF_X, EKF2_BCOEF_Y in kg/m^2).
+
+    EKF2 predicts the specific force along a body axis as -MCOEF v - rho v |v| / (2 BCOEF) for the air-relative
+    velocity v along it (PX4's EKF2_MCOEF and EKF2_BCOEF_X/Y).  MCOEF: the four rotors' H-force per m/s of edgewise
+    airspeed in hover, over the vehicle's mass (``disc_loads`` at the hover speed at +-``EDGEWISE_STEP_M_S``, each
+    rotor's uniform inflow solved for its thrust out of ground effect); BCOEF = m / (C_D A) of the body and arms
+    (``body_drag_area_m2``; 0 when that is zero, which PX4 reads as no bluff-body drag on the axis).
+    """
+    from .structure import build_tables
+
+    A = build_tables(vehicle)[0].aero
+    speed = vehicle.rotor.hover_speed_rad_s
+
+    def edgewise_force(v: float) -> float:
+        inflow = 0.0
+        force = (0.0, 0.0, 0.0)
+        for _ in range(100):  # thrust and inflow together (fixed point; the inflow settles in a few dozen)
+            force, _ = disc_loads(np.array([v, 0.0, 0.0]), np.zeros(3), speed, inflow, 1.0, A)
+            inflow = 0.5 * inflow + 0.5 * induced_velocity(-force[2], 0.0, abs(v), A)
+        return force[0]
+
+    h = EDGEWISE_STEP_M_S
+    drag_per_m_s = -(edgewise_force(h) - edgewise_force(-h)) / (2.0 * h)
+    mass = vehicle.total_mass_kg
+    cda = vehicle.aerodynamics.body_drag_area_m2
+    return (len(vehicle.rotors) * drag_per_m_s / mass,
+            mass / cda[0] if cda[0] > 0.0 else 0.0, mass / cda[1] if cda[1] > 0.0 else 0.0)

@@ -49,6 +49,7 @@ from typing import Any, Sequence
 import numpy as np
 import scipy.linalg
 
+from .aero import AIR_INFLOW, AIR_TARGET
 from .context import Context
 from .flexible import R_AZIMUTH, R_SPEED
 from .models import FlexibleModel, Model
@@ -61,7 +62,7 @@ STEP_COORDINATE = 1e-6  # central-difference step for positions (m), angles (rad
 STEP_SPEED = 1e-6  # for velocities (m/s, rad/s)
 MIN_MODE_HZ = 0.5  # slower modes are the free vehicle's rigid-body motions
 DOMINANT_SHARE = 0.8  # the dominant bodies: the fewest whose kinetic energy shares reach this fraction
-TRIM_ITERATIONS = 30
+TRIM_ITERATIONS = 200
 FLOQUET_SUBSTEPS = 4  # trapezoidal steps per azimuth sample in the monodromy matrix
 AVERAGE_SAMPLES = 8  # azimuth samples of the averaged matrices of the component modes (exact to the 7th harmonic)
 
@@ -118,22 +119,25 @@ def hover_context(model: Model, rotor_speed_rad_s: float, azimuth_rad: float = 0
 
 
 def trim(model: Model, context: Context) -> np.ndarray:
-    """Put the context's modal coordinates at static equilibrium (no modal acceleration) and return the rigid
-    acceleration a0 (6, body components) that goes with it: the fixed point of M_rr a0 = f_r(q),
-    K_t,qq dq = f_q(q) - M_qr a0 (the model's tangent stiffness K_t as Newton matrix)."""
+    """Put the context's modal coordinates at static equilibrium (no modal acceleration) and each rotor's induced
+    inflow at its quasi-steady value for the thrust it makes there, and return the rigid acceleration a0 (6, body
+    components) that goes with it: the fixed point of M_rr a0 = f_r(q), K_t,qq dq = f_q(q) - M_qr a0 (the model's
+    tangent stiffness K_t as Newton matrix) and v = v_qs(T(v)) (half steps: the thrust falls as the inflow rises).
+    The linearisation then holds the inflow at this value (``linearise_at``: no inflow feedback)."""
     nq = model.layout.flexible_dofs
     for _ in range(TRIM_ITERATIONS):
-        eq = model.assemble(context)
+        eq = model.assemble(context)  # writes each rotor's quasi-steady inflow target into context.aero
         a0 = np.linalg.solve(eq.mass[:6, :6], eq.rhs[:6])
-        if nq == 0:
-            return a0
-        dq = np.linalg.solve(eq.kt[6:, 6:], eq.rhs[6:] - eq.mass[6:, :6] @ a0)
+        inflow_step = 0.5 * (context.aero[:, AIR_TARGET] - context.aero[:, AIR_INFLOW])
+        context.aero[:, AIR_INFLOW] += inflow_step
+        dq = np.linalg.solve(eq.kt[6:, 6:], eq.rhs[6:] - eq.mass[6:, :6] @ a0) if nq else np.zeros(0)
         context.x[7:] += dq
-        if np.max(np.abs(dq)) <= 1e-13 * max(1.0, float(np.max(np.abs(context.x[7:])))):
+        if (np.max(np.abs(dq), initial=0.0) <= 1e-13 * max(1.0, float(np.max(np.abs(context.x[7:]), initial=0.0)))
+                and np.max(np.abs(inflow_step)) <= 1e-12):
             break
     else:
-        raise ValueError(f"no static equilibrium of the modal coordinates in {TRIM_ITERATIONS} Newton iterations "
-                         f"at {context.rotor[0, R_SPEED]:g} rad/s (last correction {np.max(np.abs(dq)):.3g} m)")
+        raise ValueError(f"no static equilibrium of the modal coordinates and the inflow in {TRIM_ITERATIONS} "
+                         f"iterations at {context.rotor[0, R_SPEED]:g} rad/s")
     eq = model.assemble(context)
     return np.linalg.solve(eq.mass[:6, :6], eq.rhs[:6])
 
