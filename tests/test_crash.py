@@ -135,29 +135,29 @@ def test_a_flip_of_the_flexible_model_goes_on_beyond_the_linear_range_and_comes_
 
 
 def test_a_motor_cut_at_3_m_ends_on_the_ground_at_rest() -> None:
-    # Hovering at 3 m, rotor 1 stops (command 0); the three others hold the hover command, the vehicle rolls over
-    # as it falls, and at the first touch of the ground every motor is off (an autopilot's crash detection; the
-    # flexible model hitting the ground tumbling with three rotors at full speed leaves its validity so far that it
-    # diverges: docs/model.md, "Ground contact").  Reference: free fall from 3 m takes 0.76 s to the feet, the
-    # remaining thrust slows it: first touch within 0.72-1.2 s.  At rest after 4 s: the lowest contact point
-    # squeezed 0-4 mm (one to four points carry the weight), speed below 1 cm/s (rigid) or 5 cm/s (flexible: the
-    # blades and arms still ring), finite.
+    # Hovering at 3 m, rotor 1 stops (command 0) and the three others hold the hover command throughout (no crash
+    # detection): the vehicle rolls over as it falls and lies on its back, the three rotors pressing it into the
+    # ground.  Reference: free fall from 3 m takes 0.76 s to the feet, the remaining thrust slows it: first touch
+    # within 0.72-1.2 s.  At rest after 4 s: the lowest contact point squeezed 0-5 mm (weight plus three rotors'
+    # thrust on one to four points: 3.4 mm measured), speed below 1 cm/s (rigid) or 5 cm/s (flexible: the blades
+    # and arms still ring), finite.
     hover = VEHICLE.rotor.hover_speed_rad_s / VEHICLE.rotor.max_speed_rad_s
     for model in ("rigid", "flexible"):
         sim = Simulation(VEHICLE, model)
         sim.set_state(position_ned_m=[0.0, 0.0, -3.0], rotor_speed_rad_s=[VEHICLE.rotor.hover_speed_rad_s] * 4)
-        motors, touched, states = [0.0, hover, hover, hover], None, []
+        touched, states = None, []
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", LinearRangeWarning)
             for _ in range(round(4.0 / DT)):
-                states.append(sim.step(motors, [0.0, 0.0], DT))
+                states.append(sim.step([0.0, hover, hover, hover], [0.0, 0.0], DT))
                 if touched is None and lowest_depth(states[-1]) > 0.0:
-                    touched, motors = states[-1].time_s, [0.0] * 4
+                    touched = states[-1].time_s
         assert touched is not None and math.sqrt(2 * 2.85 / GRAVITY_M_S2) * 0.95 < touched < 1.2, (model, touched)
         end = states[-1]
         assert_finite(end)
-        assert 0.0 < lowest_depth(end) < 4e-3, model
+        assert 0.0 < lowest_depth(end) < 5e-3, model
         assert np.linalg.norm(end.velocity_ned_m_s) < (1e-2 if model == "rigid" else 5e-2), model
+        assert abs(abs(math.degrees(end.euler_rad[0])) - 180.0) < 10.0, (model, end.euler_rad)  # on its back
 
 
 def test_a_drop_from_5_m_rests_on_its_feet_and_counts_the_time_outside_the_linear_range() -> None:
