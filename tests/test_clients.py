@@ -21,6 +21,7 @@ import importlib.util
 import math
 import os
 import queue
+import re
 import signal
 import socket
 import subprocess
@@ -488,6 +489,11 @@ def test_fly_urban_square(model, tmp_path):
     proc = fly(URBAN_PLAN, csv, "--model", model)
     assert proc.returncode == 0, proc.stdout + proc.stderr[-3000:]
     assert "mission urban_square: completed (landed and disarmed)" in proc.stdout, proc.stdout
+    # the vibration line: ArduPilot's VIBE of the IMU samples (xsf_sitl/sitl/vibration.py), well below the 30 m/s^2
+    # ArduPilot calls fine on a mission flown this gently, no accelerometer clip (16 g range)
+    vibe = re.search(r"vibration \(VIBE x, y, z\) max ([\d.]+), ([\d.]+), ([\d.]+) m/s\^2, mean .*; accelerometer "
+                     r"clips (\d+)", proc.stdout)
+    assert vibe and max(float(v) for v in vibe.groups()[:3]) < 30.0 and vibe.group(4) == "0", proc.stdout
     d = read_csv(csv)
     altitude = -(d["down_m"] - d["down_m"][0])  # height of the body above its start (on the ground)
     # cruise altitude: the median height while airborne above 2 m within ALT_TOL_M of 2.55 m; excursions (take-off

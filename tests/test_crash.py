@@ -321,6 +321,7 @@ def test_the_summaries_print_the_counts_only_when_the_range_was_left() -> None:
     from xsf_sitl.commands.openloop import OpenLoopSummary
     from xsf_sitl.sitl.endpoint import SitlSummary
     from xsf_sitl.dynamics.simulation import LinearRangeReport
+    from xsf_sitl.sitl.vibration import VibrationReport
 
     inside = LinearRangeReport(0.0, 0.12, "arm2", None)
     outside = LinearRangeReport(0.536, 0.84, "blade2a", 1.004)
@@ -328,7 +329,7 @@ def test_the_summaries_print_the_counts_only_when_the_range_was_left() -> None:
             "(range 0.25)")
     summaries = [
         lambda r: FlySummary("m", "flexible", 0, Outcome.DONE, "done", 1.0, 1.0, None, None, None, 0.0, 0.0, 0.0,
-                             (0.0, 0.0, 0.0), True, r),
+                             (0.0, 0.0, 0.0), True, r, VibrationReport((0.0,) * 3, (0.0,) * 3, 0, 0)),
         lambda r: SitlSummary(EndReason.STOPPED, "stopped", 1.0, 1.0, 1, 1, 1, {}, {}, r),
         lambda r: OpenLoopSummary("flexible", 1.0, 1e-4, (0.0, 0.0, 0.0), 0.0, 0.0, 0.0, (0.0,) * 4, 1.0, r),
     ]

@@ -31,8 +31,10 @@ from ..wire.mission_file import RELATIVE_ALT_FRAMES, Mission, load_mission
 from ..recording.trajectory import TrajectoryWriter
 from ..sitl.endpoint import EndReason, SitlConfig, SitlVehicle
 from ..sitl.rig import FirmwareOptions, build_rig
+from ..sitl.vibration import VibrationMonitor, VibrationReport
 from ..vehicle import Vehicle
 from ..wire.geodesy import DEFAULT_HOME, Home, geodetic_to_ned
+from ..wire.hil import EXCHANGE_PERIOD_S
 from .outcome import Outcome, sitl_outcome
 
 MISSION_TIMEOUT_S = 600.0  # simulated seconds after which an unfinished mission is abandoned
@@ -174,6 +176,7 @@ class FlySummary:
     final_position_ned_m: tuple[float, float, float]
     landed: bool  # touched down after the flight (FlightLog.landing_s), as opposed to stopped in the air
     linear_range: LinearRangeReport
+    vibration: VibrationReport  # ArduPilot's VIBE of the IMU samples sent to the firmware, the whole run
     warnings: tuple[str, ...] = ()  # the firmware's STATUSTEXTs of severity WARNING or worse
 
     @property
@@ -201,6 +204,7 @@ class FlySummary:
             f"  max arm tip deflection {1e3 * self.max_arm_deflection_m:.1f} mm, "
             f"max blade tip deflection {1e3 * self.max_blade_deflection_m:.1f} mm",
             f"  {where}",
+            f"  {self.vibration.text()}",
             *([f"  {self.linear_range.text()}"] if self.linear_range.exceeded else []),
             *(f"  firmware warning: {text}" for text in self.warnings),
         ])
@@ -241,6 +245,9 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
                     observe(s)
 
         observers.append(write)
+    vibration = VibrationMonitor()
+    observers.append(lambda s: vibration.add(endpoint.imu_sample.accel_frd_m_s2, EXCHANGE_PERIOD_S)
+                     if endpoint.imu_sample is not None else None)
     recorder = None
     if record is not None:
         from ..recording.recorder import Recorder
@@ -337,6 +344,7 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
         final_position_ned_m=tuple(float(v) for v in final),
         landed=flight.landing_s is not None,
         linear_range=sim.linear_range,
+        vibration=vibration.report(),
         warnings=tuple(warnings),
     )
 
