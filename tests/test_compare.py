@@ -154,10 +154,15 @@ def test_rigid_run_equals_a_separate_fly_run(compared, rigid_csv, vehicle):
     np.testing.assert_allclose(rows["time_s"], run.time_s, rtol=CSV_RTOL)
     for k, axis in enumerate(("north_m", "east_m", "down_m")):
         np.testing.assert_allclose(rows[axis], run.position_ned_m[:, k], rtol=CSV_RTOL, atol=1e-8, err_msg=axis)
+    # the thrust is the blade elements' (not in the CSV): against k_L w^2 of the CSV's speeds it is at most 4/3 of
+    # it (ground effect, bounded) and not much below (climbs under 2 m/s), and equal to it in the hover between
     k_l = vehicle.rotor.lift_coefficient_n_s2
     for j in range(4):
-        speed = rows[f"rotor{j + 1}_speed_rad_s"]
-        np.testing.assert_allclose(k_l * speed**2, run.thrust_n[:, j], rtol=3 * CSV_RTOL)  # w^2 doubles the error
+        hover_law = k_l * rows[f"rotor{j + 1}_speed_rad_s"] ** 2
+        ratio = run.thrust_n[1:, j] / np.maximum(hover_law[1:], 1e-9)
+        flying = hover_law[1:] > 0.5 * k_l * vehicle.rotor.hover_speed_rad_s**2
+        assert np.all((ratio[flying] > 0.8) & (ratio[flying] < 1.34))
+        assert abs(np.median(ratio[flying]) - 1.0) < 0.03
     assert summary.max_altitude_m == compared.result.summaries["rigid"].max_altitude_m
 
 
