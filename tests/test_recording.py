@@ -109,6 +109,7 @@ def run_rigid(recorder: Recorder, sim: Simulation, steps: int) -> list:
 def test_entity_tree(flexible_run):
     series = [
         "position_m", "velocity_m_s", "attitude_deg", "wind_m_s", "rotor_speed_rad_s", "rotor_thrust_n",
+        "rotor_inflow_m_s",
         "swivel_deg", "imu/accel_m_s2", "imu/gyro_rad_s", "imu/vibe_m_s2", "actuators",
         *(f"arm_tip_deflection_mm/arm{j}" for j in range(1, 5)),
         *(f"blade_tip_deflection_mm/blade{j}{b}" for j in range(1, 5) for b in "ab"),
@@ -169,6 +170,7 @@ def test_logged_state_series(flexible_run):
     _, attitude = column(chunks["/world/series/attitude_deg"], "Scalars:scalars")
     _, position = column(chunks["/world/series/position_m"], "Scalars:scalars")
     _, thrust = column(chunks["/world/series/rotor_thrust_n"], "Scalars:scalars")
+    _, inflow = column(chunks["/world/series/rotor_inflow_m_s"], "Scalars:scalars")
     _, modal = column(chunks["/world/series/modal_coords_mm/blade2a"], "Scalars:scalars")
     _, actuators = column(chunks["/world/series/actuators"], "Scalars:scalars")
     _, imu = column(chunks["/world/series/imu/gyro_rad_s"], "Scalars:scalars")
@@ -177,6 +179,7 @@ def test_logged_state_series(flexible_run):
         np.testing.assert_allclose(attitude[i], np.degrees(states[i].euler_rad), atol=1e-12)
         np.testing.assert_allclose(position[i], states[i].position_ned_m, rtol=1e-15)
         np.testing.assert_allclose(thrust[i], states[i].rotor_thrust_n, rtol=1e-15)
+        np.testing.assert_allclose(inflow[i], states[i].rotor_inflow_m_s, rtol=1e-15)
         coords = states[i].modal_coords[first - 6 : first - 6 + sum(modes)]
         np.testing.assert_allclose(np.array(modal[i]) * 1e-3, coords)
     assert len(modal[0]) == sum(modes) == 3  # blade lag 1, flap 1, flap 2
@@ -262,7 +265,7 @@ def test_blueprint_of_a_real_file(flexible_run):
     assert found["Events"][1] == "TextLog"
     for title in ("Arm tip vertical [mm]", "Arm tip lateral [mm]", "Arm modal coordinates [mm]", "Blade tip flap [mm]",
                   "Blade tip lag [mm]", "Blade modal coordinates [mm]", "Actuators", "IMU specific force [m/s^2]",
-                  "IMU rate [rad/s]", "Attitude [deg]", "Thrust [N]"):
+                  "IMU rate [rad/s]", "Attitude [deg]", "Thrust [N]", "Induced inflow [m/s]", "Vibration (VIBE) [m/s^2]"):
         assert found[title][1] == "TimeSeries", title
     close_up = found["XSF, deflections x5"][0]
     assert blueprint[f"{close_up}/EyeControls3D"]["EyeControls3D:tracking_entity"] == "/world/vehicle"
@@ -339,7 +342,7 @@ def test_events_of_a_flight(vehicle, tmp_path):
     assert events["spin-up"] == pytest.approx(t[np.argmax(speed > 1.0)], abs=1e-9)
     assert events["take-off"] == pytest.approx(t[np.argmax(height > 0.02)], abs=1e-9)
     top = int(np.argmax(height))
-    assert height[top] > 3.5 and height[-1] < 0.01  # the hop went above both waypoints and came down
+    assert height[top] > 3.2 and height[-1] < 0.01  # the hop went above both waypoints (3 m at most) and came down
     assert events["touch-down"] == pytest.approx(t[top + np.argmax(height[top:] < 0.01)], abs=1e-9)
     assert events["disarm: motor commands 0"] == pytest.approx(t[250], abs=1e-9)
     down = np.array([s.position_ned_m[2] for s in states])

@@ -89,6 +89,7 @@ def build_blueprint(
     last_tabs: list = [
         plot("Rotor speed [rad/s]", "rotor_speed_rad_s"),
         plot("Thrust [N]", "rotor_thrust_n"),
+        plot("Induced inflow [m/s]", "rotor_inflow_m_s"),
         plot("Swivel [deg]", "swivel_deg"),
     ]
     if actuators:

@@ -78,12 +78,12 @@ def darker(color: np.ndarray) -> np.ndarray:
     return (np.asarray(color, dtype=np.float64) * 0.65).astype(np.uint8)
 
 
-# columns of the per-state buffer; the modal coordinates follow from _MODAL on (per-rotor series of the state, such
-# as the rotors' inflow, go before _MODAL, with their Series in _state_series and their plot beside "Thrust [N]")
+# columns of the per-state buffer; the modal coordinates follow from _MODAL on (a new series of the state goes
+# before _MODAL, with its Series in _state_series and its plot in blueprint.py)
 _POS, _VEL, _QUAT, _SPEED, _THRUST, _SWIVEL, _AZIMUTH = (
     slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 14), slice(14, 18), slice(18, 22), slice(22, 26)
 )
-_ARM_TIP, _BLADE_TIP, _WIND, _MODAL = 26, 34, slice(50, 53), 53
+_ARM_TIP, _BLADE_TIP, _WIND, _INFLOW, _MODAL = 26, 34, slice(50, 53), slice(53, 57), 57
 _XYZW = [7, 8, 9, 6]  # the quaternion's columns in Rerun's (x, y, z, w) order
 
 _SCALARS = rr.Scalars.descriptor_scalars()
@@ -408,6 +408,7 @@ class Recorder:
             state.arm_tip_deflection_m.reshape(-1),
             state.blade_tip_deflection_m.reshape(-1),
             state.wind_ned_m_s,
+            state.rotor_inflow_m_s,
             state.modal_coords,
         )
         if commands is not None:
@@ -645,6 +646,7 @@ def _state_series(sim: Simulation) -> list[Series]:
         Series("wind_m_s", ned, AXIS_COLORS, _columns(_WIND)),
         Series("rotor_speed_rad_s", rotors, ROTOR_COLORS, _columns(_SPEED)),
         Series("rotor_thrust_n", rotors, ROTOR_COLORS, _columns(_THRUST)),
+        Series("rotor_inflow_m_s", rotors, ROTOR_COLORS, _columns(_INFLOW)),
         Series("swivel_deg", rotors, ROTOR_COLORS, _columns(_SWIVEL, 180.0 / math.pi)),
     ]
     for j in range(4):
