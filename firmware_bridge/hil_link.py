@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
-from xsf_sitl.wire.hil import STATE_INTERVAL_US, wait_readable
+from xsf_sitl.wire.hil import STATE_INTERVAL_US, ReadableWait
 from xsf_sitl.wire.mavlink import mavlink, mode_flags
 
 CONNECT_POLL_S = 0.05  # while connecting, how often ``stop`` is asked
@@ -56,6 +56,7 @@ class HilLink:
         self.mav.robust_parsing = True
         self.sock: socket.socket | None = None
         self.peer: tuple[str, int] | None = None
+        self._readable: ReadableWait | None = None
         self._pending: list = []
         self._gps = None
         self._state = None
@@ -97,6 +98,7 @@ class HilLink:
             self.sock = sock
             host, port = sock.getsockname()[:2]
         self.port = port
+        self._readable = ReadableWait(sock)
         return host, port
 
     def handshake(self, timeout_s: float = 30.0, stop: Callable[[], bool] = lambda: False) -> None:
@@ -157,7 +159,8 @@ class HilLink:
 
     def _read(self, timeout_s: float) -> None:
         assert self.sock is not None
-        if not wait_readable(self.sock, timeout_s):
+        assert self._readable is not None
+        if not self._readable.wait(timeout_s):
             return
         try:
             if self.transport == "tcp":

@@ -2,7 +2,8 @@
 
 Speed is measured by the benchmark, not asserted by a test (the machine's load varies); this checks that every
 documented key is there with a sensible value, that the rows are the vehicle file as given plus 1-4 modes in every
-direction, and that the step split adds up.
+direction, and that the step split and the lockstep exchange's split add up.  The ``--busy`` and ``px4`` rows are
+not run here (slow; the px4 row needs a PX4 build).
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ import sys
 
 RESULT_KEYS = {"model", "modes_per_body", "lag_modes", "default_vehicle", "dofs", "step_s", "sim_seconds",
                "wall_seconds", "realtime_factor", "steps_per_s", "us_per_step", "assembly_us", "solve_us", "rest_us"}
-LOCKSTEP_KEYS = {"model", "transport", "exchange_hz", "exchanges_per_s", "realtime_factor"}
+LOCKSTEP_KEYS = {"model", "transport", "exchange_hz", "exchanges_per_s", "realtime_factor", "split_us"}
+SPLIT_KEYS = {"wall_us", "dynamics_us", "sensors_us", "wire_us", "wait_us", "rest_us"}
 RECORDING_KEYS = {"model", "sim_seconds", "recorder_percent", "logging_percent", "open_close_s", "overhead_percent"}
 
 
@@ -43,6 +45,11 @@ def test_bench_json_shape():
         assert set(r) == LOCKSTEP_KEYS and r["exchange_hz"] == 250.0
         assert r["exchanges_per_s"] > 0.0  # the autopilot process answered in lockstep
         assert math.isclose(r["realtime_factor"], r["exchanges_per_s"] / 250.0, rel_tol=1e-9)
+        split = r["split_us"]
+        assert set(split) == SPLIT_KEYS and all(split[k] > 0.0 for k in SPLIT_KEYS - {"rest_us"}), split
+        # the parts add up to the wall time of an exchange, and that is the inverse of the measured rate
+        assert math.isclose(sum(v for k, v in split.items() if k != "wall_us"), split["wall_us"], rel_tol=1e-9)
+        assert math.isclose(split["wall_us"] * r["exchanges_per_s"], 1e6, rel_tol=1e-6)
     (recording,) = report["recording"]
     assert set(recording) == RECORDING_KEYS
     assert 0.0 < recording["logging_percent"] < recording["recorder_percent"] and recording["open_close_s"] > 0.0

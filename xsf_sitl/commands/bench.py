@@ -33,6 +33,7 @@ from ..wire.hil import EXCHANGE_PERIOD_S
 
 CHUNK_S = 0.1
 SPLIT_EVALUATIONS = 20000  # assemblies and solves timed per repeat of ``step_split``
+SPLIT_KEYS = ("wall_us", "dynamics_us", "sensors_us", "wire_us", "wait_us", "rest_us")  # a lockstep exchange's split
 
 
 @dataclass(frozen=True)
@@ -182,8 +183,11 @@ def bench_lockstep(vehicle: Vehicle, model: str, transport: str, seconds: float,
     bound, bound_in = context.Pipe(duplex=False)
     sim, _ = hovering(vehicle, model)
     config = SitlConfig(transport=transport, port=0, speed=0.0, exchange_hz=exchange_hz, autopilot_timeout_s=2.0)
-    stamps: list[float] = []
-    observers = (lambda state: stamps.append(time.perf_counter()),)
+    marks: list[tuple[float, ...]] = []
+    times = None
+
+    def mark(state) -> None:
+        marks.append((time.perf_counter(), times.dynamics_s, times.sensors_s, times.wire_s, times.wait_s))
 
     def start_pilot(port: int) -> tuple[multiprocessing.process.BaseProcess, int]:
         """The autopilot process, once it has bound (UDP) or connected (TCP): its port."""
@@ -199,17 +203,47 @@ def bench_lockstep(vehicle: Vehicle, model: str, transport: str, seconds: float,
 
     if transport == "udp":  # the autopilot binds, the simulator sends to it
         pilot, config.port = start_pilot(0)
-        rig = build_rig(vehicle, model, config, sim=sim, log=lambda line: None, observers=observers)
+        rig = build_rig(vehicle, model, config, sim=sim, log=lambda line: None, observers=(mark,))
     else:  # the simulator listens, the autopilot connects (into the listen backlog: accepted once it runs)
-        rig = build_rig(vehicle, model, config, sim=sim, log=lambda line: None, observers=observers)
+        rig = build_rig(vehicle, model, config, sim=sim, log=lambda line: None, observers=(mark,))
         pilot, _ = start_pilot(rig.port)
+    times = rig.endpoint.stats.times
     rig.run()
     pilot.join(30.0)
     # exchanges per second over the middle of the run: not the autopilot's start-up nor the final time-out
-    middle = stamps[len(stamps) // 5: -max(1, len(stamps) // 10)]
-    rate = (len(middle) - 1) / max(middle[-1] - middle[0], 1e-9) if len(middle) > 2 else 0.0
+    middle = marks[len(marks) // 5: -max(1, len(marks) // 10)]
+    rate = (len(middle) - 1) / max(middle[-1][0] - middle[0][0], 1e-9) if len(middle) > 2 else 0.0
     return {"model": model, "transport": transport, "exchange_hz": exchange_hz,
-            "exchanges_per_s": rate, "realtime_factor": rate / exchange_hz}
+            "exchanges_per_s": rate, "realtime_factor": rate / exchange_hz, "split_us": _split(middle)}
+
+
+def _split(marks: Sequence[tuple[float, ...]]) -> dict[str, float]:
+    """Microseconds per exchange between the first and last of ``marks`` (wall, dynamics, sensors, wire, wait;
+    cumulative seconds): each part, and ``rest_us`` (observers, pacing, the loop itself)."""
+    if len(marks) < 2:
+        return dict.fromkeys(SPLIT_KEYS, 0.0)
+    n = len(marks) - 1
+    parts = [1e6 * (b - a) / n for a, b in zip(marks[0], marks[-1])]
+    split = dict(zip(("wall_us", "dynamics_us", "sensors_us", "wire_us", "wait_us"), parts))
+    split["rest_us"] = split["wall_us"] - sum(parts[1:])
+    return split
+
+
+def bench_busy(vehicle: Vehicle, model: str, transport: str, seconds: float, quiet: dict) -> dict:
+    """The lockstep of ``bench_lockstep`` beside one CPU-bound process (``python -c "while True: pass"``, pinned
+    nowhere), against the ``quiet`` row measured just before it."""
+    import subprocess
+
+    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        busy = bench_lockstep(vehicle, model, transport, seconds)
+    finally:
+        hog.kill()
+        hog.wait()
+    return {"model": model, "transport": transport, "realtime_factor": busy["realtime_factor"],
+            "quiet_realtime_factor": quiet["realtime_factor"],
+            "busy_over_quiet": busy["realtime_factor"] / max(quiet["realtime_factor"], 1e-12),
+            "split_us": busy["split_us"]}
 
 
 def bench_recording(vehicle: Vehicle, model: str, sim_seconds: float, repeats: int) -> dict:
@@ -228,7 +262,7 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def run(quick: bool = False, vehicle_path: str | None = None) -> dict:
+def run(quick: bool = False, vehicle_path: str | None = None, busy: bool = False) -> dict:
     vehicle = load_vehicle(vehicle_path or default_vehicle_path())
     seconds = 0.5 if quick else 3.0
     results = [bench_dynamics(vehicle, "rigid", seconds * 10, default=True),
@@ -240,7 +274,12 @@ def run(quick: bool = False, vehicle_path: str | None = None) -> dict:
     lockstep = [bench_lockstep(vehicle, model, transport, lockstep_s[model])
                 for model in ("rigid", "flexible") for transport in ("udp", "tcp")]
     recording = [bench_recording(vehicle, "flexible", 1.0 if quick else 5.0, 1 if quick else 3)]
-    return {
+    extra = {}
+    if busy:  # each busy run right after a quiet one of the same case, so both see the same machine
+        extra["busy"] = [bench_busy(vehicle, model, transport, lockstep_s[model],
+                                    bench_lockstep(vehicle, model, transport, lockstep_s[model]))
+                         for model in ("rigid", "flexible") for transport in ("udp", "tcp")]
+    return extra | {
         "machine": f"{platform.processor() or platform.machine()}, {platform.python_implementation()} "
         f"{platform.python_version()}",
         "vehicle": vehicle.name,
@@ -268,13 +307,22 @@ def table(report: dict) -> str:
     lines.append("lockstep with a PX4-like autopilot process (loopback), the vehicle file as given:")
     for r in report["lockstep"]:
         lines.append(f"  {r['model']:<9}{r['transport']:>4} {r['exchange_hz']:.0f} Hz: {r['exchanges_per_s']:8.0f} "
-                     f"exchanges/s = {r['realtime_factor']:6.2f} x real time")
+                     f"exchanges/s = {r['realtime_factor']:6.2f} x real time; {_split_text(r['split_us'])}")
     for r in report["recording"]:
         lines.append(f"recording to a .rrd file, {r['model']} ({r['sim_seconds']:g} s simulated): recorder "
                      f"{r['recorder_percent']:.1f} % of the run ({r['logging_percent']:.1f} % logging, "
                      f"{r['open_close_s']:.2f} s to open and close), whole run {r['overhead_percent']:+.1f} %")
+    for r in report.get("busy", []):
+        lines.append(f"  beside one CPU-bound process: {r['model']:<9}{r['transport']:>4} {r['realtime_factor']:6.2f} "
+                     f"x real time = {100 * r['busy_over_quiet']:.0f} % of quiet ({r['quiet_realtime_factor']:.2f} x)"
+                     f"; {_split_text(r['split_us'])}")
     lines.append(f"peak RSS {report['peak_rss_mb']:.0f} MB")
     return "\n".join(lines)
+
+
+def _split_text(split: dict[str, float]) -> str:
+    return (f"us per exchange: dynamics {split['dynamics_us']:.0f}, sensors {split['sensors_us']:.0f}, "
+            f"wire {split['wire_us']:.0f}, waiting for the autopilot {split['wait_us']:.0f}, rest {split['rest_us']:.0f}")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -284,8 +332,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--json", action="store_true")
     p.add_argument("--quick", action="store_true", help="short runs (under a minute)")
     p.add_argument("--vehicle")
+    p.add_argument("--busy", action="store_true",
+                   help="also the lockstep beside one CPU-bound process (each after a quiet run of the same case)")
     args = p.parse_args(argv)
-    report = run(args.quick, args.vehicle)
+    report = run(args.quick, args.vehicle, args.busy)
     print(json.dumps(report, indent=2) if args.json else table(report))
     return 0
 

@@ -36,7 +36,7 @@ from ..wire.hil import (
     hil_gps_fields,
     hil_sensor_fields,
     hil_state_quaternion_fields,
-    wait_readable,
+    ReadableWait,
 )
 from ..wire.mavlink import mavlink as mavlink2
 from .sensors import ImuSample, SensorSuite
@@ -48,6 +48,7 @@ MAG_RATE_HZ = 100.0
 BARO_RATE_HZ = 50.0
 SIM_SYSTEM_ID, SIM_COMPONENT_ID = 1, 200  # as Gazebo's plugin
 UTC_START = datetime(2026, 12, 1, 12, 0, 0, tzinfo=timezone.utc)  # GPS clock at sim time 0: fixed, deterministic
+UTC_START_USEC = int(UTC_START.timestamp() * 1e6)
 WAIT_REPORT_S = 2.0  # period of the "waiting for autopilot" line
 LOCKSTEP_TIMEOUT_S = 0.5  # a lockstep step goes on without its actuator message after this long (wall clock)
 POLL_S = 0.05  # longest blocking wait, so a stop request is seen promptly
@@ -91,6 +92,7 @@ class _TcpServer:
         conn, addr = self.listener.accept()
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.conn, self.peer = conn, f"{addr[0]}:{addr[1]}"
+        self._readable = ReadableWait(conn)
         return True
 
     def send(self, data: bytes) -> None:
@@ -104,7 +106,7 @@ class _TcpServer:
 
     def recv(self, timeout: float) -> bytes | None:
         assert self.conn is not None
-        if not wait_readable(self.conn, timeout):
+        if not self._readable.wait(timeout):
             return None
         try:
             data = self.conn.recv(65536)
@@ -136,6 +138,7 @@ class _UdpClient:
         self.port = port
         self.conn = self.sock
         self.peer = f"{host}:{port}"
+        self._readable = ReadableWait(self.sock)
 
     def accept(self, timeout: float) -> bool:
         return True  # nothing to accept: datagrams go out at once, PX4 answers when it is up
@@ -147,7 +150,7 @@ class _UdpClient:
             pass  # nobody listening yet (ICMP unreachable): keep sending, as Gazebo does
 
     def recv(self, timeout: float) -> bytes | None:
-        if not wait_readable(self.sock, timeout):
+        if not self._readable.wait(timeout):
             return None
         try:
             data, _ = self.sock.recvfrom(65536)
@@ -188,6 +191,27 @@ class SitlConfig:
 
 
 @dataclass
+class ExchangeTimes:
+    """Wall seconds the endpoint spent, summed over a run's exchanges, by what it was doing (``perf_counter``).
+
+    ``dynamics_s``: ``Simulation.step``; ``sensors_s``: the sensor models (``sensors.py``); ``wire_s``: MAVLink
+    encoding, packing, sending, receiving and parsing; ``wait_s``: blocked or polling for the autopilot's answer
+    (the autopilot's own time per exchange, plus the scheduler's); ``other_s``: observers and pacing.
+    """
+
+    dynamics_s: float = 0.0
+    sensors_s: float = 0.0
+    wire_s: float = 0.0
+    wait_s: float = 0.0
+    other_s: float = 0.0
+
+    def per_exchange_us(self, exchanges: int) -> dict[str, float]:
+        """Each part in microseconds per exchange."""
+        n = max(exchanges, 1)
+        return {name.replace("_s", "_us"): 1e6 * value / n for name, value in vars(self).items()}
+
+
+@dataclass
 class LinkStats:
     """Counts of everything the endpoint sent, received, dropped or clamped; each kind reported once."""
 
@@ -196,6 +220,7 @@ class LinkStats:
     dropped: dict[str, int] = field(default_factory=dict)
     exchanges: int = 0
     lockstep_exchanges: int = 0
+    times: ExchangeTimes = field(default_factory=ExchangeTimes)
 
     def count(self, table: dict[str, int], kind: str, n: int = 1) -> int:
         table[kind] = table.get(kind, 0) + n
@@ -360,25 +385,35 @@ class SitlVehicle:
         return True
 
     def _send_sensors(self, state: State) -> None:
+        times = self.stats.times
+        clock = time.perf_counter
+        start = clock()
         t = state.time_s
         time_usec = int(round(t * 1e6))
         self._sensor_usec = time_usec
         imu = self.imu_sample = self.sensors.imu(state, self.period_s)
         mag = self.sensors.mag(state) if self._due("mag", t, 1.0 / MAG_RATE_HZ) else None
         baro = self.sensors.baro(state) if self._due("baro", t, 1.0 / BARO_RATE_HZ) else None
+        sensed = clock()
         # HIL_SENSOR goes out first, on its own: the autopilot starts on it while the rest is computed (sending the
         # frame's messages in one write measured slower: the autopilot then parses all of them before it answers)
         self._send(self.mav.hil_sensor_encode(**hil_sensor_fields(imu, baro, mag, time_usec)))
+        sent = clock()
         gps = self.sensors.gps(state)
-        if gps is not None:
-            utc_usec = int(UTC_START.timestamp() * 1e6) + time_usec
-            self._send(self.mav.hil_gps_encode(**hil_gps_fields(gps, utc_usec)))
-        if self._due("state", t, self.state_interval_s):
+        state_due = self._due("state", t, self.state_interval_s)
+        if state_due:
             lat, lon, alt = self.sensors.geodetic(state)
             truth = self.sensors.true_specific_force(state)
+        sensed2 = clock()
+        if gps is not None:
+            self._send(self.mav.hil_gps_encode(**hil_gps_fields(gps, UTC_START_USEC + time_usec)))
+        if state_due:
             self._send(self.mav.hil_state_quaternion_encode(
                 **hil_state_quaternion_fields(state, lat, lon, alt, truth, time_usec)
             ))
+        end = clock()
+        times.sensors_s += (sensed - start) + (sensed2 - sent)
+        times.wire_s += (sent - sensed) + (end - sensed2)
 
     # ------------------------------------------------------------------------------------------------ loop
     def _wait_for_connection(self, started: float) -> bool:
@@ -442,6 +477,7 @@ class SitlVehicle:
         lockstep_on = cfg.lockstep and not cfg.free_run
         pace_wall0 = time.monotonic()
         pace_sim0 = self.sim.time_s
+        times = self.stats.times
         state = self.sim.state
         if state.time_s <= 0.0:  # PX4 needs time_usec > 0: the first sensor message is one period in
             state = self.sim.step(self.motors, self.swivels, self.period_s)
@@ -466,14 +502,19 @@ class SitlVehicle:
                     self._last_answer = time.monotonic()
                     lockstep_on = True
                     self.log(f"sitl: first actuator message at t = {state.time_s:.3f} s: lockstep from now on")
+            observed = time.perf_counter()
             for observer in self.observers:
                 observer(state)
+            stepping = time.perf_counter()
             state = self.sim.step(self.motors, self.swivels, self.period_s)
+            stepped = time.perf_counter()
             speed = cfg.speed if (lockstep_on or cfg.speed > 0) else 1.0
             if speed > 0:  # pace: simulated time may not run ahead of speed x wall time
                 ahead = (state.time_s - pace_sim0) / speed - (time.monotonic() - pace_wall0)
                 if ahead > 0:
                     time.sleep(ahead)
+            times.dynamics_s += stepped - stepping
+            times.other_s += (stepping - observed) + (time.perf_counter() - stepped)
         return EndReason.STOPPED, "stopped"
 
     def _wait_for_actuators(self) -> None:
@@ -488,10 +529,16 @@ class SitlVehicle:
         machine's load.
         """
         start = time.monotonic()
+        times = self.stats.times
         while not self._stop:
+            waiting = time.perf_counter()
             data = self.transport.recv(POLL_S)
+            received = time.perf_counter()
             now = time.monotonic()
-            if data and self._handle(data):
+            got = bool(data) and self._handle(data)
+            times.wait_s += received - waiting
+            times.wire_s += time.perf_counter() - received
+            if got:
                 self._last_answer = now
                 self._next_report = WAIT_REPORT_S
                 return

@@ -9,6 +9,7 @@ HIL_STATE_QUATERNION's accelerations as m/s^2 x 1000 (as Gazebo sends them).
 from __future__ import annotations
 
 import math
+import os
 import select
 import socket
 import time
@@ -46,20 +47,40 @@ def int16(value: float) -> int:
     return max(-32768, min(32767, int(round(value)))) if math.isfinite(value) else 0
 
 
-def wait_readable(sock: socket.socket, timeout: float) -> bool:
-    """True when ``sock`` has data within ``timeout`` s.  A positive timeout first polls for up to ``SPIN_S``.
+class ReadableWait:
+    """Waits for one socket to become readable: ``wait(timeout)`` is True when it has data within ``timeout`` s.
 
-    A lockstep answer usually comes within tens of microseconds; blocking for it costs a sleep and a wake-up,
-    which on a virtual machine is longer than the answer and leaves the caches cold for the next step.  The poll
-    is bounded, so a slow peer costs at most ``SPIN_S`` of one core per exchange.  Both sides of the HIL link
-    wait this way: the simulator for actuator messages, the firmware for sensor frames.
+    A lockstep answer usually comes within tens of microseconds; blocking for it costs a sleep and a wake-up, which
+    on a virtual machine is longer than the answer and leaves the caches cold for the next step.  So a positive
+    timeout first polls, for up to ``SPIN_S``, but only while polling pays: the poll is a busy core, and when the
+    cores are scarce (another process on them) it keeps the peer, whose answer it waits for, off a core.  A poll
+    that ends without data (the answer came later, or not at all) makes the next ``2^misses`` waits (at most
+    ``MAX_SKIP``) block at once; an answer within the poll resets the count.  One core, no poll at all.  Both sides
+    of the HIL link wait this way: the simulator for actuator messages, the firmware for sensor frames.
     """
-    if timeout > 0.0:
-        end = time.perf_counter() + min(timeout, SPIN_S)
-        while time.perf_counter() < end:
-            if select.select([sock], [], [], 0.0)[0]:
-                return True
-    return bool(select.select([sock], [], [], timeout)[0])
+
+    MAX_SKIP = 256
+
+    def __init__(self, sock: socket.socket, spin_s: float = SPIN_S) -> None:
+        self.sock = sock
+        self.spin_s = spin_s if len(os.sched_getaffinity(0)) > 1 else 0.0
+        self._misses = 0
+        self._skip = 0  # waits left that block at once
+
+    def wait(self, timeout: float) -> bool:
+        sock = self.sock
+        if timeout > 0.0 and self.spin_s > 0.0:
+            if self._skip:
+                self._skip -= 1
+            else:
+                end = time.perf_counter() + min(timeout, self.spin_s)
+                while time.perf_counter() < end:
+                    if select.select([sock], [], [], 0.0)[0]:
+                        self._misses = 0
+                        return True
+                self._misses += 1
+                self._skip = min(1 << self._misses, self.MAX_SKIP)
+        return bool(select.select([sock], [], [], timeout)[0])
 
 
 def hil_sensor_fields(imu, baro, mag, time_usec: int) -> dict:
