@@ -196,7 +196,11 @@ class ExchangeTimes:
 
     ``dynamics_s``: ``Simulation.step``; ``sensors_s``: the sensor models (``sensors.py``); ``wire_s``: MAVLink
     encoding, packing, sending, receiving and parsing; ``wait_s``: blocked or polling for the autopilot's answer
-    (the autopilot's own time per exchange, plus the scheduler's); ``other_s``: observers and pacing.
+    (the autopilot's own time per exchange, plus the scheduler's); ``other_s``: observers and pacing; ``wall_s``
+    and ``cpu_s``: the whole of the exchange loop, in wall time and in this process's CPU time
+    (``process_time``).  On cores shared with the autopilot the parts include the time this process was preempted
+    (a sent HIL_SENSOR wakes the autopilot, which may take the core while the rest of the frame is computed):
+    ``wall_s - cpu_s`` is then the time the autopilot and anything else on the cores took.
     """
 
     dynamics_s: float = 0.0
@@ -204,11 +208,19 @@ class ExchangeTimes:
     wire_s: float = 0.0
     wait_s: float = 0.0
     other_s: float = 0.0
+    wall_s: float = 0.0
+    cpu_s: float = 0.0
 
     def per_exchange_us(self, exchanges: int) -> dict[str, float]:
         """Each part in microseconds per exchange."""
         n = max(exchanges, 1)
         return {name.replace("_s", "_us"): 1e6 * value / n for name, value in vars(self).items()}
+
+    def text(self, exchanges: int) -> str:
+        us = self.per_exchange_us(exchanges)
+        return (f"per exchange: dynamics {us['dynamics_us']:.0f} us, sensors {us['sensors_us']:.0f} us, wire "
+                f"{us['wire_us']:.0f} us, waiting for the autopilot {us['wait_us']:.0f} us, other {us['other_us']:.0f} us; "
+                f"wall {us['wall_us']:.0f} us of which simulator CPU {us['cpu_us']:.0f} us")
 
 
 @dataclass
@@ -459,6 +471,8 @@ class SitlVehicle:
                     break
         finally:
             self.transport.close()
+        if self.stats.exchanges:
+            self.log(f"sitl: {self.stats.times.text(self.stats.exchanges)}")
         return SitlSummary(
             end=end,
             reason=reason,
@@ -473,6 +487,15 @@ class SitlVehicle:
         )
 
     def _serve_connection(self) -> tuple[EndReason, str]:
+        times = self.stats.times
+        wall, cpu = time.perf_counter(), time.process_time()
+        try:
+            return self._exchange_loop()
+        finally:
+            times.wall_s += time.perf_counter() - wall
+            times.cpu_s += time.process_time() - cpu
+
+    def _exchange_loop(self) -> tuple[EndReason, str]:
         cfg = self.config
         lockstep_on = cfg.lockstep and not cfg.free_run
         pace_wall0 = time.monotonic()

@@ -75,7 +75,9 @@ from ..wire.geodesy import (
     isa_pressure_altitude_m,
     isa_pressure_pa,
     isa_temperature_k,
-    ned_to_geodetic,
+    ecef_to_geodetic,
+    geodetic_to_ecef,
+    ned_to_ecef_rotation,
 )
 from ..vehicle import GRAVITY_M_S2, Vehicle
 
@@ -161,6 +163,10 @@ class SensorSuite:
         self.epoch_year = float(epoch_year)
         self._imu_rng, self._baro_rng, self._mag_rng, self._gps_rng = np.random.default_rng(seed).spawn(4)
         self._imu_position_m = np.array(vehicle.imu.position_m, dtype=float)
+        self._home_ecef_m = geodetic_to_ecef(home.latitude_deg, home.longitude_deg, home.altitude_m)
+        self._ned_to_ecef = ned_to_ecef_rotation(home)
+        self._truth_state: State | None = None  # the state of the last true_specific_force, and its result
+        self._truth_frd_m_s2 = np.zeros(3)
 
         cfg = self.config
         turn_on = self._imu_rng.standard_normal(6)
@@ -184,17 +190,27 @@ class SensorSuite:
         self._gps_sigma_m = np.array([horizontal, horizontal, vertical])
 
     # ------------------------------------------------------------------ truth
+    def _geodetic_of(self, ned_m) -> tuple[float, float, float]:
+        """``geodesy.ned_to_geodetic(ned_m, self.home)``, with home's ECEF position and axes computed once."""
+        return ecef_to_geodetic(self._home_ecef_m + self._ned_to_ecef @ np.asarray(ned_m, dtype=float))
+
     def geodetic(self, state: State) -> tuple[float, float, float]:
         """True (latitude deg, longitude deg, altitude m) of the body origin: no noise, no delay."""
-        return ned_to_geodetic(state.position_ned_m, self.home)
+        return self._geodetic_of(state.position_ned_m)
 
     def true_specific_force(self, state: State) -> np.ndarray:
-        """Specific force (m/s^2, body FRD) at the IMU's position: what a perfect, unlimited accelerometer reads."""
-        att = state.rotation_body_to_ned
-        omega = state.angular_velocity_frd_rad_s
-        r = self._imu_position_m
-        rigid = cross3(state.angular_acceleration_frd_rad_s2, r) + cross3(omega, cross3(omega, r))
-        return att.T @ (state.acceleration_ned_m_s2 + att @ rigid - _G_NED)
+        """Specific force (m/s^2, body FRD) at the IMU's position: what a perfect, unlimited accelerometer reads.
+
+        Computed once per state (the IMU and the ground truth of the same exchange ask for it); a new array each
+        call."""
+        if state is not self._truth_state:
+            att = state.rotation_body_to_ned
+            omega = state.angular_velocity_frd_rad_s
+            r = self._imu_position_m
+            rigid = cross3(state.angular_acceleration_frd_rad_s2, r) + cross3(omega, cross3(omega, r))
+            self._truth_frd_m_s2 = att.T @ (state.acceleration_ned_m_s2 + att @ rigid - _G_NED)
+            self._truth_state = state
+        return self._truth_frd_m_s2.copy()
 
     def _board_altitude_m(self, state: State) -> float:
         offset = state.rotation_body_to_ned @ self._imu_position_m
@@ -274,7 +290,7 @@ class SensorSuite:
             velocity = velocity + cfg.gps_velocity_noise_m_s * z[6:9]
         self._gps_last_fix_s = t
 
-        latitude, longitude, altitude = ned_to_geodetic(position, self.home)
+        latitude, longitude, altitude = self._geodetic_of(position)
         speed = math.hypot(velocity[0], velocity[1])
         course = None
         if speed >= COURSE_MIN_SPEED_M_S:

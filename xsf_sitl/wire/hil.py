@@ -83,10 +83,15 @@ class ReadableWait:
         return bool(select.select([sock], [], [], timeout)[0])
 
 
+def _clip(value: float, limit: float) -> float:
+    """``value`` within [-limit, limit], as ``np.clip`` does (NaN stays NaN), for one float."""
+    return -limit if value < -limit else limit if value > limit else value
+
+
 def hil_sensor_fields(imu, baro, mag, time_usec: int) -> dict:
     """Keyword arguments of ``hil_sensor_encode`` (id 0) for the samples present (baro, mag may be None)."""
-    accel = np.clip(imu.accel_frd_m_s2, -PX4_ACCEL_LIMIT_M_S2, PX4_ACCEL_LIMIT_M_S2)
-    gyro = np.clip(imu.gyro_frd_rad_s, -PX4_GYRO_LIMIT_RAD_S, PX4_GYRO_LIMIT_RAD_S)
+    accel = [_clip(float(v), PX4_ACCEL_LIMIT_M_S2) for v in imu.accel_frd_m_s2]
+    gyro = [_clip(float(v), PX4_GYRO_LIMIT_RAD_S) for v in imu.gyro_frd_rad_s]
     fields = FIELDS_ACCEL | FIELDS_GYRO
     xmag = ymag = zmag = 0.0
     if mag is not None:
@@ -101,12 +106,12 @@ def hil_sensor_fields(imu, baro, mag, time_usec: int) -> dict:
         fields |= FIELDS_BARO
     return dict(
         time_usec=int(time_usec),
-        xacc=float(accel[0]),
-        yacc=float(accel[1]),
-        zacc=float(accel[2]),
-        xgyro=float(gyro[0]),
-        ygyro=float(gyro[1]),
-        zgyro=float(gyro[2]),
+        xacc=accel[0],
+        yacc=accel[1],
+        zacc=accel[2],
+        xgyro=gyro[0],
+        ygyro=gyro[1],
+        zgyro=gyro[2],
         xmag=xmag,
         ymag=ymag,
         zmag=zmag,
