@@ -10,8 +10,11 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
+
+import pytest
 
 RESULT_KEYS = {"model", "modes_per_body", "lag_modes", "default_vehicle", "dofs", "step_s", "sim_seconds",
                "wall_seconds", "realtime_factor", "steps_per_s", "us_per_step", "assembly_us", "solve_us", "rest_us"}
@@ -21,8 +24,9 @@ RECORDING_KEYS = {"model", "sim_seconds", "recorder_percent", "logging_percent",
 
 
 def test_bench_json_shape():
+    env = {k: v for k, v in os.environ.items() if k != "XSF_PX4_BUILD"}  # no px4 row here
     proc = subprocess.run([sys.executable, "-m", "xsf_sitl", "bench", "--quick", "--json"],
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True, timeout=300, env=env)
     assert proc.returncode == 0, proc.stderr
     assert "Traceback" not in proc.stderr, proc.stderr  # the benchmark's autopilot processes end quietly
     report = json.loads(proc.stdout)
@@ -55,3 +59,39 @@ def test_bench_json_shape():
     assert 0.0 < recording["logging_percent"] < recording["recorder_percent"] and recording["open_close_s"] > 0.0
     assert report["peak_rss_mb"] > 0.0
 
+
+
+PX4_BUILD = os.environ.get("XSF_PX4_BUILD", "")
+
+
+@pytest.mark.skipif(not os.path.isfile(os.path.join(PX4_BUILD, "bin", "px4")),
+                    reason="no PX4 SITL build: set XSF_PX4_BUILD (README \"Fly it with PX4 SITL\")")
+def test_bench_px4_row_flies_the_whole_run():
+    """The px4 row (rigid, for speed: ~30 s): PX4 armed, took off, held, landed and disarmed; the split adds up."""
+    from xsf_sitl.commands.bench import bench_px4
+    from xsf_sitl.vehicle import default_vehicle_path, load_vehicle
+
+    row = bench_px4(PX4_BUILD, load_vehicle(default_vehicle_path()), "rigid", timeout_s=300.0)
+    assert row["flight"] == "done", row
+    # boot (a few s) + take-off + the 10 s hold + landing: well over 15 s simulated
+    assert row["sim_seconds"] > 15.0 and row["realtime_factor"] > 0.0
+    split = row["split_us"]
+    assert set(split) == SPLIT_KEYS | {"simulator_cpu_us"}
+    parts = sum(v for k, v in split.items() if k not in ("wall_us", "simulator_cpu_us"))
+    assert math.isclose(parts, split["wall_us"], rel_tol=1e-6), split
+    assert 0.0 < split["simulator_cpu_us"] <= split["wall_us"] * 1.05  # CPU time of this process, not of PX4
+
+
+def test_bench_busy_row_shape():
+    """A --busy row (rigid, short): the lockstep beside one CPU-bound process, against a quiet run of the case."""
+    from xsf_sitl.commands.bench import bench_busy, bench_lockstep
+    from xsf_sitl.vehicle import default_vehicle_path, load_vehicle
+
+    vehicle = load_vehicle(default_vehicle_path())
+    quiet = bench_lockstep(vehicle, "rigid", "udp", 1.0)
+    row = bench_busy(vehicle, "rigid", "udp", 1.0, quiet)
+    assert set(row) == {"model", "transport", "realtime_factor", "quiet_realtime_factor", "busy_over_quiet",
+                        "split_us"}
+    assert row["realtime_factor"] > 0.0 and row["quiet_realtime_factor"] == quiet["realtime_factor"]
+    assert math.isclose(row["busy_over_quiet"], row["realtime_factor"] / quiet["realtime_factor"], rel_tol=1e-9)
+    assert set(row["split_us"]) == SPLIT_KEYS

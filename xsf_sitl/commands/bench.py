@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import platform
 import resource
 import sys
@@ -246,6 +247,118 @@ def bench_busy(vehicle: Vehicle, model: str, transport: str, seconds: float, qui
             "split_us": busy["split_us"]}
 
 
+PX4_INSTANCE = 7  # the px4 row's PX4 instance: simulator TCP 4560 + 7, MAVLink API link UDP 14540 + 7
+PX4_TAKEOFF_M, PX4_HOLD_S = 3.0, 10.0
+
+
+def bench_px4(build: str, vehicle: Vehicle, model: str, timeout_s: float = 600.0) -> dict:
+    """A real PX4 SITL (``build``: PX4-Autopilot/build/px4_sitl_default) in lockstep, ``serve --speed 0`` as the
+    README's "Fly it with PX4 SITL" runs it: from PX4's start, arm, take off to MIS_TAKEOFF_ALT 3 m, hold 10 s of
+    simulated time, land, to PX4's disarm.  The real-time factor of that whole run, and the exchange's split."""
+    import socket
+    import subprocess
+    import tempfile
+    import threading
+
+    from firmware_bridge.px4.params import px4_parameters
+    from ..sitl.endpoint import SitlConfig
+    from ..sitl.rig import build_rig
+    from ..wire.mavlink import mavlink
+
+    config = SitlConfig(transport="tcp", instance=PX4_INSTANCE, speed=0.0, autopilot_timeout_s=120.0)
+    truth = {"t": 0.0, "height": 0.0}
+    rig = build_rig(vehicle, model, config, log=lambda line: None,
+                    observers=(lambda state: truth.update(t=state.time_s, height=-float(state.position_ned_m[2])),))
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PX4_")}
+    env.update({f"PX4_PARAM_{name}": str(value) for name, value in px4_parameters(vehicle)})
+    env.update(PX4_SIM_MODEL="none_iris", PX4_PARAM_MIS_TAKEOFF_ALT=str(PX4_TAKEOFF_M))
+    flight: dict = {"phase": "boot", "error": None}
+    api = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    api.bind(("127.0.0.1", 14540 + PX4_INSTANCE))
+    api.settimeout(0.2)
+
+    def drive() -> None:
+        """Over PX4's API link: arm once its pre-arm checks pass, take off, hold, land; stop at the disarm."""
+        mav = mavlink.MAVLink(None, 255, 190)
+        peer, armed, prearm, rest, hold_from, due = None, False, False, None, None, 0.0
+        try:
+            while flight["phase"] != "done":
+                try:
+                    data, peer = api.recvfrom(65536)
+                    messages = mav.parse_buffer(data) or []
+                except socket.timeout:
+                    messages = []
+                for msg in messages:
+                    if msg.get_srcSystem() != PX4_INSTANCE + 1 or msg.get_srcComponent() != 1:
+                        continue
+                    if msg.get_type() == "HEARTBEAT":
+                        armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+                    elif msg.get_type() == "SYS_STATUS":
+                        prearm = bool(msg.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK)
+                phase, now, nan = flight["phase"], time.monotonic(), math.nan
+                if peer is None:
+                    continue
+                command = None
+                if phase == "boot" and prearm:
+                    rest, flight["phase"] = truth["height"], "arm"
+                elif phase == "arm":
+                    command = (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0, 0, 0, 0, 0, 0)
+                    if armed:
+                        flight["phase"] = "takeoff"
+                elif phase == "takeoff":
+                    command = (mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, nan)
+                    if truth["height"] - rest > PX4_TAKEOFF_M - 0.3:
+                        hold_from, flight["phase"] = truth["t"], "hold"
+                elif phase == "hold" and truth["t"] - hold_from >= PX4_HOLD_S:
+                    flight["phase"] = "land"
+                elif phase == "land":
+                    command = (mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, nan, nan, nan, nan)
+                    if not armed:
+                        flight["phase"] = "done"
+                if now >= due:  # a GCS heartbeat and the pending command once a second (wall clock)
+                    api.sendto(mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                    0).pack(mav), peer)
+                    if command is not None:
+                        api.sendto(mav.command_long_encode(PX4_INSTANCE + 1, 1, command[0], 0,
+                                                           *command[1:]).pack(mav), peer)
+                    due = now + 1.0
+        except Exception as exc:  # reported by the row
+            flight["error"] = exc
+        finally:
+            rig.endpoint.stop()
+
+    with tempfile.TemporaryDirectory(prefix="xsf-bench-px4-") as work:
+        px4 = subprocess.Popen([f"{build}/bin/px4", "-d", "-i", str(PX4_INSTANCE), "-w", f"{work}/rootfs",
+                                f"{build}/etc"], cwd=work, env=env, stdin=subprocess.DEVNULL,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        driver = threading.Thread(target=drive, daemon=True)
+        driver.start()
+        watchdog = threading.Timer(timeout_s, rig.endpoint.stop)
+        watchdog.start()
+        try:
+            summary = rig.run()
+        finally:
+            watchdog.cancel()
+            reached = flight["phase"]
+            flight["phase"] = "done"
+            driver.join(5.0)
+            api.close()
+            px4.terminate()
+            try:
+                px4.wait(10.0)
+            except subprocess.TimeoutExpired:
+                os.killpg(px4.pid, 9)
+                px4.wait()
+    times, n = rig.endpoint.stats.times, summary.exchanges
+    split = times.per_exchange_us(n)
+    return {"model": model, "flight": reached if flight["error"] is None else f"error: {flight['error']}",
+            "sim_seconds": summary.sim_time_s, "wall_seconds": summary.wall_time_s,
+            "realtime_factor": summary.realtime_factor, "exchanges": n,
+            "split_us": {key: split[key] for key in SPLIT_KEYS[:-1]}
+            | {"rest_us": split["wall_us"] - sum(split[key] for key in SPLIT_KEYS[1:-1]),
+               "simulator_cpu_us": split["cpu_us"]}}
+
+
 def bench_recording(vehicle: Vehicle, model: str, sim_seconds: float, repeats: int) -> dict:
     """What recording to a Rerun file costs (``recording.recording_overhead``): the recorder's own time against the
     rest of the run (issue budget: under 20 %), the same without its fixed open and close (``logging_percent``),
@@ -275,6 +388,9 @@ def run(quick: bool = False, vehicle_path: str | None = None, busy: bool = False
                 for model in ("rigid", "flexible") for transport in ("udp", "tcp")]
     recording = [bench_recording(vehicle, "flexible", 1.0 if quick else 5.0, 1 if quick else 3)]
     extra = {}
+    build = os.environ.get("XSF_PX4_BUILD", "")
+    if build and os.path.isfile(os.path.join(build, "bin", "px4")):
+        extra["px4"] = [bench_px4(build, vehicle, model) for model in ("rigid", "flexible")]
     if busy:  # each busy run right after a quiet one of the same case, so both see the same machine
         extra["busy"] = [bench_busy(vehicle, model, transport, lockstep_s[model],
                                     bench_lockstep(vehicle, model, transport, lockstep_s[model]))
@@ -312,6 +428,11 @@ def table(report: dict) -> str:
         lines.append(f"recording to a .rrd file, {r['model']} ({r['sim_seconds']:g} s simulated): recorder "
                      f"{r['recorder_percent']:.1f} % of the run ({r['logging_percent']:.1f} % logging, "
                      f"{r['open_close_s']:.2f} s to open and close), whole run {r['overhead_percent']:+.1f} %")
+    for r in report.get("px4", []):
+        split = r["split_us"]
+        lines.append(f"real PX4 SITL in lockstep, {r['model']}: start to disarm ({r['flight']}) {r['sim_seconds']:.1f} s "
+                     f"simulated in {r['wall_seconds']:.1f} s = {r['realtime_factor']:.2f} x real time; "
+                     f"{_split_text(split)}; simulator CPU {split['simulator_cpu_us']:.0f} of {split['wall_us']:.0f}")
     for r in report.get("busy", []):
         lines.append(f"  beside one CPU-bound process: {r['model']:<9}{r['transport']:>4} {r['realtime_factor']:6.2f} "
                      f"x real time = {100 * r['busy_over_quiet']:.0f} % of quiet ({r['quiet_realtime_factor']:.2f} x)"
