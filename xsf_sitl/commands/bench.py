@@ -3,8 +3,14 @@
 ``python tools/bench.py`` (or ``xsf-sitl bench``) prints a table; ``--json`` prints
 ``{"results": [{"model", "modes_per_body", "lag_modes", "default_vehicle", "dofs", "step_s", "realtime_factor",
 "us_per_step", "steps_per_s", "assembly_us", "solve_us", "rest_us", ...}], "lockstep": [{"model", "transport",
-"exchange_hz", "realtime_factor", "exchanges_per_s"}], "recording": [{"model", "sim_seconds", "recorder_percent",
-"logging_percent", "open_close_s", "overhead_percent"}], "peak_rss_mb": ...}``.
+"exchange_hz", "realtime_factor", "exchanges_per_s", "split_us"}], "recording": [{"model", "sim_seconds", "recorder_percent",
+"logging_percent", "open_close_s", "overhead_percent"}], "peak_rss_mb": ...}``, with ``--busy`` also ``"busy": [{"model",
+"transport", "realtime_factor", "quiet_realtime_factor", "busy_over_quiet", "split_us"}]`` (beside one CPU-bound
+process, each right after a quiet run of the same case) and, when ``XSF_PX4_BUILD`` names a PX4 SITL build,
+``"px4": [{"model", "flight", "sim_seconds", "wall_seconds", "realtime_factor", "exchanges", "split_us"}]`` (rigid
+and flexible: ``bench_px4``).  ``split_us`` is a lockstep exchange's wall time in microseconds: ``wall_us`` =
+``dynamics_us`` + ``sensors_us`` + ``wire_us`` (MAVLink packing, sending, parsing) + ``wait_us`` (for the autopilot)
++ ``rest_us``; the px4 row adds ``simulator_cpu_us`` (``sitl.endpoint.ExchangeTimes``).
 Each case hovers in the air at 607 rad/s (its default step for that mode count) and is timed after a warm-up, in
 chunks of 0.1 s of simulated time so the Python call overhead is amortised as in a long run.  The step is then
 split (``step_split``): the assembly of M and f (with the tangent stiffness and damping; the forces are computed in

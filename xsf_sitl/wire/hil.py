@@ -21,7 +21,7 @@ from ..vehicle import Actuators
 
 EXCHANGE_PERIOD_S = 0.004  # the HIL exchange period (250 Hz): one HIL_SENSOR, one HIL_ACTUATOR_CONTROLS
 STATE_INTERVAL_US = 5000  # the HIL_STATE_QUATERNION interval PX4 asks for with SET_MESSAGE_INTERVAL
-SPIN_S = 0.0005  # ``wait_readable`` polls this long before it blocks
+SPIN_S = 0.0005  # ``ReadableWait`` polls at most this long before it blocks
 
 # HIL_SENSOR.fields_updated groups (each valid only with all its bits set; PX4's SensorSource)
 FIELDS_ACCEL = 0b111
