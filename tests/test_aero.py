@@ -14,7 +14,7 @@ import math
 import numpy as np
 import pytest
 
-from xsf_sitl.dynamics.simulation import Simulation, SimulationError
+from xsf_sitl.dynamics.simulation import Simulation
 from xsf_sitl.vehicle import find_vehicle, load_vehicle
 
 RHO = 1.225  # the shipped files' air density (kg/m^3), read back from the vehicle below
@@ -330,7 +330,7 @@ def test_modes_damping_ratio_matches_free_decay(paper):
 def test_random_actuator_streams_stay_linear(carbon, seed):
     """10 s of random legal commands at 250 Hz (each motor 0 or 1, each swivel -1 or +1, as a faulty autopilot
     sends) on the carbon vehicle on the test stand: every arm and blade stays within the linear-beam range (the
-    simulation raises SimulationError when one leaves it).  On the stand, so that what is tested is the structure's
+    worst tip deflection over its range, computed here, and the simulation's own count).  On the stand, so that what is tested is the structure's
     response to the actuators; in free flight the same streams tumble the vehicle into a 25 m/s fall within 5 s,
     where the blades at advance ratios up to 0.8 leave the linear range after 1.5-10 s (docs/model.md,
     "Aerodynamics")."""
@@ -343,4 +343,4 @@ def test_random_actuator_streams_stay_linear(carbon, seed):
         state = sim.step(rng.integers(0, 2, 4).astype(float), rng.choice([-1.0, 1.0], 2), 0.004)
         worst = max(worst, np.abs(state.blade_tip_deflection_m).max() / (0.25 * carbon.blade.length_m),
                     np.abs(state.arm_tip_deflection_m).max() / (0.25 * carbon.arm.length_m))
-    assert worst < 1.0
+    assert worst < 1.0 and not sim.linear_range.exceeded

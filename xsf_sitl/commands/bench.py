@@ -3,19 +3,26 @@
 ``python tools/bench.py`` (or ``xsf-sitl bench``) prints a table; ``--json`` prints
 ``{"results": [{"model", "modes_per_body", "lag_modes", "default_vehicle", "dofs", "step_s", "realtime_factor",
 "us_per_step", "steps_per_s", "assembly_us", "aero_us", "solve_us", "rest_us", ...}], "lockstep": [{"model", "transport",
-"exchange_hz", "realtime_factor", "exchanges_per_s"}], "recording": [{"model", "sim_seconds", "recorder_percent",
-"logging_percent", "open_close_s", "overhead_percent"}], "peak_rss_mb": ...}``.
+"exchange_hz", "realtime_factor", "exchanges_per_s", "split_us"}], "recording": [{"model", "sim_seconds", "recorder_percent",
+"logging_percent", "open_close_s", "overhead_percent"}], "peak_rss_mb": ...}``, with ``--busy`` also ``"busy": [{"model",
+"transport", "realtime_factor", "quiet_realtime_factor", "busy_over_quiet", "split_us"}]`` (beside one CPU-bound
+process, each right after a quiet run of the same case) and, when ``XSF_PX4_BUILD`` names a PX4 SITL build,
+``"px4": [{"model", "flight", "sim_seconds", "wall_seconds", "realtime_factor", "exchanges", "split_us"}]`` (rigid
+and flexible: ``bench_px4``).  ``split_us`` is a lockstep exchange's wall time in microseconds: ``wall_us`` =
+``dynamics_us`` + ``sensors_us`` + ``wire_us`` (MAVLink packing, sending, parsing) + ``wait_us`` (for the autopilot)
++ ``rest_us``; the px4 row adds ``simulator_cpu_us`` (``sitl.endpoint.ExchangeTimes``).
 Each case hovers in the air at 607 rad/s (its default step for that mode count) and is timed after a warm-up, in
 chunks of 0.1 s of simulated time so the Python call overhead is amortised as in a long run.  The step is then
 split (``step_split``): the assembly of M and f (with the tangent stiffness and damping; the forces are computed in
-the same pass, so they are not timed apart, except the aerodynamics, ``aero_us``, part of the assembly), the block solve of the iteration matrix, and the rest (predictor,
-Newmark update, rotor and servo models).  Numbers, not a test: run it on a quiet machine.
+the same pass, so they are not timed apart, except the aerodynamics, ``aero_us``, part of the assembly), the block
+solve of the iteration matrix, and the rest (predictor, Newmark update, rotor and servo models).  Numbers, not a test: run it on a quiet machine.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
 import platform
 import resource
 import sys
@@ -33,6 +40,7 @@ from ..wire.hil import EXCHANGE_PERIOD_S
 
 CHUNK_S = 0.1
 SPLIT_EVALUATIONS = 20000  # assemblies and solves timed per repeat of ``step_split``
+SPLIT_KEYS = ("wall_us", "dynamics_us", "sensors_us", "wire_us", "wait_us", "rest_us")  # a lockstep exchange's split
 
 
 @dataclass(frozen=True)
@@ -191,8 +199,11 @@ def bench_lockstep(vehicle: Vehicle, model: str, transport: str, seconds: float,
     bound, bound_in = context.Pipe(duplex=False)
     sim, _ = hovering(vehicle, model)
     config = SitlConfig(transport=transport, port=0, speed=0.0, exchange_hz=exchange_hz, autopilot_timeout_s=2.0)
-    stamps: list[float] = []
-    observers = (lambda state: stamps.append(time.perf_counter()),)
+    marks: list[tuple[float, ...]] = []
+    times = None
+
+    def mark(state) -> None:
+        marks.append((time.perf_counter(), times.dynamics_s, times.sensors_s, times.wire_s, times.wait_s))
 
     def start_pilot(port: int) -> tuple[multiprocessing.process.BaseProcess, int]:
         """The autopilot process, once it has bound (UDP) or connected (TCP): its port."""
@@ -208,17 +219,159 @@ def bench_lockstep(vehicle: Vehicle, model: str, transport: str, seconds: float,
 
     if transport == "udp":  # the autopilot binds, the simulator sends to it
         pilot, config.port = start_pilot(0)
-        rig = build_rig(vehicle, model, config, sim=sim, log=lambda line: None, observers=observers)
+        rig = build_rig(vehicle, model, config, sim=sim, log=lambda line: None, observers=(mark,))
     else:  # the simulator listens, the autopilot connects (into the listen backlog: accepted once it runs)
-        rig = build_rig(vehicle, model, config, sim=sim, log=lambda line: None, observers=observers)
+        rig = build_rig(vehicle, model, config, sim=sim, log=lambda line: None, observers=(mark,))
         pilot, _ = start_pilot(rig.port)
+    times = rig.endpoint.stats.times
     rig.run()
     pilot.join(30.0)
     # exchanges per second over the middle of the run: not the autopilot's start-up nor the final time-out
-    middle = stamps[len(stamps) // 5: -max(1, len(stamps) // 10)]
-    rate = (len(middle) - 1) / max(middle[-1] - middle[0], 1e-9) if len(middle) > 2 else 0.0
+    middle = marks[len(marks) // 5: -max(1, len(marks) // 10)]
+    rate = (len(middle) - 1) / max(middle[-1][0] - middle[0][0], 1e-9) if len(middle) > 2 else 0.0
     return {"model": model, "transport": transport, "exchange_hz": exchange_hz,
-            "exchanges_per_s": rate, "realtime_factor": rate / exchange_hz}
+            "exchanges_per_s": rate, "realtime_factor": rate / exchange_hz, "split_us": _split(middle)}
+
+
+def _split(marks: Sequence[tuple[float, ...]]) -> dict[str, float]:
+    """Microseconds per exchange between the first and last of ``marks`` (wall, dynamics, sensors, wire, wait;
+    cumulative seconds): each part, and ``rest_us`` (observers, pacing, the loop itself)."""
+    if len(marks) < 2:
+        return dict.fromkeys(SPLIT_KEYS, 0.0)
+    n = len(marks) - 1
+    parts = [1e6 * (b - a) / n for a, b in zip(marks[0], marks[-1])]
+    split = dict(zip(("wall_us", "dynamics_us", "sensors_us", "wire_us", "wait_us"), parts))
+    split["rest_us"] = split["wall_us"] - sum(parts[1:])
+    return split
+
+
+def bench_busy(vehicle: Vehicle, model: str, transport: str, seconds: float, quiet: dict) -> dict:
+    """The lockstep of ``bench_lockstep`` beside one CPU-bound process (``python -c "while True: pass"``, pinned
+    nowhere), against the ``quiet`` row measured just before it."""
+    import subprocess
+
+    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        busy = bench_lockstep(vehicle, model, transport, seconds)
+    finally:
+        hog.kill()
+        hog.wait()
+    return {"model": model, "transport": transport, "realtime_factor": busy["realtime_factor"],
+            "quiet_realtime_factor": quiet["realtime_factor"],
+            "busy_over_quiet": busy["realtime_factor"] / max(quiet["realtime_factor"], 1e-12),
+            "split_us": busy["split_us"]}
+
+
+PX4_INSTANCE = 7  # the px4 row's PX4 instance: simulator TCP 4560 + 7, MAVLink API link UDP 14540 + 7
+PX4_TAKEOFF_M, PX4_HOLD_S = 3.0, 10.0
+
+
+def bench_px4(build: str, vehicle: Vehicle, model: str, timeout_s: float = 600.0) -> dict:
+    """A real PX4 SITL (``build``: PX4-Autopilot/build/px4_sitl_default) in lockstep, ``serve --speed 0`` as the
+    README's "Fly it with PX4 SITL" runs it: from PX4's start, arm, take off to MIS_TAKEOFF_ALT 3 m, hold 10 s of
+    simulated time, land, to PX4's disarm.  The real-time factor of that whole run, and the exchange's split."""
+    import socket
+    import subprocess
+    import tempfile
+    import threading
+
+    from firmware_bridge.px4.params import px4_parameters
+    from ..sitl.endpoint import SitlConfig
+    from ..sitl.rig import build_rig
+    from ..wire.mavlink import mavlink
+
+    config = SitlConfig(transport="tcp", instance=PX4_INSTANCE, speed=0.0, autopilot_timeout_s=120.0)
+    truth = {"t": 0.0, "height": 0.0}
+    rig = build_rig(vehicle, model, config, log=lambda line: None,
+                    observers=(lambda state: truth.update(t=state.time_s, height=-float(state.position_ned_m[2])),))
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PX4_")}
+    env.update({f"PX4_PARAM_{name}": str(value) for name, value in px4_parameters(vehicle)})
+    env.update(PX4_SIM_MODEL="none_iris", PX4_PARAM_MIS_TAKEOFF_ALT=str(PX4_TAKEOFF_M))
+    flight: dict = {"phase": "boot", "error": None}
+    api = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    api.bind(("127.0.0.1", 14540 + PX4_INSTANCE))
+    api.settimeout(0.2)
+
+    def drive() -> None:
+        """Over PX4's API link: arm once its pre-arm checks pass, take off, hold, land; stop at the disarm."""
+        mav = mavlink.MAVLink(None, 255, 190)
+        peer, armed, prearm, rest, hold_from, due = None, False, False, None, None, 0.0
+        try:
+            while flight["phase"] != "done":
+                try:
+                    data, peer = api.recvfrom(65536)
+                    messages = mav.parse_buffer(data) or []
+                except socket.timeout:
+                    messages = []
+                for msg in messages:
+                    if msg.get_srcSystem() != PX4_INSTANCE + 1 or msg.get_srcComponent() != 1:
+                        continue
+                    if msg.get_type() == "HEARTBEAT":
+                        armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+                    elif msg.get_type() == "SYS_STATUS":
+                        prearm = bool(msg.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK)
+                phase, now, nan = flight["phase"], time.monotonic(), math.nan
+                if peer is None:
+                    continue
+                command = None
+                if phase == "boot" and prearm:
+                    rest, flight["phase"] = truth["height"], "arm"
+                elif phase == "arm":
+                    command = (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0, 0, 0, 0, 0, 0)
+                    if armed:
+                        flight["phase"] = "takeoff"
+                elif phase == "takeoff":
+                    command = (mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, nan)
+                    if truth["height"] - rest > PX4_TAKEOFF_M - 0.3:
+                        hold_from, flight["phase"] = truth["t"], "hold"
+                elif phase == "hold" and truth["t"] - hold_from >= PX4_HOLD_S:
+                    flight["phase"] = "land"
+                elif phase == "land":
+                    command = (mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, nan, nan, nan, nan)
+                    if not armed:
+                        flight["phase"] = "done"
+                if now >= due:  # a GCS heartbeat and the pending command once a second (wall clock)
+                    api.sendto(mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                    0).pack(mav), peer)
+                    if command is not None:
+                        api.sendto(mav.command_long_encode(PX4_INSTANCE + 1, 1, command[0], 0,
+                                                           *command[1:]).pack(mav), peer)
+                    due = now + 1.0
+        except Exception as exc:  # reported by the row
+            flight["error"] = exc
+        finally:
+            rig.endpoint.stop()
+
+    with tempfile.TemporaryDirectory(prefix="xsf-bench-px4-") as work:
+        px4 = subprocess.Popen([f"{build}/bin/px4", "-d", "-i", str(PX4_INSTANCE), "-w", f"{work}/rootfs",
+                                f"{build}/etc"], cwd=work, env=env, stdin=subprocess.DEVNULL,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        driver = threading.Thread(target=drive, daemon=True)
+        driver.start()
+        watchdog = threading.Timer(timeout_s, rig.endpoint.stop)
+        watchdog.start()
+        try:
+            summary = rig.run()
+        finally:
+            watchdog.cancel()
+            reached = flight["phase"]
+            flight["phase"] = "done"
+            driver.join(5.0)
+            api.close()
+            px4.terminate()
+            try:
+                px4.wait(10.0)
+            except subprocess.TimeoutExpired:
+                os.killpg(px4.pid, 9)
+                px4.wait()
+    times, n = rig.endpoint.stats.times, summary.exchanges
+    split = times.per_exchange_us(n)
+    return {"model": model, "flight": reached if flight["error"] is None else f"error: {flight['error']}",
+            "sim_seconds": summary.sim_time_s, "wall_seconds": summary.wall_time_s,
+            "realtime_factor": summary.realtime_factor, "exchanges": n,
+            "split_us": {key: split[key] for key in SPLIT_KEYS[:-1]}
+            | {"rest_us": split["wall_us"] - sum(split[key] for key in SPLIT_KEYS[1:-1]),
+               "simulator_cpu_us": split["cpu_us"]}}
 
 
 def bench_recording(vehicle: Vehicle, model: str, sim_seconds: float, repeats: int) -> dict:
@@ -237,7 +390,7 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def run(quick: bool = False, vehicle_path: str | None = None) -> dict:
+def run(quick: bool = False, vehicle_path: str | None = None, busy: bool = False) -> dict:
     vehicle = load_vehicle(vehicle_path or default_vehicle_path())
     seconds = 0.5 if quick else 3.0
     results = [bench_dynamics(vehicle, "rigid", seconds * 10, default=True),
@@ -249,7 +402,15 @@ def run(quick: bool = False, vehicle_path: str | None = None) -> dict:
     lockstep = [bench_lockstep(vehicle, model, transport, lockstep_s[model])
                 for model in ("rigid", "flexible") for transport in ("udp", "tcp")]
     recording = [bench_recording(vehicle, "flexible", 1.0 if quick else 5.0, 1 if quick else 3)]
-    return {
+    extra = {}
+    build = os.environ.get("XSF_PX4_BUILD", "")
+    if build and os.path.isfile(os.path.join(build, "bin", "px4")):
+        extra["px4"] = [bench_px4(build, vehicle, model) for model in ("rigid", "flexible")]
+    if busy:  # each busy run right after a quiet one of the same case, so both see the same machine
+        extra["busy"] = [bench_busy(vehicle, model, transport, lockstep_s[model],
+                                    bench_lockstep(vehicle, model, transport, lockstep_s[model]))
+                         for model in ("rigid", "flexible") for transport in ("udp", "tcp")]
+    return extra | {
         "machine": f"{platform.processor() or platform.machine()}, {platform.python_implementation()} "
         f"{platform.python_version()}",
         "vehicle": vehicle.name,
@@ -277,13 +438,27 @@ def table(report: dict) -> str:
     lines.append("lockstep with a PX4-like autopilot process (loopback), the vehicle file as given:")
     for r in report["lockstep"]:
         lines.append(f"  {r['model']:<9}{r['transport']:>4} {r['exchange_hz']:.0f} Hz: {r['exchanges_per_s']:8.0f} "
-                     f"exchanges/s = {r['realtime_factor']:6.2f} x real time")
+                     f"exchanges/s = {r['realtime_factor']:6.2f} x real time; {_split_text(r['split_us'])}")
     for r in report["recording"]:
         lines.append(f"recording to a .rrd file, {r['model']} ({r['sim_seconds']:g} s simulated): recorder "
                      f"{r['recorder_percent']:.1f} % of the run ({r['logging_percent']:.1f} % logging, "
                      f"{r['open_close_s']:.2f} s to open and close), whole run {r['overhead_percent']:+.1f} %")
+    for r in report.get("px4", []):
+        split = r["split_us"]
+        lines.append(f"real PX4 SITL in lockstep, {r['model']}: start to disarm ({r['flight']}) {r['sim_seconds']:.1f} s "
+                     f"simulated in {r['wall_seconds']:.1f} s = {r['realtime_factor']:.2f} x real time; "
+                     f"{_split_text(split)}; simulator CPU {split['simulator_cpu_us']:.0f} of {split['wall_us']:.0f}")
+    for r in report.get("busy", []):
+        lines.append(f"  beside one CPU-bound process: {r['model']:<9}{r['transport']:>4} {r['realtime_factor']:6.2f} "
+                     f"x real time = {100 * r['busy_over_quiet']:.0f} % of quiet ({r['quiet_realtime_factor']:.2f} x)"
+                     f"; {_split_text(r['split_us'])}")
     lines.append(f"peak RSS {report['peak_rss_mb']:.0f} MB")
     return "\n".join(lines)
+
+
+def _split_text(split: dict[str, float]) -> str:
+    return (f"us per exchange: dynamics {split['dynamics_us']:.0f}, sensors {split['sensors_us']:.0f}, "
+            f"wire {split['wire_us']:.0f}, waiting for the autopilot {split['wait_us']:.0f}, rest {split['rest_us']:.0f}")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -293,8 +468,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--json", action="store_true")
     p.add_argument("--quick", action="store_true", help="short runs (under a minute)")
     p.add_argument("--vehicle")
+    p.add_argument("--busy", action="store_true",
+                   help="also the lockstep beside one CPU-bound process (each after a quiet run of the same case)")
     args = p.parse_args(argv)
-    report = run(args.quick, args.vehicle)
+    report = run(args.quick, args.vehicle, args.busy)
     print(json.dumps(report, indent=2) if args.json else table(report))
     return 0
 
