@@ -122,7 +122,7 @@ def _start_in_mode(sim: Simulation, model: FlexibleModel, mode, lin, speed: floa
     n = model.layout.total
     m = len(lin.coordinates)
     dx, du = np.zeros(n, dtype=complex), np.zeros(n, dtype=complex)
-    dx[lin.coordinates], du[lin.coordinates] = mode.state[:m], mode.state[m:]
+    dx[lin.coordinates], du[lin.coordinates] = mode.state[:m], mode.state[m:2 * m]
     scale = amplitude / dx[6 + int(np.argmax(np.abs(dx[6:])))]
     dx, du = (dx * scale).real, (du * scale).real
     quat = np.empty(4)
@@ -144,19 +144,22 @@ def _run(sim: Simulation, speed: float, duration_s: float, read, dt: float = EXC
 
 
 def test_stand_arm_mode_at_hover_matches_a_free_decay(vehicle):
-    # The paper vehicle on the stand at hover: its lowest mode is the rotor-arm mode at 8.78 Hz (issue 15's
-    # independent Floquet check), below the 9.44 Hz clamped component (the rotor's gyroscopic coupling to its
-    # flexible blades).  The full simulation started in that mode (1 mm in its largest modal coordinate) decays at the same frequency
-    # within 0.3 % (the fit of 1 s, 9 cycles, with the 2/rev ripple of the two-blade rotors and the neighbouring
-    # 9.5 Hz mode) and with the same damping ratio within 5 % (the log decrement over 9 cycles of a decay to 30 %,
-    # same contamination).
+    # The paper vehicle on the stand at hover: its lowest mode is the rotor-arm mode near 8.78 Hz (issue 15's
+    # independent Floquet check, without the rotor aerodynamics), below the 9.44 Hz clamped component (the rotor's
+    # gyroscopic coupling to its flexible blades; with the aerodynamics the simulation rings at 8.97 Hz, 5.0 %
+    # below, hence the 3 % bound).  The full simulation started in that mode (1 mm in its largest modal coordinate)
+    # decays at the same frequency within 0.3 % (the fit of 1 s, 9 cycles, with the 2/rev ripple of the two-blade
+    # rotors and the neighbouring 9.5 Hz mode) and with the same damping ratio within 5 % (the log decrement over 9
+    # cycles of a decay to 30 %, same contamination).  Its damping is mostly aerodynamic, and the induced inflow
+    # (time constant a few ms) follows this slow mode: the linearisation's inflow states carry that (with the
+    # inflow held at its trim the damping ratio comes out 0.115 against the decay's 0.093).
     speed = vehicle.rotor.hover_speed_rad_s
     model = FlexibleModel(vehicle, fixed_base=True)
     lin = linearise_hover(model, speed)
     mode = vehicle_modes(lin)[0]
     assert mode.dominant[0].startswith("arm")
     assert abs(mode.hz - 8.78) < 0.05 * 8.78, mode.hz  # the independent check's number, 5 % (our own test is below)
-    assert mode.hz < 0.95 * 9.44
+    assert mode.hz < 0.97 * 9.44
     sim = Simulation(vehicle, fixed_base=True)
     _start_in_mode(sim, model, mode, lin, speed, 1e-3)
     arm = int(mode.dominant[0][3:]) - 1

@@ -2,7 +2,8 @@
 
 The model's equations M(x) udot = f(x, u, t) (``models.Equations``; the translational unknown is A^T dv/dt) are
 linearised by central finite differences of whatever ``model.assemble(context)`` returns, so every load the model
-has (elastic, centrifugal, gyroscopic, gravity, rotor aerodynamics with its dependence on the air's velocity)
+has (elastic, centrifugal, gyroscopic, gravity, rotor aerodynamics with its dependence on the air's velocity and on the
+induced inflow)
 enters without being named here.
 
 Trim.  The vehicle is level at rest, TRIM_ALTITUDE_M above the ground (no contact), rotors at the given speed,
@@ -21,8 +22,20 @@ about x0 = (position, attitude, q0), u0 = 0, with the perturbation of the attitu
     M0 ddx'' + C dx' + K dx = 0,   K = -dg/dx,   C = -dg/du     (C includes the gyroscopic coupling of the rotors)
 
 On the stand (``fixed_base``) the body's six coordinates are clamped and only the modal ones remain.  The rotor
-states (speed, azimuth: the motor model's) are prescribed, not perturbed; any other state of the context is held
-at the trim context's value.
+states (speed, azimuth: the motor model's) are prescribed, not perturbed.
+
+Inflow.  Each rotor's induced inflow v_j is a state of its own (``aero``: Pitt-Peters, dv/dt = (v_qs - v) / tau,
+v_qs the quasi-steady value ``model.assemble`` writes to AIR_TARGET for the loads of the state it assembles, tau
+its AIR_TAU), trimmed at v = v_qs.  It is linearised with the rest: the generalised forces' dependence on v
+(F = dg/dv) and
+
+    dv' = (dv_qs/dx dx + dv_qs/du du + (dv_qs/dv - I) dv) / tau      (tau at the trim; v_qs - v = 0 there)
+
+by the same central differences (STEP_SPEED in v), so the state is z = [q, q', v] (``InflowCoupling``).  A mode
+much slower than the inflow's few milliseconds (the arm mode, 9 Hz) sees the inflow follow the thrust, one much
+faster (the blades' flap, 114 Hz) sees it nearly frozen; the linearisation has both.  Eigenvectors carried by the
+inflow (participation, ``INFLOW_SHARE``) are its own lags, not structural modes, and are not reported; the rigid
+model has inflow states and no flexible coordinates.
 
 Periodicity.  Each two-blade rotor makes the coefficients periodic in its azimuth, period one revolution.  The blade
 coordinates turn with the rotor, so their coupling to the arms and the body varies at 1/rev: averaging M, C and K
@@ -32,9 +45,9 @@ samples of a revolution, every rotor advanced by its own spin direction, each sa
 trim.  Averaged matrices serve one component alone (``component_damping``), whose coefficients vary at 2/rev at
 most.  With the rotors stopped the system is time-invariant: one sample at the context's azimuths.
 
-Modes.  Each oscillatory mode is reported with its damped frequency w_d / 2 pi (what a free decay and a notch filter
+Modes.  Each oscillatory structural mode is reported with its damped frequency w_d / 2 pi (what a free decay and a notch filter
 see), its damping ratio zeta = -Re(lambda) / |lambda| and its dominant bodies by modal kinetic energy share: body
-b's share of the mode shape v is Re(v_b^H (M0 v)_b) / Re(v^H M0 v), summed over b's coordinates (the central
+b's share of the mode shape v (its mechanical part) is Re(v_b^H (M0 v)_b) / Re(v^H M0 v), summed over b's coordinates (the central
 body's six are "body"; for the periodic system summed over the harmonics of the Floquet eigenvector).  Modes with
 w_d / 2 pi below ``MIN_MODE_HZ`` are the free vehicle's rigid-body motions (zero-frequency without control) and
 are left out.
@@ -49,7 +62,7 @@ from typing import Any, Sequence
 import numpy as np
 import scipy.linalg
 
-from .aero import AIR_INFLOW, AIR_TARGET
+from .aero import AIR_INFLOW, AIR_TARGET, AIR_TAU
 from .context import Context
 from .flexible import R_AZIMUTH, R_SPEED
 from .models import FlexibleModel, Model
@@ -65,18 +78,43 @@ DOMINANT_SHARE = 0.8  # the dominant bodies: the fewest whose kinetic energy sha
 TRIM_ITERATIONS = 200
 FLOQUET_SUBSTEPS = 4  # trapezoidal steps per azimuth sample in the monodromy matrix
 AVERAGE_SAMPLES = 8  # azimuth samples of the averaged matrices of the component modes (exact to the 7th harmonic)
+INFLOW_SHARE = 0.5  # an eigenvector whose inflow states have this share of its participation is an inflow mode
+
+
+@dataclass(frozen=True)
+class InflowCoupling:
+    """The rotors' induced inflow v (one per rotor) in the linearisation (module docstring, "Inflow"):
+
+        M0 q'' + C q' + K q = force v,     v' = position q + rate q' + relax v
+
+    ``force`` (n, r): dg/dv; ``position``, ``rate`` (r, n): dv_qs/dx / tau, dv_qs/du / tau; ``relax`` (r, r):
+    (dv_qs/dv - I) / tau (tau per row: each rotor's Pitt-Peters time constant at the trim)."""
+
+    force: np.ndarray
+    position: np.ndarray
+    rate: np.ndarray
+    relax: np.ndarray
+
+    def select(self, coordinates: Sequence[int], rotors: Sequence[int]) -> InflowCoupling:
+        """The coupling of the given coordinates and rotors only (the others held at their trim)."""
+        q, r = np.asarray(coordinates, dtype=int), np.asarray(rotors, dtype=int)
+        return InflowCoupling(self.force[np.ix_(q, r)], self.position[np.ix_(r, q)], self.rate[np.ix_(r, q)],
+                              self.relax[np.ix_(r, r)])
 
 
 @dataclass(frozen=True)
 class Linearisation:
-    """M0 q'' + C q' + K q = 0 over the free coordinates of a trimmed vehicle (module docstring).
+    """M0 q'' + C q' + K q = F v, v' = G_x q + G_u q' + G_v v over the free coordinates and the rotors' inflow of a
+    trimmed vehicle (module docstring).
 
-    ``samples``: (M, C, K) at the azimuth samples of a revolution (midpoints of equal intervals, from azimuth 0);
-    ``mass``, ``damping``, ``stiffness``: their averages (the one sample itself with the rotors stopped).
+    ``samples``: (M, C, K, InflowCoupling) at the azimuth samples of a revolution (midpoints of equal intervals,
+    from azimuth 0); ``mass``, ``damping``, ``stiffness``, ``inflow``: their averages (the one sample itself with
+    the rotors stopped).
 
     ``coordinates``: indices of the free generalised coordinates (all 6 + modal free, modal only on the stand);
     ``bodies``: their owner, "body" or the flexible body's name (``structure.body_names``), one per coordinate;
-    ``directions``: the body's direction ("rigid", "lateral", "vertical", "lag", "flap"), one per coordinate.
+    ``directions``: the body's direction ("rigid", "lateral", "vertical", "lag", "flap"), one per coordinate;
+    ``rotors``: the rotor (0-3) whose arm or blade the coordinate belongs to, -1 for the body's.
     """
 
     rotor_speed_rad_s: float
@@ -84,18 +122,20 @@ class Linearisation:
     mass: np.ndarray
     damping: np.ndarray
     stiffness: np.ndarray
-    samples: tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]
+    inflow: InflowCoupling
+    samples: tuple[tuple[np.ndarray, np.ndarray, np.ndarray, InflowCoupling], ...]
     coordinates: np.ndarray
     bodies: tuple[str, ...]
     directions: tuple[str, ...]
+    rotors: tuple[int, ...]
 
 
 @dataclass(frozen=True)
 class VehicleMode:
     """One damped mode: damped frequency (Hz), damping ratio, kinetic energy share by body, dominant bodies
     (largest share first), the eigenvalue, the displacement shape over the linearisation's coordinates (of the
-    dominant harmonic for a periodic system) and ``state``, the eigenvector [dx, du] at azimuth 0 (what starts the
-    vehicle in this mode)."""
+    dominant harmonic for a periodic system) and ``state``, the eigenvector [dx, du, dv] at azimuth 0 (dv: the
+    rotors' inflow; what starts the vehicle in this mode)."""
 
     hz: float
     damping_ratio: float
@@ -123,7 +163,7 @@ def trim(model: Model, context: Context) -> np.ndarray:
     inflow at its quasi-steady value for the thrust it makes there, and return the rigid acceleration a0 (6, body
     components) that goes with it: the fixed point of M_rr a0 = f_r(q), K_t,qq dq = f_q(q) - M_qr a0 (the model's
     tangent stiffness K_t as Newton matrix) and v = v_qs(T(v)) (half steps: the thrust falls as the inflow rises).
-    The linearisation then holds the inflow at this value (``linearise_at``: no inflow feedback)."""
+    The linearisation perturbs the inflow about this value (``linearise_at``)."""
     nq = model.layout.flexible_dofs
     for _ in range(TRIM_ITERATIONS):
         eq = model.assemble(context)  # writes each rotor's quasi-steady inflow target into context.aero
@@ -143,9 +183,10 @@ def trim(model: Model, context: Context) -> np.ndarray:
 
 
 def linearise_at(model: Model, context: Context, trim_acceleration: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(M0, C, K) over all generalised coordinates at the context's state (u0 = 0), by central differences of
-    g(x, u) = f - M [A^T A0 a0_v, a0_w, 0] (module docstring)."""
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, InflowCoupling]:
+    """(M0, C, K, inflow coupling) over all generalised coordinates and the rotors' inflow at the context's state
+    (u0 = 0), by central differences of g(x, u, v) = f - M [A^T A0 a0_v, a0_w, 0] and of the quasi-steady inflow
+    v_qs(x, u, v) that ``model.assemble`` writes (module docstring)."""
     n = model.layout.total
     base = context.copy()
     att0 = np.empty((3, 3))
@@ -153,13 +194,13 @@ def linearise_at(model: Model, context: Context, trim_acceleration: np.ndarray
     a_ned = att0 @ trim_acceleration[:3]
     att = np.empty((3, 3))
 
-    def residual(c: Context) -> np.ndarray:
+    def residual(c: Context) -> tuple[np.ndarray, np.ndarray]:
         eq = model.assemble(c)
         quat_to_matrix(c.x[3:7], att)
         acc = np.zeros(n)
         acc[:3] = att.T @ a_ned
         acc[3:6] = trim_acceleration[3:6]
-        return eq.rhs - eq.mass @ acc
+        return eq.rhs - eq.mass @ acc, c.aero[:, AIR_TARGET].copy()
 
     def perturbed_x(i: int, step: float) -> Context:
         c = base.copy()
@@ -178,14 +219,31 @@ def linearise_at(model: Model, context: Context, trim_acceleration: np.ndarray
         c.u[i] += step
         return c
 
-    stiffness = np.empty((n, n))
-    damping = np.empty((n, n))
+    def perturbed_v(j: int, step: float) -> Context:
+        c = base.copy()
+        c.aero[j, AIR_INFLOW] += step
+        return c
+
+    def derivative(perturbed, i: int, step: float) -> tuple[np.ndarray, np.ndarray]:
+        (g_plus, v_plus), (g_minus, v_minus) = residual(perturbed(i, step)), residual(perturbed(i, -step))
+        return (g_plus - g_minus) / (2.0 * step), (v_plus - v_minus) / (2.0 * step)
+
+    rotors = base.aero.shape[0]
+    stiffness, damping = np.empty((n, n)), np.empty((n, n))
+    target_x, target_u = np.empty((rotors, n)), np.empty((rotors, n))
+    force, target_v = np.empty((n, rotors)), np.empty((rotors, rotors))
     for i in range(n):
-        h = STEP_COORDINATE
-        stiffness[:, i] = -(residual(perturbed_x(i, h)) - residual(perturbed_x(i, -h))) / (2.0 * h)
-        h = STEP_SPEED
-        damping[:, i] = -(residual(perturbed_u(i, h)) - residual(perturbed_u(i, -h))) / (2.0 * h)
-    return model.assemble(base).mass, damping, stiffness
+        dg, dv = derivative(perturbed_x, i, STEP_COORDINATE)
+        stiffness[:, i], target_x[:, i] = -dg, dv
+        dg, dv = derivative(perturbed_u, i, STEP_SPEED)
+        damping[:, i], target_u[:, i] = -dg, dv
+    for j in range(rotors):
+        force[:, j], target_v[:, j] = derivative(perturbed_v, j, STEP_SPEED)
+    mass = model.assemble(base).mass
+    rate = 1.0 / base.aero[:, AIR_TAU]
+    inflow = InflowCoupling(force, rate[:, None] * target_x, rate[:, None] * target_u,
+                            rate[:, None] * (target_v - np.eye(rotors)))
+    return mass, damping, stiffness, inflow
 
 
 def linearise_hover(model: Model, rotor_speed_rad_s: float, azimuth_samples: int = AZIMUTH_SAMPLES
@@ -201,24 +259,44 @@ def linearise_hover(model: Model, rotor_speed_rad_s: float, azimuth_samples: int
     for k in range(samples):
         azimuth = 2.0 * math.pi * (k + 0.5) / samples if samples > 1 else 0.0
         context = hover_context(model, rotor_speed_rad_s, azimuth)
-        matrices.append(tuple(m[sub] for m in linearise_at(model, context, trim(model, context))))
+        mass, damping, stiffness, inflow = linearise_at(model, context, trim(model, context))
+        rotors = np.arange(inflow.relax.shape[0])
+        matrices.append((mass[sub], damping[sub], stiffness[sub], inflow.select(free, rotors)))
     bodies = ["body"] * 6
     directions = ["rigid"] * 6
+    owners = [-1] * 6
     for name, kind, first, counts in model.flexible_bodies:
         names = ("lateral", "vertical") if kind == "arm" else ("lag", "flap")
+        rotor = int(name[len(kind)]) - 1  # "arm<j+1>", "blade<j+1><a|b>" (``structure.body_names``)
         for d, count in zip(names, counts):
             bodies += [name] * count
             directions += [d] * count
+            owners += [rotor] * count
     mass, damping, stiffness = (sum(m[i] for m in matrices) / samples for i in range(3))
-    return Linearisation(float(rotor_speed_rad_s), bool(model.fixed_base), mass, damping, stiffness,
-                         tuple(matrices), free, tuple(bodies[i] for i in free), tuple(directions[i] for i in free))
+    inflow = InflowCoupling(*(sum(getattr(m[3], f) for m in matrices) / samples
+                              for f in ("force", "position", "rate", "relax")))
+    return Linearisation(float(rotor_speed_rad_s), bool(model.fixed_base), mass, damping, stiffness, inflow,
+                         tuple(matrices), free, tuple(bodies[i] for i in free), tuple(directions[i] for i in free),
+                         tuple(owners[i] for i in free))
 
 
-def _state_matrix(mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray) -> np.ndarray:
-    """[[0, I], [-M^-1 K, -M^-1 C]]: z' = A z for z = [q, q']."""
-    n = mass.shape[0]
-    return np.block([[np.zeros((n, n)), np.eye(n)],
-                     [-np.linalg.solve(mass, stiffness), -np.linalg.solve(mass, damping)]])
+def _state_matrix(mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray, inflow: InflowCoupling
+                  ) -> np.ndarray:
+    """z' = A z for z = [q, q', v] (``InflowCoupling``):
+    [[0, I, 0], [-M^-1 K, -M^-1 C, M^-1 F], [G_x, G_u, G_v]]."""
+    n, r = mass.shape[0], inflow.relax.shape[0]
+    return np.block([[np.zeros((n, n)), np.eye(n), np.zeros((n, r))],
+                     [-np.linalg.solve(mass, stiffness), -np.linalg.solve(mass, damping),
+                      np.linalg.solve(mass, inflow.force)],
+                     [inflow.position, inflow.rate, inflow.relax]])
+
+
+def _inflow_participation(vectors: np.ndarray, n: int) -> np.ndarray:
+    """Per eigenvector (columns of ``vectors``, of z = [q, q', v] with 2n mechanical states), the inflow states'
+    share of its participation factors |w_ik v_ki| (w_i the left eigenvector: the rows of V^-1; Perez-Arriaga,
+    Verghese & Schweppe 1982), which does not depend on the states' units."""
+    factors = np.abs(np.linalg.inv(vectors).T * vectors)  # (state, mode)
+    return factors[2 * n:].sum(axis=0) / factors.sum(axis=0)
 
 
 def _mode(lam: complex, shape: np.ndarray, state: np.ndarray, weighted: np.ndarray, owners: Sequence[str]
@@ -240,61 +318,73 @@ def _mode(lam: complex, shape: np.ndarray, state: np.ndarray, weighted: np.ndarr
                        state=state)
 
 
+def _no_inflow(n: int) -> InflowCoupling:
+    return InflowCoupling(np.zeros((n, 0)), np.zeros((0, n)), np.zeros((0, n)), np.zeros((0, 0)))
+
+
 def damped_modes(mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray, owners: Sequence[str],
-                 min_hz: float = MIN_MODE_HZ) -> list[VehicleMode]:
-    """The oscillatory modes of M q'' + C q' + K q = 0 with constant coefficients (state-space eigenproblem), by
-    increasing frequency; the energy shares are by ``owners`` (one name per coordinate)."""
+                 min_hz: float = MIN_MODE_HZ, inflow: InflowCoupling | None = None) -> list[VehicleMode]:
+    """The oscillatory structural modes of M q'' + C q' + K q = F v, v' = G_x q + G_u q' + G_v v with constant
+    coefficients (state-space eigenproblem; ``inflow`` None: no inflow states), by increasing frequency; the
+    energy shares are by ``owners`` (one name per coordinate); inflow modes (``INFLOW_SHARE``) left out."""
     n = mass.shape[0]
     if n == 0:
         return []
-    values, vectors = scipy.linalg.eig(_state_matrix(mass, damping, stiffness))
+    values, vectors = scipy.linalg.eig(_state_matrix(mass, damping, stiffness, inflow or _no_inflow(n)))
+    participation = _inflow_participation(vectors, n)
     modes = [_mode(lam, vec[:n], vec, np.real(np.conj(vec[:n]) * (mass @ vec[:n])), owners)
-             for lam, vec in zip(values, vectors.T)
-             if lam.imag > 2.0 * math.pi * min_hz]
+             for lam, vec, p in zip(values, vectors.T, participation)
+             if lam.imag > 2.0 * math.pi * min_hz and p < INFLOW_SHARE]
     return sorted(modes, key=lambda m: m.hz)
 
 
 def floquet_modes(lin: Linearisation, min_hz: float = MIN_MODE_HZ) -> list[VehicleMode]:
-    """The oscillatory modes of the periodic linearisation (rotors spinning) by Floquet theory.
+    """The oscillatory structural modes of the periodic linearisation (rotors spinning) by Floquet theory.
 
     Over one revolution T = 2 pi / Omega the monodromy matrix is the product over the N azimuth samples of the
-    transition of z' = A_k z over the sample's interval T / N (A_k held: the sample is the interval's midpoint,
-    second order in T / N), each by FLOQUET_SUBSTEPS steps of the trapezoidal rule (Cayley transform
-    (I - A h/2)^-1 (I + A h/2): moduli of the multipliers kept, phase error (w h)^2 / 12, 5e-4 at 300 Hz at hover
-    with 64 samples).  Each multiplier mu gives the exponent
+    transition of z' = A_k z (z = [q, q', v]) over the sample's interval T / N (A_k held: the sample is the
+    interval's midpoint, second order in T / N), each by FLOQUET_SUBSTEPS steps of the trapezoidal rule (Cayley
+    transform (I - A h/2)^-1 (I + A h/2): moduli of the multipliers kept, phase error (w h)^2 / 12, 5e-4 at 300 Hz
+    at hover with 64 samples).  Each multiplier mu gives the exponent
     lambda_0 = ln(mu) / T, defined modulo i Omega; its eigenvector z(t) = exp(lambda_0 t) p(t) with p periodic,
     p = sum_h c_h exp(i h Omega t), and the frequency reported is that of the harmonic carrying the most modal
     kinetic energy Re(c_h^H M c_h) (the dominant-harmonic rule): fixed-frame for the arms and the body, the rotating
     frame for modes carried by the blades, whose coordinates rotate.  The damping ratio follows from
     Re(lambda_0) = ln|mu| / T, which is unambiguous; the energy shares are over all harmonics (the average over a
     revolution of p^H M p, by Parseval), since the blades' part of a mode sits in other harmonics than the arms'.
+    Multipliers whose eigenvector's inflow participation (at azimuth 0) is INFLOW_SHARE or more are the inflow's
+    own lags, not structural modes, and are left out.
     """
     n = lin.mass.shape[0]
     if n == 0:
         return []
     samples = len(lin.samples)
     if lin.rotor_speed_rad_s == 0.0 or samples == 1:
-        return damped_modes(lin.mass, lin.damping, lin.stiffness, lin.bodies, min_hz)
+        return damped_modes(lin.mass, lin.damping, lin.stiffness, lin.bodies, min_hz, lin.inflow)
     omega = lin.rotor_speed_rad_s
     period = 2.0 * math.pi / omega
     dt = period / samples
     h = dt / FLOQUET_SUBSTEPS
+    size = 2 * n + lin.inflow.relax.shape[0]
+    eye = np.eye(size)
     steps = []
     for m in lin.samples:  # the trapezoidal rule (Cayley transform) over the sample's interval
         a = _state_matrix(*m) * (0.5 * h)
-        eye = np.eye(2 * n)
         step = np.linalg.solve(eye - a, eye + a)
         steps.append(np.linalg.matrix_power(step, FLOQUET_SUBSTEPS))
-    partial = [np.eye(2 * n)]  # Phi(t_k, 0) at the interval boundaries t_k = k dt
+    partial = [eye]  # Phi(t_k, 0) at the interval boundaries t_k = k dt
     for step in steps:
         partial.append(step @ partial[-1])
     multipliers, vectors = scipy.linalg.eig(partial[-1])
+    participation = _inflow_participation(vectors, n)
     times = dt * np.arange(samples)
     harmonics = np.fft.fftfreq(samples, 1.0 / samples)  # h = 0, 1, ..., -1
     displacement = np.array(partial[:samples])[:, :n, :]
     trajectories = (displacement @ vectors.real) + 1j * (displacement @ vectors.imag)  # (sample, coordinate, mode)
     modes = []
     for i, mu in enumerate(multipliers):
+        if participation[i] >= INFLOW_SHARE:
+            continue
         lam0 = complex(np.log(mu)) / period
         periodic = trajectories[:, :, i] * np.exp(-lam0 * times)[:, None]
         coefficients = np.fft.fft(periodic, axis=0) / samples  # c_h, rows in the order of ``harmonics``
@@ -316,8 +406,9 @@ def component_damping(lin: Linearisation, body: str, slots: Sequence[tuple[str, 
     """Damping ratios of one flexible body's modes in the linearised vehicle, one per slot (direction, Hz of the
     clamped component mode, ``modes.modes_report``).
 
-    The body alone in the averaged linearisation (every other coordinate held at its trim: an arm carries its
-    rotor's inertia, gyroscopic coupling and loads, a blade its centrifugal stiffening and loads); its modes are
+    The body alone in the averaged linearisation with its own rotor's inflow state (every other coordinate and
+    inflow held at its trim: an arm carries its rotor's inertia, gyroscopic coupling and loads, a blade its
+    centrifugal stiffening and loads, and the inflow follows both); its structural modes are
     matched to the slots by the kinetic energy share in the slot's direction, then by the nearest frequency
     (an assignment problem, so that modes mixed by the rotor's gyroscopic coupling are still each used once)."""
     from scipy.optimize import linear_sum_assignment
@@ -327,7 +418,8 @@ def component_damping(lin: Linearisation, body: str, slots: Sequence[tuple[str, 
         raise ValueError(f"{body}: {len(slots)} component modes for {len(idx)} coordinates")
     sub = np.ix_(idx, idx)
     owners = [lin.directions[i] for i in idx]
-    modes = damped_modes(lin.mass[sub], lin.damping[sub], lin.stiffness[sub], owners, min_hz=0.0)
+    inflow = lin.inflow.select(idx, sorted({lin.rotors[i] for i in idx}))
+    modes = damped_modes(lin.mass[sub], lin.damping[sub], lin.stiffness[sub], owners, min_hz=0.0, inflow=inflow)
     if len(modes) != len(slots):
         raise ValueError(f"{body}: {len(modes)} oscillatory modes for {len(slots)} component modes")
     cost = np.array([[1.0 - m.energy_share.get(d, 0.0) + 1e-3 * abs(math.log(m.hz / hz)) for d, hz in slots]
