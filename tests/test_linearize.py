@@ -173,22 +173,23 @@ def test_stand_arm_mode_at_hover_matches_a_free_decay(vehicle):
 
 
 def test_free_vehicle_roll_pitch_mode_at_hover_matches_a_free_decay(vehicle):
-    # The free vehicle at hover: the lowest mode whose largest kinetic energy share is the central body's is the
-    # coupled roll-pitch mode (about 14.5 Hz by issue 15's independent check).  The full simulation started in it
-    # (1 mm in its largest modal coordinate, 100 m up, no ground) rocks the body at that frequency: its angular rate is fitted
-    # over 1 s (14 cycles, decay to about 5 %) with a linear trend for the rigid-body drift of an imperfect start;
-    # frequency within 0.3 % and damping ratio within 5 % (the fit; the roll/pitch partner 0.8 % away).  The
-    # simulation runs at a quarter of its default step: at the default step (26 steps per 4 ms exchange) its
-    # integration adds about 0.007 of damping to this mode (measured: 0.040 against 0.033 at this step and below),
+    # The free vehicle at hover: the mode with the largest kinetic energy share of the central body is the coupled
+    # roll-pitch mode (about 14.5 Hz by issue 15's independent check; with the rotor aerodynamics it is heavily
+    # damped, zeta about 0.25, and the arms carry most of its energy, the body about 12 %).  The full simulation
+    # started in it (1 mm in its largest modal coordinate, 100 m up, no ground) rocks the body at that frequency:
+    # its angular rate, sampled every 1 ms, is fitted over 0.25 s (3.6 cycles, decay to 0.3 %) with a linear trend
+    # for the rigid-body drift of an imperfect start; frequency within 0.3 % and damping ratio within 5 % (the fit;
+    # the roll/pitch partner 0.8 % away).  The simulation runs at a quarter of its default step: at the default step
+    # (26 steps per 4 ms exchange) its integration adds damping (about 0.007 to this mode without aerodynamics),
     # which is the integrator's to answer for, not the linearisation's.
     speed = vehicle.rotor.hover_speed_rad_s
     model = FlexibleModel(vehicle)
     lin = linearise_hover(model, speed)
-    mode = next(m for m in vehicle_modes(lin) if m.dominant[0] == "body")
+    mode = max(vehicle_modes(lin), key=lambda m: m.energy_share.get("body", 0.0))
     assert abs(mode.hz - 14.5) < 0.05 * 14.5, mode.hz
     sim = Simulation(vehicle, on_ground=False, step_s=model.step_s(EXCHANGE_S) / 4.0)
     _start_in_mode(sim, model, mode, lin, speed, 1e-3)
-    times, rate = _run(sim, speed, 1.0, lambda s: s.angular_velocity_frd_rad_s)
+    times, rate = _run(sim, speed, 0.25, lambda s: s.angular_velocity_frd_rad_s, dt=EXCHANGE_S / 4.0)
     axis = int(np.argmax(np.ptp(rate, axis=0)))
     hz, zeta = _fit_decay(times, rate[:, axis], mode.hz, mode.damping_ratio)
     print(f"free at hover: linearised {mode.hz:.4f} Hz zeta {mode.damping_ratio:.4f}; "
