@@ -311,7 +311,10 @@ def test_first_flap_mode_damping_at_hover(paper):
 
 def test_modes_damping_ratio_matches_free_decay(paper):
     """``xsf-sitl modes``' damping ratio of the first flap mode at hover against the simulated free decay.
-    Tolerance 10 %, as above (the linearisation has no inflow feedback); measured 2.5 % apart."""
+    Tolerance 10 %, as above: the decay of blade 1a alone rings in both of its rotor's first flap modes, the
+    collective one (whose thrust the rotor's inflow state feeds back on, zeta 0.0424 linearised) and the
+    differential one (no net thrust, 0.0447), where the component alone with its rotor's inflow has 0.0436;
+    measured 2.9 % apart."""
     from xsf_sitl.dynamics.modes import modes_report
 
     hover = paper.rotor.hover_speed_rad_s
