@@ -319,6 +319,7 @@ def _mode(lam: complex, shape: np.ndarray, state: np.ndarray, weighted: np.ndarr
 
 
 def _no_inflow(n: int) -> InflowCoupling:
+    """The coupling of n coordinates to no inflow state."""
     return InflowCoupling(np.zeros((n, 0)), np.zeros((0, n)), np.zeros((0, n)), np.zeros((0, 0)))
 
 
