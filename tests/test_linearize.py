@@ -114,6 +114,17 @@ def _fit_decay(times: np.ndarray, signal: np.ndarray, hz: float, zeta: float) ->
     return w_d / (2.0 * math.pi), sigma / math.hypot(sigma, w_d)
 
 
+def _assert_decays_as(label: str, times: np.ndarray, signal: np.ndarray, mode, zeta_tol: float) -> None:
+    """The free decay ``signal`` (the largest-swinging column if 2-D) at the mode's frequency within 0.3 % and its
+    damping ratio within ``zeta_tol`` (relative), printed beside the linearisation's."""
+    if signal.ndim == 2:
+        signal = signal[:, int(np.argmax(np.ptp(signal, axis=0)))]
+    hz, zeta = _fit_decay(times, signal, mode.hz, mode.damping_ratio)
+    print(f"{label}: linearised {mode.hz:.4f} Hz zeta {mode.damping_ratio:.5f}; free decay {hz:.4f} Hz zeta {zeta:.5f}")
+    assert abs(hz / mode.hz - 1.0) < 3e-3
+    assert abs(zeta / mode.damping_ratio - 1.0) < zeta_tol
+
+
 def _start_in_mode(sim: Simulation, model: FlexibleModel, mode, lin, speed: float, amplitude: float) -> None:
     """The simulation at the linearisation's trim at azimuth 0 plus the real part of the mode's state there, scaled
     so that its largest modal coordinate is ``amplitude`` (m) and real."""
@@ -164,12 +175,7 @@ def test_stand_arm_mode_at_hover_matches_a_free_decay(vehicle):
     _start_in_mode(sim, model, mode, lin, speed, 1e-3)
     arm = int(mode.dominant[0][3:]) - 1
     times, tip = _run(sim, speed, 1.0, lambda s: s.arm_tip_deflection_m[arm])
-    direction = int(np.argmax(np.ptp(tip, axis=0)))
-    hz, zeta = _fit_decay(times, tip[:, direction], mode.hz, mode.damping_ratio)
-    print(f"stand at hover: linearised {mode.hz:.4f} Hz zeta {mode.damping_ratio:.4f}; "
-          f"free decay {hz:.4f} Hz zeta {zeta:.4f}")
-    assert abs(hz / mode.hz - 1.0) < 3e-3
-    assert abs(zeta / mode.damping_ratio - 1.0) < 0.05
+    _assert_decays_as("stand at hover", times, tip, mode, 0.05)
 
 
 def test_free_vehicle_roll_pitch_mode_at_hover_matches_a_free_decay(vehicle):
@@ -190,18 +196,14 @@ def test_free_vehicle_roll_pitch_mode_at_hover_matches_a_free_decay(vehicle):
     sim = Simulation(vehicle, on_ground=False, step_s=model.step_s(EXCHANGE_S) / 4.0)
     _start_in_mode(sim, model, mode, lin, speed, 1e-3)
     times, rate = _run(sim, speed, 0.25, lambda s: s.angular_velocity_frd_rad_s, dt=EXCHANGE_S / 4.0)
-    axis = int(np.argmax(np.ptp(rate, axis=0)))
-    hz, zeta = _fit_decay(times, rate[:, axis], mode.hz, mode.damping_ratio)
-    print(f"free at hover: linearised {mode.hz:.4f} Hz zeta {mode.damping_ratio:.4f}; "
-          f"free decay {hz:.4f} Hz zeta {zeta:.4f}")
-    assert abs(hz / mode.hz - 1.0) < 3e-3
-    assert abs(zeta / mode.damping_ratio - 1.0) < 0.05
+    _assert_decays_as("free at hover", times, rate, mode, 0.05)
 
 
 def test_stand_blade_flap_mode_at_hover_matches_a_free_decay(vehicle):
     # The blades' first flap mode on the stand at hover (the lowest mode whose largest kinetic energy share is a
-    # blade's; rotating frame, where the blade's own coordinates live), collective with the arm.  The simulation started in it (0.2 mm) and sampled every two integration steps (the mode sits near the 4 ms
-    # exchange's Nyquist frequency) decays at the same frequency within 0.3 % and damping within 10 % over 0.3 s
+    # blade's; rotating frame, where the blade's own coordinates live), collective with the arm.  The simulation
+    # started in it (0.2 mm) and sampled every two integration steps (the mode sits near the 4 ms exchange's Nyquist
+    # frequency) decays at the same frequency within 0.3 % and damping within 10 % over 0.3 s
     # (35 cycles, decay to 80 %: the log decrement of a lightly damped mode is the fit's weakest number).
     speed = vehicle.rotor.hover_speed_rad_s
     model = FlexibleModel(vehicle, fixed_base=True)
@@ -211,11 +213,7 @@ def test_stand_blade_flap_mode_at_hover_matches_a_free_decay(vehicle):
     _start_in_mode(sim, model, mode, lin, speed, 2e-4)
     j, b = int(mode.dominant[0][5]) - 1, "ab".index(mode.dominant[0][6])
     times, tip = _run(sim, speed, 0.3, lambda s: s.blade_tip_deflection_m[j, b, 1], dt=2.0 * sim.step_s)
-    hz, zeta = _fit_decay(times, tip, mode.hz, mode.damping_ratio)
-    print(f"stand blade flap at hover: linearised {mode.hz:.4f} Hz zeta {mode.damping_ratio:.5f}; "
-          f"free decay {hz:.4f} Hz zeta {zeta:.5f}")
-    assert abs(hz / mode.hz - 1.0) < 3e-3
-    assert abs(zeta / mode.damping_ratio - 1.0) < 0.10
+    _assert_decays_as("stand blade flap at hover", times, tip, mode, 0.10)
 
 
 @pytest.mark.xfail(strict=True, reason="with the blade-element aerodynamics, blade 1a started from one displaced "
