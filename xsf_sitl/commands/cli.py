@@ -158,7 +158,7 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
     print(f"xsf-sitl: warning: {message}", file=sys.stderr, flush=True)
 
 
-def _note_compiling(*models: str) -> None:
+def _compile_kernels_first(*models: str) -> None:
     """Compile the kernels of ``models`` in a child process when numba's cache lacks them (a fresh install), so
     that this run loads them from the cache as every later run does (``dynamics.precompile``)."""
     from ..dynamics.precompile import ensure_compiled
@@ -173,7 +173,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from .openloop import run_open_loop
 
     vehicle = load_vehicle(find_vehicle(args.vehicle))
-    _note_compiling(args.model)
+    _compile_kernels_first(args.model)
     motors = _floats(args.throttle, 4, "--throttle")
     swivels = _floats(args.swivel, 2, "--swivel")
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM ends the run like Ctrl-C: files closed
@@ -253,7 +253,7 @@ def _cmd_serve(args: argparse.Namespace) -> int:
 
         load_signing_key(args.signing_key)  # a bad file: one error line here, before anything starts
     vehicle = load_vehicle(find_vehicle(args.vehicle))
-    _note_compiling(args.model)
+    _compile_kernels_first(args.model)
     if not args.rate > 0:
         raise ValueError(f"--rate must be positive, got {args.rate}")
     if args.transport == "udp" and args.port == 0 and args.autopilot == "px4":
@@ -318,7 +318,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     from .fly import fly_mission, instance_system_id
 
     vehicle = load_vehicle(find_vehicle(args.vehicle))
-    _note_compiling(args.model)
+    _compile_kernels_first(args.model)
     _check_speed(args.speed)
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM ends the flight like Ctrl-C
     instance_system_id(args.instance)  # checked before flying
@@ -337,7 +337,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from .fly import instance_system_id
 
     vehicle = load_vehicle(find_vehicle(args.vehicle))
-    _note_compiling("flexible", "rigid")
+    _compile_kernels_first("flexible", "rigid")
     _check_speed(args.speed)
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM ends the flights like Ctrl-C
     record = {"path": args.record} if args.record else None
