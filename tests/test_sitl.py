@@ -118,8 +118,10 @@ def test_sensor_rates_and_units_at_rest(xsf):
 
 def test_hover_command_keeps_vehicle_airborne(xsf):
     # The autopilot arms, climbs at 1.15 x hover speed for 1.5 s, then holds the hover command: the vehicle stays
-    # off the ground and stops accelerating (ground truth from HIL_STATE_QUATERNION: vertical acceleration over
-    # the last 1.5 s below 0.1 m/s^2; the rigid model's thrust at hover speed equals the weight to 0.03 %).
+    # off the ground and its climb dies away with the rotors' heave damping (ground truth from HIL_STATE_QUATERNION
+    # over the last 1.5 s: the vertical acceleration opposes the climb, a = Z_w v with Z_w about -0.44 1/s, the
+    # aerodynamics issue's blade-element estimate for this rotor; bounds -0.7..-0.2 1/s for the inflow's lag and the
+    # mean over a window in which v changes).
     hover = xsf.rotor.hover_speed_rad_s / xsf.rotor.max_speed_rad_s
 
     def policy(frame):
@@ -135,7 +137,9 @@ def test_hover_command_keeps_vehicle_airborne(xsf):
     assert altitude > 0.5, altitude
     late = [s for s in states if s.time_usec >= 2_500_000]
     accel = (late[-1].vz - late[0].vz) * 1e-2 / ((late[-1].time_usec - late[0].time_usec) * 1e-6)
-    assert abs(accel) < 0.1, accel
+    climb = sum(s.vz for s in late) * 1e-2 / len(late)  # NED: negative while climbing
+    assert climb < -0.1, climb
+    assert -0.7 < accel / climb < -0.2, (accel, climb)
 
 
 def _hover_spectrum(xsf, model):
