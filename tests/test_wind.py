@@ -312,8 +312,9 @@ def run_cli(*args: str, cwd=None) -> subprocess.CompletedProcess:
 
 
 def test_simulate_writes_wind_and_thrust_columns(vehicle, tmp_path):
-    # --wind 3,0,0: every row's wind columns are 3, 0, 0 exactly; the thrust columns are k_L w^2 of the rotor
-    # speed columns (1e-8: the CSV's 9 significant digits on both).
+    # --wind 3,0,0: every row's wind columns are 3, 0, 0 exactly; the thrust columns are the blade elements' thrust:
+    # once a rotor is past 300 rad/s, between 0.8 and 1.4 times k_L w^2 of its speed column (on the ground: ground
+    # effect up to 4/3 at z = R/2, the inflow lagging the spin-up, the 3 m/s edgewise wind a few per cent).
     path = tmp_path / "wind.csv"
     proc = run_cli("simulate", "--model", "rigid", "--duration", "0.1", "--wind", "3,0,0", "--csv", str(path))
     assert proc.returncode == 0, proc.stderr
@@ -321,13 +322,16 @@ def test_simulate_writes_wind_and_thrust_columns(vehicle, tmp_path):
         rows = list(csv.DictReader(f))
     assert len(rows) == 26
     assert list(rows[0])[-7:] == ["wind_n_m_s", "wind_e_m_s", "wind_d_m_s", *(f"rotor{j}_thrust_n" for j in range(1, 5))]
+    checked = 0
     for row in rows:
         assert (row["wind_n_m_s"], row["wind_e_m_s"], row["wind_d_m_s"]) == ("3", "0", "0")
         for j in range(1, 5):
             speed = float(row[f"rotor{j}_speed_rad_s"])
-            assert float(row[f"rotor{j}_thrust_n"]) == pytest.approx(
-                vehicle.rotor.lift_coefficient_n_s2 * speed**2, rel=1e-8, abs=1e-12)
-    assert float(rows[-1]["rotor1_thrust_n"]) > 1.0  # spun up: a real check
+            if speed > 300.0:
+                checked += 1
+                ratio = float(row[f"rotor{j}_thrust_n"]) / (vehicle.rotor.lift_coefficient_n_s2 * speed**2)
+                assert 0.8 < ratio < 1.4, (row["time_s"], j, ratio)
+    assert checked >= 20 and float(rows[-1]["rotor1_thrust_n"]) > 1.0  # spun up: a real check
 
 
 BAD_FLAGS = [
