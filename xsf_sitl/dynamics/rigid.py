@@ -41,7 +41,7 @@ RIGID_FIELDS = (
     Field("ground", "GroundTables", "", "the landing gear"),
     Field("aero", "AeroTables", "", "rotor and body aerodynamics, the flexible model's"),
 )
-RigidTables = table_type("RigidTables", RIGID_FIELDS, "Everything the rigid kernel reads.")
+RigidTables = table_type("RigidTables", RIGID_FIELDS, "Everything the rigid kernel reads.", __name__)
 
 
 def _undeformed_points(t: FlexibleTables, mast: float) -> tuple[np.ndarray, np.ndarray]:

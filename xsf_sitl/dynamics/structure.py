@@ -52,11 +52,16 @@ class Field(NamedTuple):
     meaning: str
 
 
-def table_type(name: str, fields: tuple[Field, ...], doc: str) -> type:
-    """The NamedTuple the kernels read, one member per declared field (arrays, or floats for shape "")."""
+def table_type(name: str, fields: tuple[Field, ...], doc: str, module: str = __name__) -> type:
+    """The NamedTuple the kernels read, one member per declared field (arrays, or floats for shape "").
+
+    ``module``: the module that binds it to ``name``, so that pickle finds the class by reference: numba's cache
+    index keys each compiled kernel on its argument types, and a class pickled by value is a new class in every
+    process, which no cached kernel matches (the kernel would compile again in every run)."""
     kinds = {"": float, "int": int}
     cls = NamedTuple(name, [(f.name, kinds.get(f.shape, np.ndarray if f.shape.startswith("(") else tuple))
                             for f in fields])
+    cls.__module__ = module
     lines = [f"    {f.name} {f.shape or 'scalar'} [{f.units}]: {f.meaning}" for f in fields]
     cls.__doc__ = doc + "\n\n" + "\n".join(lines)
     return cls
