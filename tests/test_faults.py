@@ -221,7 +221,9 @@ def test_signal_during_fly_prints_the_summary_and_leaves_a_readable_recording(tm
     result = verify(path)
     assert result.returncode == 0, result.stdout + result.stderr
     times, _ = recorded_altitudes(path)
-    assert times[-1] == pytest.approx(flown, abs=0.051)  # everything up to the end (the summary rounds to 0.1 s)
+    # everything up to the end: the summary rounds to 0.1 s (0.05), and the signal can land between a step and
+    # the observers that record it (one exchange, 4 ms)
+    assert times[-1] == pytest.approx(flown, abs=0.05 + EXCHANGE_PERIOD_S + 1e-6)
     firmware = subprocess.run(["pgrep", "-f", "firmware_bridge.firmware.*--gcs-output none"], capture_output=True)
     assert firmware.returncode == 1, firmware.stdout  # no firmware process left behind
 
