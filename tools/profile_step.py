@@ -1,4 +1,4 @@
-"""Where one time step of the flexible model goes: assembly, solve, rest (printed numbers, not a test).
+"""Where one time step of the flexible model goes: assembly (and its aerodynamic part), solve, rest (printed numbers, not a test).
 
     python tools/profile_step.py [--modes 1 2 3 4] [--lag-modes N] [--repeat 3]
 
@@ -26,15 +26,15 @@ def main() -> None:
     args = p.parse_args()
     vehicle = load_vehicle(default_vehicle_path())
     print("solve: block-arrow Cholesky (linalg.block_arrow_solve)")
-    print(f"{'modes':>5}{'lag':>4}{'DOF':>5}{'h [us]':>8}{'assembly':>10}{'solve':>8}{'rest':>8}{'step':>8}"
-          f"{'x real time':>13}")
+    print(f"{'modes':>5}{'lag':>4}{'DOF':>5}{'h [us]':>8}{'assembly':>10}{'(aero)':>8}{'solve':>8}{'rest':>8}"
+          f"{'step':>8}{'x real time':>13}")
     for modes in args.modes:
         sim, command = hovering(vehicle.with_modes(modes, args.lag_modes), "flexible")
         sim.step(command, [0.0, 0.0], CHUNK_S)  # warm up: arms bent, rotors turning
         step = min(_timed_chunk(sim, command) for _ in range(args.repeat))
-        assembly, solve = step_split(sim, args.repeat)
+        assembly, aero, solve = step_split(sim, args.repeat)
         print(f"{modes:>5}{sim.layout.blade_lag_modes:>4}{sim.layout.total:>5}{1e6 * sim.step_s:>8.2f}"
-              f"{assembly:>10.2f}{solve:>8.2f}{step - assembly - solve:>8.2f}{step:>8.2f}"
+              f"{assembly:>10.2f}{aero:>8.2f}{solve:>8.2f}{step - assembly - solve:>8.2f}{step:>8.2f}"
               f"{sim.step_s / (1e-6 * step):>13.2f}")
 
 

@@ -42,7 +42,7 @@ import math
 
 import numpy as np
 
-from .jit import kernel
+from .jit import generic_kernel, kernel
 
 PITT_PETERS_TAU = 0.849 / 4.0  # tau = 0.849 / (4 lambda Omega) (Pitt & Peters 1981): tau V_T / R
 INFLOW_MIN_MASS_FLOW_M_S = 1.0  # floor of V_T in tau: a stopped rotor in still air relaxes in <= 0.21 R s/m
@@ -55,31 +55,38 @@ DISC_AZIMUTHS = 8  # azimuths of the rigid model's disc integration (``disc_load
 
 
 @kernel
-def section(alpha, A):
+def polar(A):
+    """The section constants of ``A`` as a tuple of floats (passes no array: no reference counting per call)."""
+    return (A.lift_slope, A.zero_lift_angle, A.stall_angle, A.stall_blend, A.profile_drag, 0.5 * A.density * A.chord)
+
+
+@generic_kernel
+def section(alpha, P):
     """(C_L, C_D, dC_L/dalpha, dC_D/dalpha) of the bounded polar at angle of attack ``alpha`` (module docstring);
     ``A``: ``structure.AeroTables``."""
-    ae = alpha - A.zero_lift_angle
+    lift_slope, zero_lift_angle, stall_angle, stall_blend, profile_drag, _ = P
+    ae = alpha - zero_lift_angle
     if ae < -math.pi or ae >= math.pi:  # to [-pi, pi)
         ae -= 2.0 * math.pi * math.floor((ae + math.pi) / (2.0 * math.pi))
-    s = (abs(ae) - A.stall_angle) / A.stall_blend
+    s = (abs(ae) - stall_angle) / stall_blend
     if s <= 0.0:
-        return A.lift_slope * ae, A.profile_drag, A.lift_slope, 0.0
+        return lift_slope * ae, profile_drag, lift_slope, 0.0
     sn, cs = math.sin(ae), math.cos(ae)
     cl_fp = 2.0 * sn * cs
-    cd_fp = A.profile_drag + 2.0 * sn * sn
+    cd_fp = profile_drag + 2.0 * sn * sn
     dcl_fp = 2.0 * (cs * cs - sn * sn)
     dcd_fp = 4.0 * sn * cs
     if s >= 1.0:
         return cl_fp, cd_fp, dcl_fp, dcd_fp
     w = s * s * (3.0 - 2.0 * s)
-    dw = 6.0 * s * (1.0 - s) / A.stall_blend * (1.0 if ae > 0.0 else -1.0)
-    cl_at = A.lift_slope * ae
-    return ((1.0 - w) * cl_at + w * cl_fp, (1.0 - w) * A.profile_drag + w * cd_fp,
-            (1.0 - w) * A.lift_slope + w * dcl_fp + dw * (cl_fp - cl_at), w * dcd_fp + dw * (cd_fp - A.profile_drag))
+    dw = 6.0 * s * (1.0 - s) / stall_blend * (1.0 if ae > 0.0 else -1.0)
+    cl_at = lift_slope * ae
+    return ((1.0 - w) * cl_at + w * cl_fp, (1.0 - w) * profile_drag + w * cd_fp,
+            (1.0 - w) * lift_slope + w * dcl_fp + dw * (cl_fp - cl_at), w * dcd_fp + dw * (cd_fp - profile_drag))
 
 
-@kernel
-def blade_element(u_t, u_p, theta, k_ge, A):
+@generic_kernel
+def blade_element(u_t, u_p, theta, k_ge, P):
     """Force per unit span (f_t along the blade's motion, f_n along the rotor axis, down) of a section at pitch
     ``theta`` in the relative air (u_t, u_p), and its damping derivatives c_n = df_n/du_p, c_t = -df_t/du_t, each
     at least 0 (they enter the iteration matrix only, not the loads).  Module docstring."""
@@ -87,10 +94,12 @@ def blade_element(u_t, u_p, theta, k_ge, A):
     if u2 <= 0.0:
         return 0.0, 0.0, 0.0, 0.0
     u = math.sqrt(u2)
-    cl, cd, dcl, dcd = section(theta - math.atan2(u_p, u_t), A)
+    # inflow angle: atan2, by the cheaper atan where the section moves forward into the air (all but reversed flow)
+    phi = math.atan(u_p / u_t) if u_t > 0.0 else math.atan2(u_p, u_t)
+    cl, cd, dcl, dcd = section(theta - phi, P)
     cl *= k_ge
     dcl *= k_ge
-    k = 0.5 * A.density * A.chord
+    k = P[5]
     f_t = k * u * (-cl * u_p - cd * u_t)
     f_n = k * u * (-cl * u_t + cd * u_p)
     # d alpha / du_p = -u_t / U^2, d alpha / du_t = u_p / U^2, dU/du = u / U
@@ -206,7 +215,7 @@ def disc_loads(v_rel, omega, spin_rate, inflow, k_ge, A):
             vz = v_rel[2] + wx * ry - wy * rx
             ux, uy, uz = -vx, -vy, inflow - vz
             u_t = -sgn * (-sp * ux + cp * uy)
-            f_t, f_n, _, _ = blade_element(u_t, uz, A.station_pitch[i], k_ge, A)
+            f_t, f_n, _, _ = blade_element(u_t, uz, A.station_pitch[i], k_ge, polar(A))
             wgt = share * A.station_dr[i]
             gx = -sp * sgn * f_t * wgt
             gy = cp * sgn * f_t * wgt
@@ -231,7 +240,7 @@ def hover_loads(pitch: np.ndarray, profile_drag: float, speed: float, A, station
     def loads(v: float) -> tuple[float, float]:
         t = q = 0.0
         for ri, wi, th in zip(r, dr, pitch):
-            f_t, f_n, _, _ = blade_element(speed * ri, v, th, 1.0, tables)
+            f_t, f_n, _, _ = blade_element(speed * ri, v, th, 1.0, polar(tables))
             t -= A.blades * wi * f_n
             q -= A.blades * wi * f_t * ri
         return t, q

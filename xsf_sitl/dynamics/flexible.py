@@ -45,7 +45,7 @@ from typing import NamedTuple
 import numpy as np
 from .jit import kernel
 
-from .aero import AIR_INFLOW, blade_element, body_drag, ground_factor, inflow_update
+from .aero import AIR_INFLOW, blade_element, polar, body_drag, ground_factor, inflow_update
 from .ground import ground_contact
 from .rotation import quat_to_matrix
 from .structure import ROTORS, DofLayout
@@ -492,8 +492,8 @@ def _beam_add(acc, mom, row, rot, wo, go, omega, alpha, q, qd, oy, ny, oz, nz, s
 
 
 @kernel
-def _blade_aero_add(acc, mom, row, rot, wo, v_hub, om_h, q, qd, oy, ny, oz, nz, sgn, inflow, k_ge, radii, phi, A,
-                    damp):
+def _blade_aero_add(acc, mom, row, rot, wo, v_hub, om_h, q, qd, oy, ny, oz, nz, sgn, inflow, k_ge, radii, pitch, span,
+                    phi, P, damp):
     """Add a blade's blade-element loads (``aero.blade_element``) at its quadrature stations to its moments.
 
     In blade axes (x span, y lag = towards increasing azimuth, z flap = the rotor axis, down; R = ``rot`` to arm
@@ -503,12 +503,11 @@ def _blade_aero_add(acc, mom, row, rot, wo, v_hub, om_h, q, qd, oy, ny, oz, nz, 
     the arm's deflection rates), so the air meets it at u = (0, 0, inflow) - V_i: u_t = -sgn u_y against the
     blade's motion (it moves along sgn e_y), u_p = u_z through the disc.  Its load F_i = dr_i (0, sgn f_t, f_n)
     is a point load at the station: it adds sum F, sum rho x F and per mode sum phi_k F (rotated by R) to the
-    moments; sum W x F adds W_o x sum F.  ``radii``, ``phi``: the stations' radii and the blade modes there;
-    ``A``: ``structure.AeroTables``.  ``damp`` (2 rows per station): each station's damping derivatives dr_i
+    moments; sum W x F adds W_o x sum F.  ``radii``, ``pitch``, ``span``, ``phi``: the stations' radii, pitch, span
+    and the blade modes there; ``P``: the section's ``aero.polar``.  ``damp`` (2 rows per station): each station's damping derivatives dr_i
     (c_n, c_t) for ``_blade_aero_damping``, and its load (F_y, F_z).  Returns the moments, the blade's thrust (N,
     along -z) and its torque against the spin (N m).
     """
-    pitch, span = A.station_pitch, A.station_dr
     n = max(ny, nz)
     ob = _to_local(rot, om_h)
     vb = _to_local(rot, v_hub)
@@ -525,7 +524,7 @@ def _blade_aero_add(acc, mom, row, rot, wo, v_hub, om_h, q, qd, oy, ny, oz, nz, 
             zd += phi[k, i] * qd[oz + k]
         vy = vb[1] + ob[2] * r - ob[0] * z + yd
         vz = vb[2] + ob[0] * y - ob[1] * r + zd
-        f_t, f_n, c_n, c_t = blade_element(sgn * vy, inflow - vz, pitch[i], k_ge, A)
+        f_t, f_n, c_n, c_t = blade_element(sgn * vy, inflow - vz, pitch[i], k_ge, P)
         w = span[i]
         fy = sgn * f_t * w
         fz = f_n * w
@@ -558,15 +557,17 @@ def _blade_aero_damping(first_lag, nbl, first_flap, nbm, phi, damp, ct):
     """The blade's aerodynamic damping in the iteration matrix: C_t += sum_i dr_i c_n,i phi_k phi_l on its flap
     block, sum_i dr_i c_t,i phi_k phi_l on its lag block (station rates enter u_p and u_t with phi_k: the partial
     derivatives of ``_blade_aero_add``'s generalised forces; the loads themselves are exact, this only steers the
-    Newton correction)."""
-    for i in range(phi.shape[1]):
-        cn, cl = damp[2 * i, 0], damp[2 * i, 1]
-        for k in range(nbm):
-            for l in range(nbm):
-                ct[first_flap + k, first_flap + l] += cn * phi[k, i] * phi[l, i]
-        for k in range(nbl):
-            for l in range(nbl):
-                ct[first_lag + k, first_lag + l] += cl * phi[k, i] * phi[l, i]
+    Newton correction).  Each entry is one sum over the stations (``damp[2 i]`` = dr_i (c_n, c_t)), written once."""
+    for dd in range(2):
+        first, nd = (first_flap, nbm) if dd == 0 else (first_lag, nbl)
+        for k in range(nd):
+            for l in range(k + 1):
+                acc = 0.0
+                for i in range(phi.shape[1]):
+                    acc += damp[2 * i, dd] * phi[k, i] * phi[l, i]
+                ct[first + k, first + l] += acc
+                if l < k:
+                    ct[first + l, first + k] += acc
 
 
 @kernel
@@ -585,15 +586,15 @@ def _arm_column(c, nam, phi_tip, dphi_tip, ey1):
 
 
 @kernel
-def _blade_columns(T, frame, base, bo, rb, nbl, nj, rot, c0, ey1, mom, mass, rhs):
+def _blade_columns(nam, nbm, blade_mphi, blade_mphiphi, arm_phi_tip, arm_dphi_tip, frame, base, bo, rb, nbl, nj,
+                   rot, c0, ey1, mom, mass, rhs):
     """One blade's mode columns of its rotor block: J = phi_k(r) u, u the blade's lag axis R e_y for its first
     ``nbl`` coordinates (from local index ``bo``), the rotor axis R e_z for the flap ones.  From its moments
     (``mom[rb + k]`` = F_k = sum m phi_k W, ``mom[rb + nbm + k]`` = L_k = sum phi_k e): M_t,k = (sum m phi_k) u,
     M_theta,k = (sum m phi_k c0 + F_k) x u, M_arm c,k = (sum m phi_k) a_c u.d_c + u.(B_c x F_k), f_k = u.L_k and
     the constant modal mass sum m phi_k phi_l within one direction (lag and flap are orthogonal), body axes for the
-    rigid rows."""
-    nam = T.layout.arm_modes
-    nbm = T.layout.flap_modes
+    rigid rows.  ``nam``, ``nbm``: arm modes per direction and blade flap modes; the arrays are the tables' own
+    (``structure.FLEXIBLE_FIELDS``)."""
     na = 2 * nam
     for dd in range(2):
         u = (rot[0][1], rot[1][1], rot[2][1]) if dd == 0 else (rot[0][2], rot[1][2], rot[2][2])
@@ -603,7 +604,7 @@ def _blade_columns(T, frame, base, bo, rb, nbl, nj, rot, c0, ey1, mom, mass, rhs
             g = base + first + k
             f_k = (mom[rb + k, 0], mom[rb + k, 1], mom[rb + k, 2])
             l_k = (mom[rb + nbm + k, 0], mom[rb + nbm + k, 1], mom[rb + nbm + k, 2])
-            mb = T.blade_mphi[k]
+            mb = blade_mphi[k]
             tvb = _to_body(frame, (mb * u[0], mb * u[1], mb * u[2]))
             rvb = _to_body(frame, _cross(_axpy(mb, c0, f_k), u))
             for i in range(3):
@@ -611,189 +612,197 @@ def _blade_columns(T, frame, base, bo, rb, nbl, nj, rot, c0, ey1, mom, mass, rhs
                 mass[3 + i, g] = mass[g, 3 + i] = rvb[i]
             rhs[g] = _dot(u, l_k)
             for ca in range(na):
-                _, d, a, bc = _arm_column(ca, nam, T.arm_phi_tip, T.arm_dphi_tip, ey1)
+                _, d, a, bc = _arm_column(ca, nam, arm_phi_tip, arm_dphi_tip, ey1)
                 val = mb * a * _dot(u, d) + _dot(u, _cross(bc, f_k))
                 mass[g, base + ca] = mass[base + ca, g] = val
             for c2 in range(na, nj):
                 mass[g, base + c2] = 0.0
             for k2 in range(nd):
-                mass[g, base + first + k2] = T.blade_mphiphi[k, k2]
+                mass[g, base + first + k2] = blade_mphiphi[k, k2]
 
 
 @kernel
-def _rotor_block(j, q, qd, rotor, T, omega, g_body, v_air, down, height, aero, mass, rhs, kt, ct, mom, damp):
-    """Rotor j's contribution to M, f, K_t and C_t by mass moments (see ``assemble_flexible``).
+def _rotor_blocks(q, qd, rotor, T, omega, g_body, v_air, down, height, aero, mass, rhs, kt, ct, mom, damp):
+    """Each rotor j's contribution to M, f, K_t and C_t by mass moments (see ``assemble_flexible``).
 
     ``v_air``: O_c's velocity relative to the air, ``down`` the NED down axis (both body axes), ``height``: O_c's
     height above the ground; ``aero``: the rotors' inflow states, and where rotor j's outputs go
-    (``aero.inflow_update``)."""
+    (``aero.inflow_update``).  One call for the four rotors: numba takes a reference to every array of the tables
+    ``T`` on each call, so a call per rotor would cost four times that."""
     lay = T.layout
+    section_polar = polar(T.aero)
     nam = lay.arm_modes
     nbm = lay.flap_modes
     nbl = lay.lag_modes  # at most nbm
     na = 2 * nam
     nj = lay.per_rotor
-    base = lay.arm_first[j]
-    o = base - 6
-    frame = T.arm_frame[j]
-    ra = _to_arm(frame, T.arm_root[j])
-    om = _to_arm(frame, omega)
-    ga = _to_arm(frame, g_body)
-    sgn = T.spin_sign[j]
-    speed, psid, psidd, psi, beta, betad, betadd, cb, sbeta = _rotor_motion(rotor, j, sgn)
-    mast = T.mast
-    tip, tipd, ru, ey1, omu, omub = _arm_tip(T.arm_phi_tip, T.arm_dphi_tip, q, qd, o, nam, T.arm_length)
-    c0 = (ra[0] + tip[0], ra[1] + tip[1], ra[2] + tip[2])
-    # ---- the arm's points in closed form (``_beam_add``): beam axes = arm axes, origin the root (fixed in the body)
-    go = _axpy(-1.0, _cross(om, _cross(om, ra)), ga)
-    arm = _beam_add(NO_MOMENTS, mom, 0, IDENTITY3, ra, go, om, ZERO3, q, qd, o, nam, o + nam, nam,
-                    T.arm_sums, T.arm_mphi, T.arm_mxphi, T.arm_mphiphi)
-    # ---- points carried by the arm tip, moments in W = R_u w (s = c0 + W).  The stator cloud and the hub ring are
-    # rigid: each enters in closed form from its constant moments (``_cloud_add``).
-    smo = T.stator_moments
-    ms = smo[0]
-    big_w, pd, pb = _tip_point(tipd, ru, omu, omub, (smo[1], smo[2], smo[3]), ZERO3, ZERO3)
-    e = _bias_load(ms, _axpy(1.0, big_w, c0), pd, pb, (ms * ga[0], ms * ga[1], ms * ga[2]), om)
-    om_s = (om[0] + omu[0], om[1] + omu[1], om[2] + omu[2])
-    al_s = _axpy(1.0, _cross(om, omu), omub)
-    sd = _congruence(ru, (smo[4], smo[5], smo[6], smo[7], smo[8], smo[9]))
-    car = _cloud_add(NO_MOMENTS, ms, big_w, e, sd, om_s, al_s)
-    cpsi, spsi = math.cos(psi), math.sin(psi)
-    # the rotor centre H: the hub ring's centroid (the ring is centred on the axis) and the blades' origin;
-    # g - a_b(H) per unit mass from its kinematics
-    w, wd, wb = _rotor_offset(ZERO3, ZERO3, cpsi, spsi, psid, psidd, cb, sbeta, betad, betadd, mast)
-    w_h, pd, pb = _tip_point(tipd, ru, omu, omub, w, wd, wb)
-    s_h = _axpy(1.0, w_h, c0)
-    go = _bias_load(1.0, s_h, pd, pb, ga, om)
-    # its velocity relative to the air and its height (arm axes)
-    v_hub = _axpy(1.0, _axpy(1.0, _to_arm(frame, v_air), _cross(om, s_h)), pd)
-    z_hub = height - _dot(_to_arm(frame, down), s_h)
-    hmo = T.hub_moments
-    mh = hmo[0]
-    # rotor frame relative to the tip section: nu = betad e_x + psid n, n = R_x e_z; its rate (e_x x n = (0, -cb, -sb))
-    nua = _matvec(ru, (betad, -psid * sbeta, psid * cb))
-    nuda = _matvec(ru, (betadd, -psidd * sbeta - psid * betad * cb, psidd * cb - psid * betad * sbeta))
-    om_h = (om_s[0] + nua[0], om_s[1] + nua[1], om_s[2] + nua[2])
-    al_h = _axpy(1.0, _cross(om_s, nua), _axpy(1.0, nuda, al_s))
-    rxz = ((cpsi, -spsi, 0.0), (cb * spsi, cb * cpsi, -sbeta), (sbeta * spsi, sbeta * cpsi, cb))  # R_x(beta) R_z(psi)
-    rot_h = _matmul(ru, rxz)  # rotor-plane axes -> arm axes
-    sd = _congruence(rot_h, (hmo[4], hmo[5], hmo[6], hmo[7], hmo[8], hmo[9]))
-    car = _cloud_add(car, mh, w_h, (mh * go[0], mh * go[1], mh * go[2]), sd, om_h, al_h)
-    # ---- the blades in closed form: blade b's axes R_u R_x(beta) R_z(psi + pi b) (x span, y lag, z flap), origin
-    # the rotor centre H, the rotor frame's motion (om_h, al_h)
-    inflow = aero[j, AIR_INFLOW]
-    k_ge = ground_factor(z_hub, T.aero)
-    thrust = torque = 0.0
-    airborne = T.aero.density > 0.0  # else no aerodynamics (validation runs): the blade elements are skipped
-    # the blades' centrifugal stiffening: K + w_perp^2 K_g1, w_perp the rotor frame's rate om_h off the span axis
-    for bl in range(lay.blade_first.shape[1]):
-        bo = lay.blade_first[j, bl] - base  # local index of this blade's first coordinate (its lag, then flap modes)
-        rb = na + 2 * nbm * bl  # its rows of ``mom``: sum m phi_k W, then sum phi_k e, for k < nbm
-        # R_z(psi + pi) = R_z(psi) diag(-1, -1, 1): blade b's axes are the rotor plane's, x and y flipped for b = 1
-        f = 1.0 if bl == 0 else -1.0
-        rot = ((f * rot_h[0][0], f * rot_h[0][1], rot_h[0][2]),
-               (f * rot_h[1][0], f * rot_h[1][1], rot_h[1][2]),
-               (f * rot_h[2][0], f * rot_h[2][1], rot_h[2][2]))
-        car = _beam_add(car, mom, rb, rot, w_h, go, om_h, al_h, q, qd, o + bo, nbl, o + bo + nbl, nbm,
-                        T.blade_sums, T.blade_mphi, T.blade_mxphi, T.blade_mphiphi)
-        if airborne:
-            car, tb, qb = _blade_aero_add(car, mom, rb, rot, w_h, v_hub, om_h, q, qd, o + bo, nbl, o + bo + nbl,
-                                          nbm, sgn, inflow, k_ge, T.blade_r, T.blade_phi, T.aero, damp)
-            thrust += tb
-            torque += qb
-        _blade_columns(T, frame, base, bo, rb, nbl, nj, rot, c0, ey1, mom, mass, rhs)
-        ax = om_h[0] * rot[0][0] + om_h[1] * rot[1][0] + om_h[2] * rot[2][0]  # along the span axis R e_x
-        wperp2 = _dot(om_h, om_h) - ax * ax
-        _elastic_block(base + bo, nbl, T.blade_k[0], T.blade_kg, T.blade_c[0], wperp2, q, qd, kt, ct, rhs)
-        _elastic_block(base + bo + nbl, nbm, T.blade_k[1], T.blade_kg, T.blade_c[1], wperp2, q, qd, kt, ct, rhs)
-        if airborne:
-            _blade_aero_damping(base + bo, nbl, base + bo + nbl, nbm, T.blade_phi, damp, ct)
-    axis = (rot_h[0][2], rot_h[1][2], rot_h[2][2])
-    v_c = -_dot(v_hub, axis)  # the air through the disc, down the axis
-    v_ip = math.sqrt(max(_dot(v_hub, v_hub) - v_c * v_c, 0.0))
-    inflow_update(aero, j, thrust, torque, k_ge, v_c, v_ip, T.aero)
+    for j in range(ROTORS):
+        base = lay.arm_first[j]
+        o = base - 6
+        frame = T.arm_frame[j]
+        ra = _to_arm(frame, T.arm_root[j])
+        om = _to_arm(frame, omega)
+        ga = _to_arm(frame, g_body)
+        sgn = T.spin_sign[j]
+        speed, psid, psidd, psi, beta, betad, betadd, cb, sbeta = _rotor_motion(rotor, j, sgn)
+        mast = T.mast
+        tip, tipd, ru, ey1, omu, omub = _arm_tip(T.arm_phi_tip, T.arm_dphi_tip, q, qd, o, nam, T.arm_length)
+        c0 = (ra[0] + tip[0], ra[1] + tip[1], ra[2] + tip[2])
+        # ---- the arm's points in closed form (``_beam_add``): beam axes = arm axes, origin the root (fixed in the
+        # body)
+        go = _axpy(-1.0, _cross(om, _cross(om, ra)), ga)
+        arm = _beam_add(NO_MOMENTS, mom, 0, IDENTITY3, ra, go, om, ZERO3, q, qd, o, nam, o + nam, nam,
+                        T.arm_sums, T.arm_mphi, T.arm_mxphi, T.arm_mphiphi)
+        # ---- points carried by the arm tip, moments in W = R_u w (s = c0 + W).  The stator cloud and the hub ring are
+        # rigid: each enters in closed form from its constant moments (``_cloud_add``).
+        smo = T.stator_moments
+        ms = smo[0]
+        big_w, pd, pb = _tip_point(tipd, ru, omu, omub, (smo[1], smo[2], smo[3]), ZERO3, ZERO3)
+        e = _bias_load(ms, _axpy(1.0, big_w, c0), pd, pb, (ms * ga[0], ms * ga[1], ms * ga[2]), om)
+        om_s = (om[0] + omu[0], om[1] + omu[1], om[2] + omu[2])
+        al_s = _axpy(1.0, _cross(om, omu), omub)
+        sd = _congruence(ru, (smo[4], smo[5], smo[6], smo[7], smo[8], smo[9]))
+        car = _cloud_add(NO_MOMENTS, ms, big_w, e, sd, om_s, al_s)
+        cpsi, spsi = math.cos(psi), math.sin(psi)
+        # the rotor centre H: the hub ring's centroid (the ring is centred on the axis) and the blades' origin;
+        # g - a_b(H) per unit mass from its kinematics
+        w, wd, wb = _rotor_offset(ZERO3, ZERO3, cpsi, spsi, psid, psidd, cb, sbeta, betad, betadd, mast)
+        w_h, pd, pb = _tip_point(tipd, ru, omu, omub, w, wd, wb)
+        s_h = _axpy(1.0, w_h, c0)
+        go = _bias_load(1.0, s_h, pd, pb, ga, om)
+        # its velocity relative to the air and its height (arm axes)
+        v_hub = _axpy(1.0, _axpy(1.0, _to_arm(frame, v_air), _cross(om, s_h)), pd)
+        z_hub = height - _dot(_to_arm(frame, down), s_h)
+        hmo = T.hub_moments
+        mh = hmo[0]
+        # rotor frame relative to the tip section: nu = betad e_x + psid n, n = R_x e_z; its rate
+        # (e_x x n = (0, -cb, -sb))
+        nua = _matvec(ru, (betad, -psid * sbeta, psid * cb))
+        nuda = _matvec(ru, (betadd, -psidd * sbeta - psid * betad * cb, psidd * cb - psid * betad * sbeta))
+        om_h = (om_s[0] + nua[0], om_s[1] + nua[1], om_s[2] + nua[2])
+        al_h = _axpy(1.0, _cross(om_s, nua), _axpy(1.0, nuda, al_s))
+        # R_x(beta) R_z(psi)
+        rxz = ((cpsi, -spsi, 0.0), (cb * spsi, cb * cpsi, -sbeta), (sbeta * spsi, sbeta * cpsi, cb))
+        rot_h = _matmul(ru, rxz)  # rotor-plane axes -> arm axes
+        sd = _congruence(rot_h, (hmo[4], hmo[5], hmo[6], hmo[7], hmo[8], hmo[9]))
+        car = _cloud_add(car, mh, w_h, (mh * go[0], mh * go[1], mh * go[2]), sd, om_h, al_h)
+        # ---- the blades in closed form: blade b's axes R_u R_x(beta) R_z(psi + pi b) (x span, y lag, z flap), origin
+        # the rotor centre H, the rotor frame's motion (om_h, al_h)
+        inflow = aero[j, AIR_INFLOW]
+        k_ge = ground_factor(z_hub, T.aero)
+        thrust = torque = 0.0
+        airborne = T.aero.density > 0.0  # else no aerodynamics (validation runs): the blade elements are skipped
+        # the blades' centrifugal stiffening: K + w_perp^2 K_g1, w_perp the rotor frame's rate om_h off the span axis
+        for bl in range(lay.blade_first.shape[1]):
+            bo = lay.blade_first[j, bl] - base  # local index of this blade's first coordinate (lag, then flap modes)
+            rb = na + 2 * nbm * bl  # its rows of ``mom``: sum m phi_k W, then sum phi_k e, for k < nbm
+            # R_z(psi + pi) = R_z(psi) diag(-1, -1, 1): blade b's axes are the rotor plane's, x and y flipped for b = 1
+            f = 1.0 if bl == 0 else -1.0
+            rot = ((f * rot_h[0][0], f * rot_h[0][1], rot_h[0][2]),
+                   (f * rot_h[1][0], f * rot_h[1][1], rot_h[1][2]),
+                   (f * rot_h[2][0], f * rot_h[2][1], rot_h[2][2]))
+            car = _beam_add(car, mom, rb, rot, w_h, go, om_h, al_h, q, qd, o + bo, nbl, o + bo + nbl, nbm,
+                            T.blade_sums, T.blade_mphi, T.blade_mxphi, T.blade_mphiphi)
+            if airborne:
+                car, tb, qb = _blade_aero_add(car, mom, rb, rot, w_h, v_hub, om_h, q, qd, o + bo, nbl, o + bo + nbl,
+                                              nbm, sgn, inflow, k_ge, T.blade_r, T.aero.station_pitch,
+                                              T.aero.station_dr, T.blade_phi, section_polar, damp)
+                thrust += tb
+                torque += qb
+            _blade_columns(nam, nbm, T.blade_mphi, T.blade_mphiphi, T.arm_phi_tip, T.arm_dphi_tip, frame, base, bo, rb,
+                           nbl, nj, rot, c0, ey1, mom, mass, rhs)
+            ax = om_h[0] * rot[0][0] + om_h[1] * rot[1][0] + om_h[2] * rot[2][0]  # along the span axis R e_x
+            wperp2 = _dot(om_h, om_h) - ax * ax
+            _elastic_block(base + bo, nbl, T.blade_k[0], T.blade_kg, T.blade_c[0], wperp2, q, qd, kt, ct, rhs)
+            _elastic_block(base + bo + nbl, nbm, T.blade_k[1], T.blade_kg, T.blade_c[1], wperp2, q, qd, kt, ct, rhs)
+            if airborne:
+                _blade_aero_damping(base + bo, nbl, base + bo + nbl, nbm, T.blade_phi, damp, ct)
+        axis = (rot_h[0][2], rot_h[1][2], rot_h[2][2])
+        v_c = -_dot(v_hub, axis)  # the air through the disc, down the axis
+        v_ip = math.sqrt(max(_dot(v_hub, v_hub) - v_c * v_c, 0.0))
+        inflow_update(aero, j, thrust, torque, k_ge, v_c, v_ip, T.aero)
 
-    # ---- rigid-rigid block and the body's generalised forces: all points, moments about O_c, then body axes
-    mc, s1, s2, ec, tc = car
-    m_tot = arm.mass + mc
-    sc_ = (mc * c0[0] + s1[0], mc * c0[1] + s1[1], mc * c0[2] + s1[2])  # sum m s of the carried points
-    st = (arm.first[0] + sc_[0], arm.first[1] + sc_[1], arm.first[2] + sc_[2])
-    # sum m s s^T = arm's + mc c0 c0^T + c0 s1^T + s1 c0^T + s2
-    qt = _shifted_second_moment(arm.second, mc, c0, s1, s2)
-    e_tot = (arm.load[0] + ec[0], arm.load[1] + ec[1], arm.load[2] + ec[2])
-    c0e = _cross(c0, ec)
-    t_tot = (arm.torque[0] + c0e[0] + tc[0], arm.torque[1] + c0e[1] + tc[1], arm.torque[2] + c0e[2] + tc[2])
-    stb = _to_body(frame, st)
-    eb = _to_body(frame, e_tot)
-    tb = _to_body(frame, t_tot)
-    trq = qt[0] + qt[1] + qt[2]
-    # M_theta,theta += tr(Q) I - C Q C^T (columns k of C Q C^T: C Q (row k of C)), written symmetric
-    q0 = _to_body(frame, _sym_matvec(qt, (frame[0, 0], frame[0, 1], frame[0, 2])))
-    q1 = _to_body(frame, _sym_matvec(qt, (frame[1, 0], frame[1, 1], frame[1, 2])))
-    q2 = _to_body(frame, _sym_matvec(qt, (frame[2, 0], frame[2, 1], frame[2, 2])))
-    mass[3, 3] += trq - q0[0]
-    mass[4, 4] += trq - q1[1]
-    mass[5, 5] += trq - q2[2]
-    mass[3, 4] -= q0[1]
-    mass[4, 3] -= q0[1]
-    mass[3, 5] -= q0[2]
-    mass[5, 3] -= q0[2]
-    mass[4, 5] -= q1[2]
-    mass[5, 4] -= q1[2]
-    for k in range(3):
-        mass[k, k] += m_tot
-        rhs[k] += eb[k]
-        rhs[3 + k] += tb[k]
-    # M_t,theta = -[sum m s]x, M_theta,t = [sum m s]x
-    mass[0, 4] += stb[2]
-    mass[0, 5] -= stb[1]
-    mass[1, 3] -= stb[2]
-    mass[1, 5] += stb[0]
-    mass[2, 3] += stb[1]
-    mass[2, 4] -= stb[0]
-    mass[4, 0] += stb[2]
-    mass[5, 0] -= stb[1]
-    mass[3, 1] -= stb[2]
-    mass[5, 1] += stb[0]
-    mass[3, 2] += stb[1]
-    mass[4, 2] -= stb[0]
+        # ---- rigid-rigid block and the body's generalised forces: all points, moments about O_c, then body axes
+        mc, s1, s2, ec, tc = car
+        m_tot = arm.mass + mc
+        sc_ = (mc * c0[0] + s1[0], mc * c0[1] + s1[1], mc * c0[2] + s1[2])  # sum m s of the carried points
+        st = (arm.first[0] + sc_[0], arm.first[1] + sc_[1], arm.first[2] + sc_[2])
+        # sum m s s^T = arm's + mc c0 c0^T + c0 s1^T + s1 c0^T + s2
+        qt = _shifted_second_moment(arm.second, mc, c0, s1, s2)
+        e_tot = (arm.load[0] + ec[0], arm.load[1] + ec[1], arm.load[2] + ec[2])
+        c0e = _cross(c0, ec)
+        t_tot = (arm.torque[0] + c0e[0] + tc[0], arm.torque[1] + c0e[1] + tc[1], arm.torque[2] + c0e[2] + tc[2])
+        stb = _to_body(frame, st)
+        eb = _to_body(frame, e_tot)
+        tb = _to_body(frame, t_tot)
+        trq = qt[0] + qt[1] + qt[2]
+        # M_theta,theta += tr(Q) I - C Q C^T (columns k of C Q C^T: C Q (row k of C)), written symmetric
+        q0 = _to_body(frame, _sym_matvec(qt, (frame[0, 0], frame[0, 1], frame[0, 2])))
+        q1 = _to_body(frame, _sym_matvec(qt, (frame[1, 0], frame[1, 1], frame[1, 2])))
+        q2 = _to_body(frame, _sym_matvec(qt, (frame[2, 0], frame[2, 1], frame[2, 2])))
+        mass[3, 3] += trq - q0[0]
+        mass[4, 4] += trq - q1[1]
+        mass[5, 5] += trq - q2[2]
+        mass[3, 4] -= q0[1]
+        mass[4, 3] -= q0[1]
+        mass[3, 5] -= q0[2]
+        mass[5, 3] -= q0[2]
+        mass[4, 5] -= q1[2]
+        mass[5, 4] -= q1[2]
+        for k in range(3):
+            mass[k, k] += m_tot
+            rhs[k] += eb[k]
+            rhs[3 + k] += tb[k]
+        # M_t,theta = -[sum m s]x, M_theta,t = [sum m s]x
+        mass[0, 4] += stb[2]
+        mass[0, 5] -= stb[1]
+        mass[1, 3] -= stb[2]
+        mass[1, 5] += stb[0]
+        mass[2, 3] += stb[1]
+        mass[2, 4] -= stb[0]
+        mass[4, 0] += stb[2]
+        mass[5, 0] -= stb[1]
+        mass[3, 1] -= stb[2]
+        mass[5, 1] += stb[0]
+        mass[3, 2] += stb[1]
+        mass[4, 2] -= stb[0]
 
-    # ---- arm-mode columns
-    trs2 = s2[0] + s2[1] + s2[2]
-    for c in range(na):
-        k, d, a, bc = _arm_column(c, nam, T.arm_phi_tip, T.arm_dphi_tip, ey1)
-        g = base + c
-        bxs1 = _cross(bc, s1)
-        tv = _axpy(T.arm_mphi[k] + mc * a, d, bxs1)
-        p_k = (mom[k, 0], mom[k, 1], mom[k, 2])
-        s2b = _sym_matvec(s2, bc)
-        r1 = _cross(p_k, d)
-        r2 = _cross(sc_, d)
-        r3 = _cross(c0, bxs1)
-        rv = (
-            r1[0] + a * r2[0] + r3[0] + trs2 * bc[0] - s2b[0],
-            r1[1] + a * r2[1] + r3[1] + trs2 * bc[1] - s2b[1],
-            r1[2] + a * r2[2] + r3[2] + trs2 * bc[2] - s2b[2],
-        )
-        tvb = _to_body(frame, tv)
-        rvb = _to_body(frame, rv)
-        for i in range(3):
-            mass[i, g] = mass[g, i] = tvb[i]
-            mass[3 + i, g] = mass[g, 3 + i] = rvb[i]
-        h_k = (mom[nam + k, 0], mom[nam + k, 1], mom[nam + k, 2])
-        rhs[g] = _dot(d, h_k) + a * _dot(d, ec) + _dot(bc, tc)
-        for c2 in range(c, na):
-            k2, d2, a2, bc2 = _arm_column(c2, nam, T.arm_phi_tip, T.arm_dphi_tip, ey1)
-            val = _dot(bc, _axpy(trs2, bc2, _axpy(-1.0, _sym_matvec(s2, bc2), ZERO3)))
-            val += a * _dot(d, _cross(bc2, s1)) + a2 * _dot(d2, bxs1)
-            if (c < nam) == (c2 < nam):
-                val += T.arm_mphiphi[k, k2] + mc * a * a2
-            mass[g, base + c2] = mass[base + c2, g] = val
+        # ---- arm-mode columns
+        trs2 = s2[0] + s2[1] + s2[2]
+        for c in range(na):
+            k, d, a, bc = _arm_column(c, nam, T.arm_phi_tip, T.arm_dphi_tip, ey1)
+            g = base + c
+            bxs1 = _cross(bc, s1)
+            tv = _axpy(T.arm_mphi[k] + mc * a, d, bxs1)
+            p_k = (mom[k, 0], mom[k, 1], mom[k, 2])
+            s2b = _sym_matvec(s2, bc)
+            r1 = _cross(p_k, d)
+            r2 = _cross(sc_, d)
+            r3 = _cross(c0, bxs1)
+            rv = (
+                r1[0] + a * r2[0] + r3[0] + trs2 * bc[0] - s2b[0],
+                r1[1] + a * r2[1] + r3[1] + trs2 * bc[1] - s2b[1],
+                r1[2] + a * r2[2] + r3[2] + trs2 * bc[2] - s2b[2],
+            )
+            tvb = _to_body(frame, tv)
+            rvb = _to_body(frame, rv)
+            for i in range(3):
+                mass[i, g] = mass[g, i] = tvb[i]
+                mass[3 + i, g] = mass[g, 3 + i] = rvb[i]
+            h_k = (mom[nam + k, 0], mom[nam + k, 1], mom[nam + k, 2])
+            rhs[g] = _dot(d, h_k) + a * _dot(d, ec) + _dot(bc, tc)
+            for c2 in range(c, na):
+                k2, d2, a2, bc2 = _arm_column(c2, nam, T.arm_phi_tip, T.arm_dphi_tip, ey1)
+                val = _dot(bc, _axpy(trs2, bc2, _axpy(-1.0, _sym_matvec(s2, bc2), ZERO3)))
+                val += a * _dot(d, _cross(bc2, s1)) + a2 * _dot(d2, bxs1)
+                if (c < nam) == (c2 < nam):
+                    val += T.arm_mphiphi[k, k2] + mc * a * a2
+                mass[g, base + c2] = mass[base + c2, g] = val
 
-    # arm elasticity, stiffened by the body's rate perpendicular to the arm
-    wperp2 = _arm_perp_rate2(frame, omega)
-    for d in range(2):
-        _elastic_block(base + d * nam, nam, T.arm_k, T.arm_kg, T.arm_c[d], wperp2, q, qd, kt, ct, rhs)
+        # arm elasticity, stiffened by the body's rate perpendicular to the arm
+        wperp2 = _arm_perp_rate2(frame, omega)
+        for d in range(2):
+            _elastic_block(base + d * nam, nam, T.arm_k, T.arm_kg, T.arm_c[d], wperp2, q, qd, kt, ct, rhs)
 
 
 @kernel
@@ -868,8 +877,7 @@ def assemble_flexible(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass, 
     v_air = (_dot((att[0, 0], att[1, 0], att[2, 0]), rel), _dot((att[0, 1], att[1, 1], att[2, 1]), rel),
              _dot((att[0, 2], att[1, 2], att[2, 2]), rel))  # A^T (v - wind)
     down = (att[2, 0], att[2, 1], att[2, 2])  # A^T e_z
-    for j in range(ROTORS):
-        _rotor_block(j, q, qd, rotor, T, om, g_body, v_air, down, -pos[2], aero, mass, rhs, kt, ct, mom, damp)
+    _rotor_blocks(q, qd, rotor, T, om, g_body, v_air, down, -pos[2], aero, mass, rhs, kt, ct, mom, damp)
     drag = body_drag(v_air, T.aero)
     for i in range(3):
         rhs[i] += drag[i]

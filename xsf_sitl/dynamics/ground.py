@@ -27,23 +27,24 @@ from .rotation import cross
 
 @kernel
 def ground_contact(pos, vel, omega, att, gear, rhs, kt, ct, tmp, fb, v):
-    """The feet, then the other contact points, on the ground plane z_NED = 0 (``_point_contact``).
+    """The feet, then the other contact points, on the ground plane z_NED = 0 (``_point_contact`` for each point
+    below it).
 
     ``gear``: ``structure.GroundTables``."""
-    for i in range(gear.feet.shape[0]):
-        _point_contact(gear.feet[i], pos, vel, omega, att, gear, rhs, kt, ct, tmp, fb, v)
-    for i in range(gear.airframe.shape[0]):
-        _point_contact(gear.airframe[i], pos, vel, omega, att, gear, rhs, kt, ct, tmp, fb, v)
+    for points in (gear.feet, gear.airframe):
+        for i in range(points.shape[0]):
+            sf = (points[i, 0], points[i, 1], points[i, 2])
+            depth = pos[2] + att[2, 0] * sf[0] + att[2, 1] * sf[1] + att[2, 2] * sf[2]
+            if depth > 0.0:
+                _point_contact(sf, depth, pos, vel, omega, att, gear, rhs, kt, ct, tmp, fb, v)
 
 
 @kernel
-def _point_contact(sf, pos, vel, omega, att, gear, rhs, kt, ct, tmp, fb, v):
-    """One point ``sf`` (body axes) on the ground: spring-damper normal force, regularised Coulomb friction, added to
-    the body's generalised forces ``rhs`` and to the iteration matrices ``kt``, ``ct`` (module docstring)."""
+def _point_contact(sf, depth, pos, vel, omega, att, gear, rhs, kt, ct, tmp, fb, v):
+    """One point ``sf`` (body axes) ``depth`` below the ground: spring-damper normal force, regularised Coulomb
+    friction, added to the body's generalised forces ``rhs`` and to the iteration matrices ``kt``, ``ct`` (module
+    docstring)."""
     k, c, mu, vreg = gear.stiffness, gear.damping, gear.friction, gear.friction_speed
-    depth = pos[2] + att[2, 0] * sf[0] + att[2, 1] * sf[1] + att[2, 2] * sf[2]
-    if depth <= 0.0:
-        return
     cross(omega, sf, tmp)
     for r in range(3):
         v[r] = vel[r] + att[r, 0] * tmp[0] + att[r, 1] * tmp[1] + att[r, 2] * tmp[2]

@@ -41,12 +41,6 @@ def _factor(a, o, n):
 
 
 @kernel
-def _parent(t, n0, pa):
-    """Column of parent t of a leaf block: the rigid columns 0..n0-1, then the hub block's from pa."""
-    return t if t < n0 else pa + t - n0
-
-
-@kernel
 def _eliminate(a, b, o, p, n0, pa, npa):
     """Eliminate the leaf block [o, o+p) onto its parents (rigid columns [0, n0) and hub columns [pa, pa+npa)).
 
@@ -70,12 +64,17 @@ def _eliminate(a, b, o, p, n0, pa, npa):
         for c in range(pa, pa + npa):
             a[i, c] *= inv
         b[i] *= inv
-    for m in range(o, o + p):
-        for ti in range(n0 + npa):
-            ci = _parent(ti, n0, pa)
+    for m in range(o, o + p):  # the lower triangle of X^T X over the parents: rigid-rigid, hub-rigid, hub-hub
+        for ci in range(n0):
             xi = a[m, ci]
-            for tk in range(ti + 1):
-                ck = _parent(tk, n0, pa)
+            for ck in range(ci + 1):
+                a[ci, ck] -= xi * a[m, ck]
+            b[ci] -= xi * b[m]
+        for ci in range(pa, pa + npa):
+            xi = a[m, ci]
+            for ck in range(n0):
+                a[ci, ck] -= xi * a[m, ck]
+            for ck in range(pa, ci + 1):
                 a[ci, ck] -= xi * a[m, ck]
             b[ci] -= xi * b[m]
     return True

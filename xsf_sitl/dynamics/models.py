@@ -110,6 +110,7 @@ class _Model:
         self.flexible_layout = layout
         self.discretisation = disc
         self.actuator = actuator_parameters(vehicle)
+        self._tip_maps = None
 
     @property
     def blocks(self) -> tuple[int, int, int, int]:
@@ -138,23 +139,13 @@ class _Model:
         return out
 
     def tip_deflections(self, context: Context) -> tuple[np.ndarray, np.ndarray]:
-        """Arm tips (4, 2) (lateral, vertical) and blade tips (4, 2, 2) (lag, flap), m (``State``)."""
-        layout, disc = self.layout, self.discretisation
+        """Arm tips (4, 2) (lateral, vertical) and blade tips (4, 2, 2) (lag, flap), m (``State``): each the tip
+        mode shapes times that direction's coordinates (``_tip_maps``)."""
+        if self._tip_maps is None:
+            self._tip_maps = _tip_maps(self.layout, self.discretisation)
+        arm_index, arm_phi, blade_index, blade_phi = self._tip_maps
         q = context.x[7:]
-        arm_tip = np.zeros((ROTORS, 2))
-        blade_tip = np.zeros((ROTORS, BLADES_PER_ROTOR, 2))
-        for j in range(ROTORS):
-            if layout.arm_modes:
-                o, n = layout.arm(j) - 6, layout.arm_modes
-                phi = disc.arm_table.phi_tip
-                arm_tip[j] = (phi @ q[o : o + n], phi @ q[o + n : o + 2 * n])
-            if layout.blade_modes:
-                nl, nf = layout.blade_lag_modes, layout.blade_modes
-                phi = disc.blade_table.phi_tip
-                for b in range(BLADES_PER_ROTOR):
-                    o = layout.blade(j, b) - 6
-                    blade_tip[j, b] = (phi[:nl] @ q[o : o + nl], phi @ q[o + nl : o + nl + nf])
-        return arm_tip, blade_tip
+        return q[arm_index] @ arm_phi, (q[blade_index] * blade_phi).sum(axis=-1)
 
     def deformed_shapes(self, context: Context, stations_per_beam: int = 8) -> DeformedShapes:
         """The deformed arms and blades and the rotor centres and axes at the context's state, by the flexible
@@ -182,6 +173,28 @@ class _Model:
         quat_to_matrix(context.x[3:7], att)
         u[0:3] = att.T @ u[0:3]
         return u
+
+
+def _tip_maps(layout: DofLayout, disc: Discretisation) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Index maps of the tip deflections (``_Model.tip_deflections``): the arm's coordinates (4, 2, nam) and tip
+    shapes (nam,), the blades' coordinates (4, 2, 2, nbm) and tip shapes per direction (2, nbm); a lag direction
+    with fewer modes than the flap one has its missing entries at weight 0."""
+    nam, nl, nf = layout.arm_modes, layout.blade_lag_modes, layout.blade_modes
+    arm_index = np.zeros((ROTORS, 2, nam), dtype=np.int64)
+    blade_index = np.zeros((ROTORS, BLADES_PER_ROTOR, 2, nf), dtype=np.int64)
+    for j in range(ROTORS):
+        for d in range(2):
+            arm_index[j, d] = layout.arm(j) - 6 + d * nam + np.arange(nam)
+        for b in range(BLADES_PER_ROTOR):
+            o = layout.blade(j, b) - 6
+            blade_index[j, b, 0] = o + np.minimum(np.arange(nf), max(nl - 1, 0))
+            blade_index[j, b, 1] = o + nl + np.arange(nf)
+    arm_phi = disc.arm_table.phi_tip[:nam] if nam else np.zeros(0)
+    blade_phi = np.zeros((2, nf))
+    if nf:
+        blade_phi[0, :nl] = disc.blade_table.phi_tip[:nl]
+        blade_phi[1] = disc.blade_table.phi_tip[:nf]
+    return arm_index, arm_phi, blade_index, blade_phi
 
 
 class FlexibleModel(_Model):

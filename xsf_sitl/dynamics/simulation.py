@@ -278,7 +278,7 @@ class Simulation:
         if steps < 1 or abs(steps * self.step_s - dt) > 1e-9 * max(1.0, dt):
             raise ValueError(f"dt = {dt} s is not a whole number of {self.step_s:.6g} s steps")
         self.context.command[:] = command
-        before = self.context.copy()
+        before = self.context.copy() if self.stop_outside_linear_range else None
         code = advance(self.system, self.context, self.step_s, steps, self.corrections, self._workspace)
         if code == NON_FINITE:
             raise SimulationError(f"non-finite state at t = {self.time_s + self.step_s:.6f} s"
