@@ -186,10 +186,17 @@ def advance(model: Model, context: Context, step_s: float, n_steps: int, correct
     ``context.time_s`` count the steps done (on a failure: those before the failed one, whose state is kept).
     """
     work = workspace if workspace is not None else model.workspace()
-    code, done = model.steps_kernel(model.tables, model.blocks, context.x, context.u, context.a, context.a_prev,
-                                    context.rotor, context.command, context.wind_ned_m_s, context.aero,
-                                    model.actuator, step_s, n_steps, corrections,
-                                    work.matrices, work.scratch)
+    args = (model.tables, model.blocks, context.x, context.u, context.a, context.a_prev, context.rotor,
+            context.command, context.wind_ned_m_s, context.aero, model.actuator, step_s, n_steps, corrections,
+            work.matrices, work.scratch)
+    kernel = model.steps_kernel
+    if model.steps_entry is None:  # numba's dispatch: compiles, or loads from the cache
+        code, done = kernel(*args)
+        # the compiled function for these argument types, called directly from now on: the dispatcher's typeof of
+        # the tables' ~40 arrays costs more than a step (the types of a model's arguments never change)
+        model.steps_entry = kernel.get_overload(tuple(kernel.typeof_pyval(a) for a in args))
+    else:
+        code, done = model.steps_entry(*args)
     context.steps += done
     context.time_s = context.steps * step_s
     return code

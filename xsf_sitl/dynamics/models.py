@@ -91,6 +91,7 @@ class _Model:
     #                                  corrections, work, scratch) -> (code, steps done), ``integrator.newmark_steps``
     assemble_kernel: object  # compiled: (pos, quat, vel, omega, q, qd, rotor, wind, aero, tables, mass, rhs, kt, ct,
     #                                     scratch)
+    steps_entry: object = None  # steps_kernel's compiled function for this model's argument types (``advance``)
 
     def _common(self, vehicle: Vehicle, fixed_base: bool, gravity: bool, aerodynamics: bool,
                 centrifugal_stiffening: bool) -> None:

@@ -16,7 +16,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .actuators import A_MAX_SPEED, N_COMMANDS
+from .actuators import A_MAX_SPEED
 from .aero import AIR_INFLOW, AIR_TARGET, AIR_THRUST, AIR_TORQUE
 from .flexible import R_AZIMUTH, R_SPEED, R_SPEED_DOT, R_SWIVEL
 from .integrator import NON_FINITE, NOT_POSITIVE_DEFINITE, advance
@@ -267,12 +267,11 @@ class Simulation:
 
         ``dt`` must be a whole number of integration steps.
         """
-        command = np.empty(N_COMMANDS)
-        command[:4] = _vector(motors, 4, "motors")
-        command[4:] = _vector(swivels, 2, "swivels")
-        if np.any(command[:4] < 0.0) or np.any(command[:4] > 1.0):
+        command = _vector(motors, 4, "motors").tolist() + _vector(swivels, 2, "swivels").tolist()
+        if min(command[:4]) < 0.0 or max(command[:4]) > 1.0:  # (plain floats: numpy's reductions on 4 values
+            # cost more than the rest of a step call)
             raise ValueError(f"motor commands must lie in [0, 1], got {_listing(command[:4])}")
-        if np.any(np.abs(command[4:]) > 1.0):
+        if max(abs(c) for c in command[4:]) > 1.0:
             raise ValueError(f"swivel commands must lie in [-1, 1], got {_listing(command[4:])}")
         steps = round(dt / self.step_s)
         if steps < 1 or abs(steps * self.step_s - dt) > 1e-9 * max(1.0, dt):
@@ -291,8 +290,9 @@ class Simulation:
         state = self.state
         if not self.layout.flexible_dofs:
             return state
-        ratio = max(float(np.abs(state.arm_tip_deflection_m).max(initial=0.0)) / self.vehicle.arm.length_m,
-                    float(np.abs(state.blade_tip_deflection_m).max(initial=0.0)) / self.vehicle.blade.length_m)
+        ratio = max(max(map(abs, state.arm_tip_deflection_m.ravel().tolist()), default=0.0) / self.vehicle.arm.length_m,
+                    max(map(abs, state.blade_tip_deflection_m.ravel().tolist()), default=0.0)
+                    / self.vehicle.blade.length_m)
         if ratio <= self._worst[0] and ratio <= LINEAR_BEAM_LIMIT:  # the common case, without the per-body list
             return state
         body, deflection, limit = max(self._tip_deflections(state), key=lambda b: b[1] / b[2])
@@ -408,7 +408,7 @@ def _vector(values: Sequence[float], length: int, name: str) -> np.ndarray:
     arr = np.asarray(values, dtype=float).reshape(-1)
     if arr.shape != (length,):
         raise ValueError(f"{name} must have {length} values, got {arr.shape[0]}")
-    if not np.all(np.isfinite(arr)):
+    if not all(map(math.isfinite, arr.tolist())):
         raise ValueError(f"{name} must be finite, got {_listing(arr)}")
     return arr
 
