@@ -48,9 +48,11 @@ PITT_PETERS_TAU = 0.849 / 4.0  # tau = 0.849 / (4 lambda Omega) (Pitt & Peters 1
 INFLOW_MIN_MASS_FLOW_M_S = 1.0  # floor of V_T in tau: a stopped rotor in still air relaxes in <= 0.21 R s/m
 GLAUERT_ITERATIONS = 8  # Newton steps from above: monotone convergence, ~1e-12 relative after 6 in hover
 
-# columns of Context.aero (4, AERO_COLUMNS): the inflow state and per-rotor outputs of the last assembly
+# columns of Context.aero (4, AERO_COLUMNS): the inflow state and per-rotor outputs of the last assembly, then the
+# rigid model's quasi-steady flapping (``disc_loads``: tip deflection q_0, q_1c, q_1s of its equivalent blade, m)
 AIR_INFLOW, AIR_TARGET, AIR_TAU, AIR_THRUST, AIR_TORQUE = 0, 1, 2, 3, 4
-AERO_COLUMNS = 5
+AIR_FLAP = 5  # first of the three flap columns
+AERO_COLUMNS = 8
 DISC_AZIMUTHS = 8  # azimuths of the rigid model's disc integration (``disc_loads``)
 
 
@@ -179,46 +181,104 @@ def body_drag(v_rel, A):
 
 
 @kernel
-def disc_loads(v_rel, omega, spin_rate, inflow, k_ge, A):
-    """Loads of one rotor with rigid blades, blade elements integrated over the disc (the rigid model).
+def disc_loads(v_rel, omega, spin_rate, inflow, k_ge, A, F, flap):
+    """Loads of one rotor whose blades flap quasi-steadily, blade elements integrated over the disc (the rigid model).
 
     Rotor axes (e_1, e_2 in the plane, e_3 = the axis, down), origin the rotor centre: ``v_rel`` the centre's
-    velocity relative to the air, ``omega`` the body's angular velocity, ``spin_rate`` the signed azimuth rate about
-    e_3.  Each blade at azimuth psi (span (cos psi, sin psi, 0), lag (-sin psi, cos psi, 0)) meets the air at
-    u = (0, 0, inflow) - v_rel - (omega + spin_rate e_3) x rho; the loads are averaged over ``DISC_AZIMUTHS``
-    azimuths (exact for the 0-4/rev harmonics of a steady state).  Returns (force (3), moment about the centre (3)),
-    rotor axes, on the rotor.
-    """
+    velocity relative to the air, ``omega`` the rotor frame's angular velocity, ``spin_rate`` s the signed azimuth
+    rate about e_3.  The blade at azimuth psi (span (cos psi, sin psi, 0)) deflects as the equivalent flap shape
+    ``F`` (``structure.FlapTables``): its station i sits at rho_i = (r_i cos psi, r_i sin psi, z_i),
+    z_i = phi_i q(psi), q = q_0 + q_1c cos psi + q_1s sin psi (``flap``, the tip deflection along e_3, m), moves at
+    qdot = s dq/dpsi, and meets the air at u = (0, 0, inflow) - v_rel - (omega + s e_3) x rho_i - phi_i qdot e_3 (as
+    the flexible model's blade does, ``flexible._blade_aero_add``: loads in the undeformed blade axes, at the
+    deflected stations).  The loads are averaged over ``DISC_AZIMUTHS`` azimuths (exact for the 0-4/rev harmonics
+    of a steady state); the flapping blade's inertia adds nothing to them there (its 1/rev flap acceleration
+    cancels the centrifugal moment of its deflection, sum m r phi (qddot + s^2 q) = s^2 q_0 mxphi on every blade).
+
+    Flap equation of the equivalent blade (the flexible blade's, one shape, hub not accelerating):
+
+        M qddot + C qdot + (K + (s + omega_3)^2 K_g1) q = sum_i phi_i f_n,i dr_i - mxphi omega_span (2 s + omega_3)
+
+    (f_n the section load along e_3, omega_span = omega . span: the rotor frame's rate about the blade's span,
+    whose gyroscopic and Coriolis acceleration 2 s omega_span r flaps the blade).  Its harmonic balance at 0 and
+    1/rev, R(q_0, q_1c, q_1s) = 0, is advanced by one Newton step from ``flap`` with the aerodynamic damping
+    D(psi) = sum_i phi_i^2 dr_i df_n/du_p in the 3 x 3 Jacobian: the loads are those at ``flap``, the returned flap
+    the next iterate (as the inflow, the state a step's loads use is the one at its start; in steady conditions
+    the iterate converges quadratically).  Returns (force (3), moment about the centre (3), rotor axes, on the
+    rotor; the next flap (q_0, q_1c, q_1s))."""
     n_az = DISC_AZIMUTHS
     sgn = 1.0 if spin_rate >= 0.0 else -1.0
+    s = spin_rate
+    q0, qc, qs = flap
     fx = fy = fz = mx = my = mz = 0.0
-    wx, wy, wz = omega[0], omega[1], omega[2] + spin_rate
+    g0 = gc = gs = 0.0  # the modal force's harmonics: mean, 2 x its cos and sin parts
+    ds = dc = dsc = dcc = dss = 0.0  # means of D sin, D cos, D sin cos, D cos^2, D sin^2
+    wx, wy, wz = omega[0], omega[1], omega[2] + s
     share = A.blades / n_az
+    phi = F.station_phi
     for a in range(n_az):
         psi = 2.0 * math.pi * (a + 0.5) / n_az
         cp, sp = math.cos(psi), math.sin(psi)
+        qa = q0 + qc * cp + qs * sp
+        qda = s * (qs * cp - qc * sp)
+        gen = -F.mxphi * (wx * cp + wy * sp) * (s + wz)
+        damp = 0.0
         for i in range(A.station_r.shape[0]):
             r = A.station_r[i]
             rx, ry = r * cp, r * sp
-            # (omega x rho) with rho = (rx, ry, 0)
-            vx = v_rel[0] - wz * ry
-            vy = v_rel[1] + wz * rx
-            vz = v_rel[2] + wx * ry - wy * rx
+            z = phi[i] * qa
+            # (omega x rho) with rho = (rx, ry, z), plus the flap rate
+            vx = v_rel[0] + wy * z - wz * ry
+            vy = v_rel[1] + wz * rx - wx * z
+            vz = v_rel[2] + wx * ry - wy * rx + phi[i] * qda
             ux, uy, uz = -vx, -vy, inflow - vz
             u_t = -sgn * (-sp * ux + cp * uy)
-            f_t, f_n, _, _ = blade_element(u_t, uz, A.station_pitch[i], k_ge, A)
-            wgt = share * A.station_dr[i]
+            f_t, f_n, c_n, _ = blade_element(u_t, uz, A.station_pitch[i], k_ge, A)
+            dr = A.station_dr[i]
+            gen += phi[i] * f_n * dr
+            damp += phi[i] * phi[i] * c_n * dr
+            wgt = share * dr
             gx = -sp * sgn * f_t * wgt
             gy = cp * sgn * f_t * wgt
             gz = f_n * wgt
             fx += gx
             fy += gy
             fz += gz
-            mx += ry * gz
-            my -= rx * gz
+            mx += ry * gz - z * gy
+            my += z * gx - rx * gz
             mz += rx * gy - ry * gx
-    return (fx, fy, fz), (mx, my, mz)
-
+        g0 += gen
+        gc += 2.0 * gen * cp
+        gs += 2.0 * gen * sp
+        ds += damp * sp
+        dc += damp * cp
+        dsc += damp * sp * cp
+        dcc += damp * cp * cp
+        dss += damp * sp * sp
+    g0 /= n_az
+    gc /= n_az
+    gs /= n_az
+    ds *= s / n_az
+    dc *= s / n_az
+    dsc *= 2.0 * s / n_az
+    dcc *= 2.0 * s / n_az
+    dss *= 2.0 * s / n_az
+    k_el = F.stiffness + wz * wz * F.kg1
+    k_1 = k_el - F.mass * s * s  # the dynamic stiffness at 1/rev
+    c_1 = F.damping * s
+    # residual R and Jacobian J (rows: mean, cos, sin; columns q_0, q_1c, q_1s; dgen/dqdot = -D)
+    r0 = g0 - k_el * q0
+    rc = gc - k_1 * qc - c_1 * qs
+    rs = gs - k_1 * qs + c_1 * qc
+    j00, j01, j02 = -k_el, ds, -dc
+    j11, j12 = dsc - k_1, -dcc - c_1
+    j21, j22 = dss + c_1, -dsc - k_1
+    det = j11 * j22 - j12 * j21
+    # J d = -R (J's first column is (j00, 0, 0))
+    d1 = (-rc * j22 + rs * j12) / det
+    d2 = (-rs * j11 + rc * j21) / det
+    d0 = (-r0 - j01 * d1 - j02 * d2) / j00
+    return (fx, fy, fz), (mx, my, mz), (q0 + d0, qc + d1, qs + d2)
 
 
 def hover_loads(pitch: np.ndarray, profile_drag: float, speed: float, A, stations: tuple) -> tuple[float, float]:
@@ -286,19 +346,23 @@ def ekf2_drag_coefficients(vehicle) -> tuple[float, float, float]:
     EKF2 predicts the specific force along a body axis as -MCOEF v - rho v |v| / (2 BCOEF) for the air-relative
     velocity v along it (PX4's EKF2_MCOEF and EKF2_BCOEF_X/Y).  MCOEF: the four rotors' H-force per m/s of edgewise
     airspeed in hover, over the vehicle's mass (``disc_loads`` at the hover speed at +-``EDGEWISE_STEP_M_S``, each
-    rotor's uniform inflow solved for its thrust out of ground effect); BCOEF = m / (C_D A) of the body and arms
-    (``body_drag_area_m2``; 0 when that is zero, which PX4 reads as no bluff-body drag on the axis).
+    rotor's uniform inflow and quasi-steady flapping solved with its thrust out of ground effect); BCOEF =
+    m / (C_D A) of the body and arms (``body_drag_area_m2``; 0 when that is zero, which PX4 reads as no bluff-body
+    drag on the axis).
     """
+    from .rigid import build_rigid_tables
     from .structure import build_tables
 
-    A = build_tables(vehicle)[0].aero
+    T = build_rigid_tables(vehicle, build_tables(vehicle)[0])
+    A = T.aero
     speed = vehicle.rotor.hover_speed_rad_s
 
     def edgewise_force(v: float) -> float:
         inflow = 0.0
+        flap = (0.0, 0.0, 0.0)
         force = (0.0, 0.0, 0.0)
-        for _ in range(100):  # thrust and inflow together (fixed point; the inflow settles in a few dozen)
-            force, _ = disc_loads(np.array([v, 0.0, 0.0]), np.zeros(3), speed, inflow, 1.0, A)
+        for _ in range(100):  # thrust, inflow and flapping together (fixed point; the inflow settles in a few dozen)
+            force, _, flap = disc_loads(np.array([v, 0.0, 0.0]), np.zeros(3), speed, inflow, 1.0, A, T.flap, flap)
             inflow = 0.5 * inflow + 0.5 * induced_velocity(-force[2], 0.0, abs(v), A)
         return force[0]
 

@@ -20,11 +20,11 @@ import math
 import numpy as np
 from .jit import kernel
 
-from .aero import AIR_INFLOW, body_drag, disc_loads, ground_factor, inflow_update
+from .aero import AIR_FLAP, AIR_INFLOW, body_drag, disc_loads, ground_factor, inflow_update
 from .flexible import R_SPEED, R_SPEED_DOT, R_SWIVEL, R_SWIVEL_RATE, ZERO3
 from .ground import ground_contact
 from .rotation import cross, quat_to_matrix
-from .structure import ROTORS, Field, FlexibleTables, rotor_polar_inertia, table_type
+from .structure import ROTORS, Field, FlexibleTables, flap_tables, rotor_polar_inertia, table_type
 from ..vehicle import Vehicle
 
 
@@ -40,6 +40,7 @@ RIGID_FIELDS = (
     Field("fixed_base", "", "-", "1 clamps the body (test stand), else 0"),
     Field("ground", "GroundTables", "", "the landing gear"),
     Field("aero", "AeroTables", "", "rotor and body aerodynamics, the flexible model's"),
+    Field("flap", "FlapTables", "", "the equivalent flapping blade (``structure.flap_tables``)"),
 )
 RigidTables = table_type("RigidTables", RIGID_FIELDS, "Everything the rigid kernel reads.", __name__)
 
@@ -97,6 +98,7 @@ def build_rigid_tables(vehicle: Vehicle, flex: FlexibleTables) -> RigidTables:
         fixed_base=flex.fixed_base,
         ground=flex.ground,
         aero=flex.aero,
+        flap=flap_tables(flex, vehicle.rotor.hover_speed_rad_s),
     )
 
 
@@ -182,7 +184,10 @@ def assemble_rigid(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass, rhs
         if T.aero.density <= 0.0:  # no aerodynamics (validation runs)
             f_loc, m_loc = ZERO3, ZERO3
         else:
-            f_loc, m_loc = disc_loads(v_loc, om_loc, sgn * w, aero[j, AIR_INFLOW], k_ge, T.aero)
+            flap = (aero[j, AIR_FLAP], aero[j, AIR_FLAP + 1], aero[j, AIR_FLAP + 2])
+            f_loc, m_loc, flap = disc_loads(v_loc, om_loc, sgn * w, aero[j, AIR_INFLOW], k_ge, T.aero, T.flap, flap)
+            for k in range(3):
+                aero[j, AIR_FLAP + k] = flap[k]
         inflow_update(aero, j, -f_loc[2], -sgn * m_loc[2], k_ge, -v_loc[2],
                       math.sqrt(v_loc[0] ** 2 + v_loc[1] ** 2), T.aero)
         for i in range(3):

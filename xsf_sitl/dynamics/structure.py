@@ -545,3 +545,44 @@ def structural_stiffness(tables: FlexibleTables, layout: DofLayout) -> np.ndarra
                 o = layout.blade(j, b) - 6 + first
                 k[o : o + n, o : o + n] = tables.blade_k[d, :n, :n]
     return k
+
+
+FLAP_FIELDS = (
+    Field("station_phi", "(Nb,)", "-", "the equivalent flap shape at the blade-element stations (1 at the tip)"),
+    Field("mass", "", "kg", "its generalised mass sum_i m_i phi_i^2"),
+    Field("stiffness", "", "N/m", "its elastic stiffness"),
+    Field("kg1", "", "kg", "its centrifugal stiffening per (rad/s)^2"),
+    Field("damping", "", "N s/m", "its material damping"),
+    Field("mxphi", "", "kg m", "sum_i m_i r_i phi_i (r from the rotor axis): its gyroscopic coupling"),
+)
+FlapTables = table_type("FlapTables", FLAP_FIELDS, "The rigid model's equivalent flapping blade "
+                        "(``aero.disc_loads``): one flap shape of the flexible model's blade.")
+
+
+def flap_tables(flex: FlexibleTables, speed: float) -> FlapTables:
+    """The flexible blade's first rotating flap mode at the rotor speed ``speed`` (rad/s) as one Ritz shape.
+
+    With the blade's flap matrices M, K, K_g1 and C (``flex.blade_*``, the clamped-free shapes phi_k), v is the
+    lowest eigenvector of (K + speed^2 K_g1) v = w^2 M v scaled to a unit tip deflection (every phi_k(tip) = 1:
+    sum v_k = 1), and the shape is phi = sum v_k phi_k, with mass v^T M v, stiffness v^T K v, stiffening v^T K_g1 v,
+    damping v^T C v and gyroscopic coupling v^T (sum m r phi_k).  Its rotating frequency is the flexible blade's
+    first flap frequency exactly at ``speed`` and within the Ritz error of one shape at other speeds; with one flap
+    mode retained it is that mode.  Blades without flap modes do not flap: a zero shape (unit stiffness, no mass,
+    so the flap solution is identically zero)."""
+    n = flex.blade_phi.shape[0]
+    if n == 0:
+        return FlapTables(station_phi=np.zeros(flex.blade_r.size), mass=0.0, stiffness=1.0, kg1=0.0, damping=0.0,
+                          mxphi=0.0)
+    from scipy.linalg import eigh
+
+    mass = flex.blade_mphiphi
+    _, vecs = eigh(flex.blade_k[1] + speed**2 * flex.blade_kg, mass)
+    v = vecs[:, 0] / vecs[:, 0].sum()
+    return FlapTables(
+        station_phi=np.ascontiguousarray(v @ flex.blade_phi),
+        mass=float(v @ mass @ v),
+        stiffness=float(v @ flex.blade_k[1] @ v),
+        kg1=float(v @ flex.blade_kg @ v),
+        damping=float(v @ flex.blade_c[1] @ v),
+        mxphi=float(v @ flex.blade_mxphi),
+    )
