@@ -33,7 +33,8 @@ RIGID_FIELDS = (
     Field("com", "(3,)", "m", "centre of mass from O_c, body axes"),
     Field("inertia", "(3, 3)", "kg m^2", "about O_c, body axes"),
     Field("arm_frame", "(4, 3, 3)", "-", "columns: arm x, y, z in body axes"),
-    Field("rotor_centre", "(4, 3)", "m", "rotor hub centre, body axes"),
+    Field("rotor_centre", "(4, 3)", "m", "rotor hub centre at zero swivel, body axes"),
+    Field("mast", "", "m", "height of the rotor centre above its arm's axis (the swivel axis)"),
     Field("spin_sign", "(4,)", "-", "+1 clockwise seen from above"),
     Field("rotor_inertia", "", "kg m^2", "polar inertia of one rotor"),
     Field("gravity", "", "m/s^2", "acceleration of gravity (0 switches it off)"),
@@ -92,6 +93,7 @@ def build_rigid_tables(vehicle: Vehicle, flex: FlexibleTables) -> RigidTables:
         inertia=inertia,
         arm_frame=flex.arm_frame.copy(),
         rotor_centre=centres,
+        mast=mast,
         spin_sign=flex.spin_sign.copy(),
         rotor_inertia=rotor_polar_inertia(vehicle),
         gravity=flex.gravity,
@@ -152,6 +154,7 @@ def assemble_rigid(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass, rhs
     h_rel = np.empty(3)
     v_air = np.empty(3)
     v_hub = np.empty(3)
+    centre = np.empty(3)
     moment = np.empty(3)
     i_r = T.rotor_inertia
     for i in range(3):
@@ -159,7 +162,6 @@ def assemble_rigid(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass, rhs
                     + att[2, i] * (vel[2] - wind[2]))  # A^T (v - wind)
     for j in range(T.arm_frame.shape[0]):
         frame = T.arm_frame[j]
-        centre = T.rotor_centre[j]
         beta, betad = rotor[j, R_SWIVEL], rotor[j, R_SWIVEL_RATE]
         w, wd = rotor[j, R_SPEED], rotor[j, R_SPEED_DOT]
         sgn = T.spin_sign[j]
@@ -170,9 +172,11 @@ def assemble_rigid(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass, rhs
             lateral[i] = cb * frame[i, 1] + sb * frame[i, 2]
             axis[i] = -sb * frame[i, 1] + cb * frame[i, 2]
             axis_rate[i] = betad * (-cb * frame[i, 1] - sb * frame[i, 2])
+            # the centre sits mast above the swivel axis, along -n: it swings with the swivel
+            centre[i] = T.rotor_centre[j, i] + T.mast * (frame[i, 2] - axis[i])
         cross(omega, centre, tmp)
         for i in range(3):
-            v_hub[i] = v_air[i] + tmp[i]
+            v_hub[i] = v_air[i] + tmp[i] - T.mast * axis_rate[i]
         v_loc = (frame[0, 0] * v_hub[0] + frame[1, 0] * v_hub[1] + frame[2, 0] * v_hub[2],
                  lateral[0] * v_hub[0] + lateral[1] * v_hub[1] + lateral[2] * v_hub[2],
                  axis[0] * v_hub[0] + axis[1] * v_hub[1] + axis[2] * v_hub[2])
