@@ -6,12 +6,14 @@ zero, rotors averaged over azimuth), carrying four spinning rotors treated as di
     [m I, -m[c]x; m[c]x, I_O] [A^T dv/dt; domega/dt] = [F; M_O] - [m omega x (omega x c); omega x I_O omega]
 
 with F = m g + sum_j F_j + drag + contact and M_O = c x m g + sum_j (r_j x F_j + M_j - omega x H_j - dH_j/dt)
-+ contact, where F_j, M_j are rotor j's aerodynamic force and moment about its centre: the same blade elements,
-inflow and ground effect as the flexible model (``aero.disc_loads``), on rigid blades integrated over the disc, so
-they hold the thrust, the torque, the H-force and the hub moment of edgewise flight (the rigid-blade limit of the
-flapping moment: the flexible blades' own flap response is what the flexible model adds).  H_j = I_R s_j w_j n_j is
-rotor j's angular momentum relative to the body: the gyroscopic moment of eq. 41 and the reaction to spinning the
-rotor up.  Same rotors, aerodynamics, gravity and ground as the flexible model.
++ contact, where F_j, M_j are rotor j's aerodynamic force and moment about its centre r_j: the same blade
+elements, inflow and ground effect as the flexible model, integrated over the disc on blades that flap
+quasi-steadily as the flexible blade's first rotating flap mode (``aero.disc_loads``, ``structure.flap_tables``;
+docs/model.md, "Quasi-steady flapping"), so they hold the thrust, the torque, the H-force, the side force and the
+hingeless hub moment of edgewise flight, body rates and swivel rates.  r_j sits the mast height above the swivel
+axis along -n_j (it swings with the swivel, rate -mast dn_j/dt).  H_j = I_R s_j w_j n_j is rotor j's angular
+momentum relative to the body: the gyroscopic moment of eq. 41 and the reaction to spinning the rotor up.  Same
+rotors, aerodynamics, gravity and ground as the flexible model.
 """
 
 from __future__ import annotations
