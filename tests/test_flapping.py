@@ -166,6 +166,13 @@ def one_way_stand(name: str) -> object:
     return v.with_changes(rotors=tuple(replace(r, spin="cw") for r in v.rotors), arm={"modes": 0, "damping_ratio": ()})
 
 
+def first_harmonics(psi, values) -> np.ndarray:
+    """(q_0, q_1c, q_1s) of the least-squares fit q_0 + q_1c cos psi + q_1s sin psi to samples at azimuths psi."""
+    psi = np.asarray(psi)
+    basis = np.column_stack([np.ones(psi.size), np.cos(psi), np.sin(psi)])
+    return np.linalg.lstsq(basis, np.asarray(values), rcond=None)[0]
+
+
 @cache
 def stand_models(vehicle, model: str):
     """The model on the stand and the same free and without gravity (whose equations give the stand's load)."""
@@ -206,8 +213,7 @@ def rotor_loads(vehicle, model: str, wind: float, settle_s: float = 0.2):
     load[:3] -= -0.5 * air.density * np.linalg.norm(v_rel) * air.body_drag_area * v_rel / 4.0
     load[3:] -= np.cross((0.0, 0.0, -vehicle.rotor.mast_height_m), load[:3])
     if lay.blade_modes:
-        psi = np.array(psi)
-        flap = np.linalg.lstsq(np.column_stack([np.ones(n), np.cos(psi), np.sin(psi)]), np.array(tip), rcond=None)[0]
+        flap = first_harmonics(psi, tip)
     else:
         flap = sim.context.aero[1, AIR_FLAP:AIR_FLAP + 3].copy()
     return load, flap
@@ -261,7 +267,8 @@ def test_flapping_changes_the_rotor_loads_in_edgewise_flight():
             inflow = 0.5 * inflow + 0.5 * induced_velocity(-force[2], 0.0, 5.0, T.aero)
         results.append((np.array(force), np.array(moment)))
     (f1, m1), (f0, m0) = results
-    assert abs(f0[1]) < 1e-12 and abs(m0[1]) < 1e-12 and abs(f1[1]) > 0.05 * abs(f1[0]) and abs(m1[1]) > 0.08 * abs(m1[0])
+    assert abs(f0[1]) < 1e-12 and abs(m0[1]) < 1e-12
+    assert abs(f1[1]) > 0.05 * abs(f1[0]) and abs(m1[1]) > 0.08 * abs(m1[0])
 
 
 def test_gyroscopic_flapping_of_a_swivelling_rotor_matches_the_flexible_blades():
@@ -297,9 +304,7 @@ def test_gyroscopic_flapping_of_a_swivelling_rotor_matches_the_flexible_blades()
             sim.step(command, [1.0, 1.0], sim.step_s)
             tip.append(sim.context.x[o])
             psi.append(sim.context.rotor[0, 2])
-        psi = np.array(psi)
-        results[model] = np.linalg.lstsq(np.column_stack([np.ones(n), np.cos(psi), np.sin(psi)]), np.array(tip),
-                                         rcond=None)[0]
+        results[model] = first_harmonics(psi, tip)
     flex, rigid = results["flexible"], results["rigid"]
     amplitude = np.hypot(flex[1], flex[2])
     assert amplitude > 0.3 * abs(flex[0])  # the gyroscopic flapping is there
