@@ -126,14 +126,16 @@ def test_flapping_matches_the_closed_form(nu, gamma, mu, wx, wy):
     assert abs(beta[1] - b1c) < 0.01 * scale and abs(beta[2] - b1s) < 0.01 * scale, (beta, (b0, b1c, b1s))
 
 
-def test_clockwise_rotor_flaps_as_the_mirror_image():
+@pytest.mark.parametrize("wx, wy", [(0.0, 0.0), (0.7, 1.3)])
+def test_clockwise_rotor_flaps_as_the_mirror_image(wx, wy):
     """A rotor turning the other way (spin rate -Omega) is the closed form's seen in a mirror through the e_1-e_3
-    plane: the same coning and beta_1c, beta_1s of opposite sign, for the edgewise flow along e_1 (exact up to
-    rounding: the 8 disc azimuths are symmetric about e_1)."""
+    plane, which maps the edgewise flow along e_1 to itself and the frame's rate (wx, wy, 0) (a pseudovector) to
+    (-wx, wy, 0): the same coning and beta_1c, beta_1s of opposite sign (exact up to rounding: the 8 disc azimuths
+    are symmetric about e_1)."""
     A, F = hinged_rotor(1.15, 6.0, 0.08)
     v = (-0.05 * SPEED * A.radius, 0.0, 0.0)
-    ccw, _ = solved_flap(v, (0.0, 0.0, 0.0), SPEED, 0.02 * SPEED * A.radius, A, F)
-    cw, _ = solved_flap(v, (0.0, 0.0, 0.0), -SPEED, 0.02 * SPEED * A.radius, A, F)
+    ccw, _ = solved_flap(v, (wx, wy, 0.0), SPEED, 0.02 * SPEED * A.radius, A, F)
+    cw, _ = solved_flap(v, (-wx, wy, 0.0), -SPEED, 0.02 * SPEED * A.radius, A, F)
     np.testing.assert_allclose(cw, ccw * np.array([1.0, 1.0, -1.0]), rtol=1e-9, atol=1e-12 * abs(ccw[0]))
 
 
