@@ -6,12 +6,14 @@ zero, rotors averaged over azimuth), carrying four spinning rotors treated as di
     [m I, -m[c]x; m[c]x, I_O] [A^T dv/dt; domega/dt] = [F; M_O] - [m omega x (omega x c); omega x I_O omega]
 
 with F = m g + sum_j F_j + drag + contact and M_O = c x m g + sum_j (r_j x F_j + M_j - omega x H_j - dH_j/dt)
-+ contact, where F_j, M_j are rotor j's aerodynamic force and moment about its centre: the same blade elements,
-inflow and ground effect as the flexible model (``aero.disc_loads``), on rigid blades integrated over the disc, so
-they hold the thrust, the torque, the H-force and the hub moment of edgewise flight (the rigid-blade limit of the
-flapping moment: the flexible blades' own flap response is what the flexible model adds).  H_j = I_R s_j w_j n_j is
-rotor j's angular momentum relative to the body: the gyroscopic moment of eq. 41 and the reaction to spinning the
-rotor up.  Same rotors, aerodynamics, gravity and ground as the flexible model.
++ contact, where F_j, M_j are rotor j's aerodynamic force and moment about its centre r_j: the same blade
+elements, inflow and ground effect as the flexible model, integrated over the disc on blades that flap
+quasi-steadily as the flexible blade's first rotating flap mode (``aero.disc_loads``, ``structure.flap_tables``;
+docs/model.md, "Quasi-steady flapping"), so they hold the thrust, the torque, the H-force, the side force and the
+hingeless hub moment of edgewise flight, body rates and swivel rates.  r_j sits the mast height above the swivel
+axis along -n_j (it swings with the swivel, rate -mast dn_j/dt).  H_j = I_R s_j w_j n_j is rotor j's angular
+momentum relative to the body: the gyroscopic moment of eq. 41 and the reaction to spinning the rotor up.  Same
+rotors, aerodynamics, gravity and ground as the flexible model.
 """
 
 from __future__ import annotations
@@ -20,11 +22,11 @@ import math
 import numpy as np
 from .jit import kernel
 
-from .aero import AIR_INFLOW, body_drag, disc_loads, ground_factor, inflow_update
+from .aero import AIR_FLAP, AIR_INFLOW, body_drag, disc_loads, ground_factor, inflow_update
 from .flexible import R_SPEED, R_SPEED_DOT, R_SWIVEL, R_SWIVEL_RATE, ZERO3
 from .ground import ground_contact
 from .rotation import cross, quat_to_matrix
-from .structure import ROTORS, Field, FlexibleTables, rotor_polar_inertia, table_type
+from .structure import ROTORS, Field, FlexibleTables, flap_tables, rotor_polar_inertia, table_type
 from ..vehicle import Vehicle
 
 
@@ -33,13 +35,15 @@ RIGID_FIELDS = (
     Field("com", "(3,)", "m", "centre of mass from O_c, body axes"),
     Field("inertia", "(3, 3)", "kg m^2", "about O_c, body axes"),
     Field("arm_frame", "(4, 3, 3)", "-", "columns: arm x, y, z in body axes"),
-    Field("rotor_centre", "(4, 3)", "m", "rotor hub centre, body axes"),
+    Field("rotor_centre", "(4, 3)", "m", "rotor hub centre at zero swivel, body axes"),
+    Field("mast", "", "m", "height of the rotor centre above its arm's axis (the swivel axis)"),
     Field("spin_sign", "(4,)", "-", "+1 clockwise seen from above"),
     Field("rotor_inertia", "", "kg m^2", "polar inertia of one rotor"),
     Field("gravity", "", "m/s^2", "acceleration of gravity (0 switches it off)"),
     Field("fixed_base", "", "-", "1 clamps the body (test stand), else 0"),
     Field("ground", "GroundTables", "", "the landing gear"),
     Field("aero", "AeroTables", "", "rotor and body aerodynamics, the flexible model's"),
+    Field("flap", "FlapTables", "", "the equivalent flapping blade (``structure.flap_tables``)"),
 )
 RigidTables = table_type("RigidTables", RIGID_FIELDS, "Everything the rigid kernel reads.", __name__)
 
@@ -91,12 +95,14 @@ def build_rigid_tables(vehicle: Vehicle, flex: FlexibleTables) -> RigidTables:
         inertia=inertia,
         arm_frame=flex.arm_frame.copy(),
         rotor_centre=centres,
+        mast=mast,
         spin_sign=flex.spin_sign.copy(),
         rotor_inertia=rotor_polar_inertia(vehicle),
         gravity=flex.gravity,
         fixed_base=flex.fixed_base,
         ground=flex.ground,
         aero=flex.aero,
+        flap=flap_tables(flex, vehicle.rotor.hover_speed_rad_s),
     )
 
 
@@ -150,6 +156,7 @@ def assemble_rigid(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass, rhs
     h_rel = np.empty(3)
     v_air = np.empty(3)
     v_hub = np.empty(3)
+    centre = np.empty(3)
     moment = np.empty(3)
     i_r = T.rotor_inertia
     for i in range(3):
@@ -157,7 +164,6 @@ def assemble_rigid(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass, rhs
                     + att[2, i] * (vel[2] - wind[2]))  # A^T (v - wind)
     for j in range(T.arm_frame.shape[0]):
         frame = T.arm_frame[j]
-        centre = T.rotor_centre[j]
         beta, betad = rotor[j, R_SWIVEL], rotor[j, R_SWIVEL_RATE]
         w, wd = rotor[j, R_SPEED], rotor[j, R_SPEED_DOT]
         sgn = T.spin_sign[j]
@@ -168,9 +174,11 @@ def assemble_rigid(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass, rhs
             lateral[i] = cb * frame[i, 1] + sb * frame[i, 2]
             axis[i] = -sb * frame[i, 1] + cb * frame[i, 2]
             axis_rate[i] = betad * (-cb * frame[i, 1] - sb * frame[i, 2])
+            # the centre sits mast above the swivel axis, along -n: it swings with the swivel
+            centre[i] = T.rotor_centre[j, i] + T.mast * (frame[i, 2] - axis[i])
         cross(omega, centre, tmp)
         for i in range(3):
-            v_hub[i] = v_air[i] + tmp[i]
+            v_hub[i] = v_air[i] + tmp[i] - T.mast * axis_rate[i]
         v_loc = (frame[0, 0] * v_hub[0] + frame[1, 0] * v_hub[1] + frame[2, 0] * v_hub[2],
                  lateral[0] * v_hub[0] + lateral[1] * v_hub[1] + lateral[2] * v_hub[2],
                  axis[0] * v_hub[0] + axis[1] * v_hub[1] + axis[2] * v_hub[2])
@@ -182,7 +190,10 @@ def assemble_rigid(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass, rhs
         if T.aero.density <= 0.0:  # no aerodynamics (validation runs)
             f_loc, m_loc = ZERO3, ZERO3
         else:
-            f_loc, m_loc = disc_loads(v_loc, om_loc, sgn * w, aero[j, AIR_INFLOW], k_ge, T.aero)
+            flap = (aero[j, AIR_FLAP], aero[j, AIR_FLAP + 1], aero[j, AIR_FLAP + 2])
+            f_loc, m_loc, flap = disc_loads(v_loc, om_loc, sgn * w, aero[j, AIR_INFLOW], k_ge, T.aero, T.flap, flap)
+            for k in range(3):
+                aero[j, AIR_FLAP + k] = flap[k]
         inflow_update(aero, j, -f_loc[2], -sgn * m_loc[2], k_ge, -v_loc[2],
                       math.sqrt(v_loc[0] ** 2 + v_loc[1] ** 2), T.aero)
         for i in range(3):
