@@ -88,7 +88,7 @@ def solved_flap(v_rel, omega, spin, inflow, A, F, iterations: int = 8):
     flap = (0.0, 0.0, 0.0)
     last = np.zeros(3)
     for _ in range(iterations):
-        _, _, new = disc_loads(np.asarray(v_rel, float), np.asarray(omega, float), spin, inflow, 1.0, A, F, flap)
+        _, _, new, _ = disc_loads(np.asarray(v_rel, float), np.asarray(omega, float), spin, inflow, 1.0, A, F, flap)
         last = np.subtract(new, flap)
         flap = new
     return np.array(flap), last
@@ -151,7 +151,7 @@ def test_hover_flaps_in_coning_only_and_keeps_k_l_and_k_d(vehicle_name):
     thrust, torque = vehicle.rotor.lift_coefficient_n_s2 * w**2, vehicle.rotor.drag_coefficient_nm_s2 * w**2
     v_h = math.sqrt(thrust / (2.0 * T.aero.density * T.aero.disc_area))
     flap, _ = solved_flap((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), w, v_h, T.aero, T.flap)
-    force, moment, _ = disc_loads(np.zeros(3), np.zeros(3), w, v_h, 1.0, T.aero, T.flap, tuple(flap))
+    force, moment, _, _ = disc_loads(np.zeros(3), np.zeros(3), w, v_h, 1.0, T.aero, T.flap, tuple(flap))
     assert -3e-3 < flap[0] < -1e-3
     assert np.max(np.abs(flap[1:])) < 1e-12 * abs(flap[0])
     assert -force[2] == pytest.approx(thrust, rel=1e-9)
@@ -265,7 +265,7 @@ def test_flapping_changes_the_rotor_loads_in_edgewise_flight():
     for F in (T.flap, rigid_blades):
         inflow, flap = 0.0, (0.0, 0.0, 0.0)
         for _ in range(60):  # thrust, inflow and flapping together
-            force, moment, flap = disc_loads(np.array([5.0, 0.0, 0.0]), np.zeros(3), w, inflow, 1.0, T.aero, F, flap)
+            force, moment, flap, _ = disc_loads(np.array([5.0, 0.0, 0.0]), np.zeros(3), w, inflow, 1.0, T.aero, F, flap)
             inflow = 0.5 * inflow + 0.5 * induced_velocity(-force[2], 0.0, 5.0, T.aero)
         results.append((np.array(force), np.array(moment)))
     (f1, m1), (f0, m0) = results

@@ -46,13 +46,16 @@ from .jit import generic_kernel, kernel
 
 PITT_PETERS_TAU = 0.849 / 4.0  # tau = 0.849 / (4 lambda Omega) (Pitt & Peters 1981): tau V_T / R
 INFLOW_MIN_MASS_FLOW_M_S = 1.0  # floor of V_T in tau: a stopped rotor in still air relaxes in <= 0.21 R s/m
+INFLOW_SLOPE_STEP = 1e-4  # relative thrust step of the central difference of the inflow target (``inflow_update``)
+INFLOW_SLOPE_FLOOR_N = 1e-3  # its absolute floor (N), where the target's slope in the thrust is infinite (T = 0)
 GLAUERT_ITERATIONS = 8  # Newton steps from above: monotone convergence, ~1e-12 relative after 6 in hover
 
 # columns of Context.aero (4, AERO_COLUMNS): the inflow state and per-rotor outputs of the last assembly, then the
 # rigid model's quasi-steady flapping (``disc_loads``: tip deflection q_0, q_1c, q_1s of its equivalent blade, m)
 AIR_INFLOW, AIR_TARGET, AIR_TAU, AIR_THRUST, AIR_TORQUE = 0, 1, 2, 3, 4
 AIR_FLAP = 5  # first of the three flap columns
-AERO_COLUMNS = 8
+AIR_SLOPE = 8  # S = -d(target)/d(inflow) >= 0 through the thrust: the inflow's coupling to its own target
+AERO_COLUMNS = 9
 DISC_AZIMUTHS = 8  # azimuths of the rigid model's disc integration (``disc_loads``)
 
 
@@ -160,24 +163,40 @@ def induced_velocity(thrust, vc, vip, A):
 
 
 @kernel
-def inflow_update(aero, j, thrust, torque, k_ge, vc, vip, A):
+def inflow_update(aero, j, thrust, torque, k_ge, vc, vip, A, thrust_slope=0.0):
     """Rotor j's outputs of this assembly into ``aero`` (``AIR_*`` columns): thrust, torque, the quasi-steady
-    inflow target (from the thrust out of ground effect) and the Pitt-Peters time constant."""
+    inflow target (from the thrust out of ground effect), the Pitt-Peters time constant and the coupling
+    S = -d(target)/d(inflow) = -(d target / dT) ``thrust_slope`` (``thrust_slope`` = dT/d(inflow) <= 0, the blade
+    elements' -sum dr df_n/du_p; S at least 0), by a central difference of ``induced_velocity``."""
     aero[j, AIR_THRUST] = thrust
     aero[j, AIR_TORQUE] = torque
     target = induced_velocity(thrust / k_ge, vc, vip, A)
     aero[j, AIR_TARGET] = target
     vt = math.sqrt(vip * vip + (vc + aero[j, AIR_INFLOW]) ** 2)
     aero[j, AIR_TAU] = PITT_PETERS_TAU * A.radius / max(vt, INFLOW_MIN_MASS_FLOW_M_S)
+    dt = INFLOW_SLOPE_STEP * max(abs(thrust), INFLOW_SLOPE_FLOOR_N)
+    d_target = (induced_velocity((thrust + dt) / k_ge, vc, vip, A)
+                - induced_velocity((thrust - dt) / k_ge, vc, vip, A)) / (2.0 * dt)
+    aero[j, AIR_SLOPE] = max(-d_target * thrust_slope, 0.0)
 
 
 @kernel
 def relax_inflow(aero, h):
-    """Advance each rotor's inflow state over a step h towards its target (first order, exact for a held target)."""
+    """Advance each rotor's inflow state v over a step h: dv/dt = (g(v) - v) / tau, the target g depending on v
+    through the thrust, linearised at the step's start (g' = -S, ``AIR_SLOPE``) and integrated exactly,
+
+        v <- v + (g - v) (1 - exp(-(1 + S) h / tau)) / (1 + S),
+
+    the exponential integrator of the linearised inflow dynamics (Pitt-Peters with the thrust's feedback, whose
+    time constant is tau / (1 + S)); with the target held (S = 0) it is exact for a held target.  Without the
+    feedback term, a step longer than tau / (1 + S) makes the update a fixed-point iteration that diverges
+    (the rigid model's 1 ms step in a steep descent)."""
     for j in range(aero.shape[0]):
         tau = aero[j, AIR_TAU]
         if tau > 0.0:
-            aero[j, AIR_INFLOW] += (aero[j, AIR_TARGET] - aero[j, AIR_INFLOW]) * (1.0 - math.exp(-h / tau))
+            s = aero[j, AIR_SLOPE]
+            aero[j, AIR_INFLOW] += ((aero[j, AIR_TARGET] - aero[j, AIR_INFLOW])
+                                    * (1.0 - math.exp(-(1.0 + s) * h / tau)) / (1.0 + s))
 
 
 @kernel
@@ -214,7 +233,8 @@ def disc_loads(v_rel, omega, spin_rate, inflow, k_ge, A, F, flap):
     D(psi) = sum_i phi_i^2 dr_i df_n/du_p in the 3 x 3 Jacobian: the loads are those at ``flap``, the returned flap
     the next iterate (as the inflow, the state a step's loads use is the one at its start; in steady conditions
     the iterate converges quadratically).  Returns (force (3), moment about the centre (3), rotor axes, on the
-    rotor; the next flap (q_0, q_1c, q_1s))."""
+    rotor; the next flap (q_0, q_1c, q_1s); the thrust's slope in the inflow dT/dv = -sum dr df_n/du_p, for
+    ``inflow_update``)."""
     n_az = DISC_AZIMUTHS
     P = polar(A)
     sgn = 1.0 if spin_rate >= 0.0 else -1.0
@@ -223,6 +243,7 @@ def disc_loads(v_rel, omega, spin_rate, inflow, k_ge, A, F, flap):
     fx = fy = fz = mx = my = mz = 0.0
     g0 = gc = gs = 0.0  # the modal force's harmonics: mean, 2 x its cos and sin parts
     ds = dc = dsc = dcc = dss = 0.0  # means of D sin, D cos, D sin cos, D cos^2, D sin^2
+    slope = 0.0  # dT/d(inflow) = -sum dr df_n/du_p
     wx, wy, wz = omega[0], omega[1], omega[2] + s
     share = A.blades / n_az
     phi = F.station_phi
@@ -248,6 +269,7 @@ def disc_loads(v_rel, omega, spin_rate, inflow, k_ge, A, F, flap):
             gen += phi[i] * f_n * dr
             damp += phi[i] * phi[i] * c_n * dr
             wgt = share * dr
+            slope -= c_n * wgt
             gx = -sp * sgn * f_t * wgt
             gy = cp * sgn * f_t * wgt
             gz = f_n * wgt
@@ -288,7 +310,7 @@ def disc_loads(v_rel, omega, spin_rate, inflow, k_ge, A, F, flap):
     d1 = (-rc * j22 + rs * j12) / det
     d2 = (-rs * j11 + rc * j21) / det
     d0 = (-r0 - j01 * d1 - j02 * d2) / j00
-    return (fx, fy, fz), (mx, my, mz), (q0 + d0, qc + d1, qs + d2)
+    return (fx, fy, fz), (mx, my, mz), (q0 + d0, qc + d1, qs + d2), slope
 
 
 def hover_loads(pitch: np.ndarray, profile_drag: float, speed: float, A, stations: tuple) -> tuple[float, float]:
@@ -372,7 +394,7 @@ def ekf2_drag_coefficients(vehicle) -> tuple[float, float, float]:
         flap = (0.0, 0.0, 0.0)
         force = (0.0, 0.0, 0.0)
         for _ in range(100):  # thrust, inflow and flapping together (fixed point; the inflow settles in a few dozen)
-            force, _, flap = disc_loads(np.array([v, 0.0, 0.0]), np.zeros(3), speed, inflow, 1.0, A, T.flap, flap)
+            force, _, flap, _ = disc_loads(np.array([v, 0.0, 0.0]), np.zeros(3), speed, inflow, 1.0, A, T.flap, flap)
             inflow = 0.5 * inflow + 0.5 * induced_velocity(-force[2], 0.0, abs(v), A)
         return force[0]
 

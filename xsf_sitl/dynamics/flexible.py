@@ -506,12 +506,12 @@ def _blade_aero_add(acc, mom, row, rot, wo, v_hub, om_h, q, qd, oy, ny, oz, nz, 
     moments; sum W x F adds W_o x sum F.  ``radii``, ``pitch``, ``span``, ``phi``: the stations' radii, pitch, span
     and the blade modes there; ``P``: the section's ``aero.polar``.  ``damp`` (2 rows per station): each station's damping derivatives dr_i
     (c_n, c_t) for ``_blade_aero_damping``, and its load (F_y, F_z).  Returns the moments, the blade's thrust (N,
-    along -z) and its torque against the spin (N m).
+    along -z), its torque against the spin (N m) and the thrust's slope in the inflow, -sum dr_i c_n,i (N s/m).
     """
     n = max(ny, nz)
     ob = _to_local(rot, om_h)
     vb = _to_local(rot, v_hub)
-    fy_tot = fz_tot = 0.0
+    fy_tot = fz_tot = slope = 0.0
     tx = ty = tz = 0.0
     for i in range(radii.shape[0]):
         r = radii[i]
@@ -530,6 +530,7 @@ def _blade_aero_add(acc, mom, row, rot, wo, v_hub, om_h, q, qd, oy, ny, oz, nz, 
         fz = f_n * w
         damp[2 * i, 0] = c_n * w
         damp[2 * i, 1] = c_t * w
+        slope -= c_n * w
         damp[2 * i + 1, 0] = fy
         damp[2 * i + 1, 1] = fz
         fy_tot += fy
@@ -549,7 +550,7 @@ def _blade_aero_add(acc, mom, row, rot, wo, v_hub, om_h, q, qd, oy, ny, oz, nz, 
     t = _axpy(1.0, _cross(wo, f), _matvec(rot, (tx, ty, tz)))
     a3, a4 = acc.load, acc.torque
     return (Moments(acc.mass, acc.first, acc.second, (a3[0] + f[0], a3[1] + f[1], a3[2] + f[2]),
-                    (a4[0] + t[0], a4[1] + t[1], a4[2] + t[2])), -fz_tot, -sgn * tz)
+                    (a4[0] + t[0], a4[1] + t[1], a4[2] + t[2])), -fz_tot, -sgn * tz, slope)
 
 
 @kernel
@@ -690,7 +691,7 @@ def _rotor_blocks(q, qd, rotor, T, omega, g_body, v_air, down, height, aero, mas
         # the rotor centre H, the rotor frame's motion (om_h, al_h)
         inflow = aero[j, AIR_INFLOW]
         k_ge = ground_factor(z_hub, T.aero)
-        thrust = torque = 0.0
+        thrust = torque = slope = 0.0
         airborne = T.aero.density > 0.0  # else no aerodynamics (validation runs): the blade elements are skipped
         # the blades' centrifugal stiffening: K + w_perp^2 K_g1, w_perp the rotor frame's rate om_h off the span axis
         for bl in range(lay.blade_first.shape[1]):
@@ -704,11 +705,12 @@ def _rotor_blocks(q, qd, rotor, T, omega, g_body, v_air, down, height, aero, mas
             car = _beam_add(car, mom, rb, rot, w_h, go, om_h, al_h, q, qd, o + bo, nbl, o + bo + nbl, nbm,
                             T.blade_sums, T.blade_mphi, T.blade_mxphi, T.blade_mphiphi)
             if airborne:
-                car, tb, qb = _blade_aero_add(car, mom, rb, rot, w_h, v_hub, om_h, q, qd, o + bo, nbl, o + bo + nbl,
+                car, tb, qb, sb = _blade_aero_add(car, mom, rb, rot, w_h, v_hub, om_h, q, qd, o + bo, nbl, o + bo + nbl,
                                               nbm, sgn, inflow, k_ge, T.blade_r, T.aero.station_pitch,
                                               T.aero.station_dr, T.blade_phi, section_polar, damp)
                 thrust += tb
                 torque += qb
+                slope += sb
             _blade_columns(nam, nbm, T.blade_mphi, T.blade_mphiphi, T.arm_phi_tip, T.arm_dphi_tip, frame, base, bo, rb,
                            nbl, nj, rot, c0, ey1, mom, mass, rhs)
             ax = om_h[0] * rot[0][0] + om_h[1] * rot[1][0] + om_h[2] * rot[2][0]  # along the span axis R e_x
@@ -720,7 +722,7 @@ def _rotor_blocks(q, qd, rotor, T, omega, g_body, v_air, down, height, aero, mas
         axis = (rot_h[0][2], rot_h[1][2], rot_h[2][2])
         v_c = -_dot(v_hub, axis)  # the air through the disc, down the axis
         v_ip = math.sqrt(max(_dot(v_hub, v_hub) - v_c * v_c, 0.0))
-        inflow_update(aero, j, thrust, torque, k_ge, v_c, v_ip, T.aero)
+        inflow_update(aero, j, thrust, torque, k_ge, v_c, v_ip, T.aero, slope)
 
         # ---- rigid-rigid block and the body's generalised forces: all points, moments about O_c, then body axes
         mc, s1, s2, ec, tc = car

@@ -6,11 +6,13 @@ kernels compiled by another process first, both runs were identical to every lat
 cache incomplete has the kernels compiled here, in a child process, and then loads them from the cache like every
 later run: the same seed gives the same trajectory from the first run on.  The child builds both models of the
 default vehicle (or those named) and steps each once (every kernel a run uses), then marks the cache complete for
-them (``jit.mark_complete``).
+them (``jit.mark_complete``).  ``Simulation`` calls ``ensure_compiled`` for its model, so this holds for the
+library as for the commands.
 """
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from typing import Callable, Sequence
@@ -19,6 +21,7 @@ from .jit import kernels_cached, mark_complete
 from .models import MODELS
 
 MODEL_NAMES = tuple(MODELS)  # "flexible", "rigid"
+CHILD_ENV = "XSF_SITL_PRECOMPILING"  # set in the child: its own Simulation objects compile in it
 
 
 def compile_kernels(models: Sequence[str] = MODEL_NAMES) -> None:
@@ -36,10 +39,11 @@ def ensure_compiled(models: Sequence[str] = MODEL_NAMES,
                     note: Callable[[str], None] = lambda line: print(line, file=sys.stderr, flush=True)) -> None:
     """If the cache is not complete for ``models``: say so with ``note`` and compile them in a child process."""
     missing = [m for m in models if not kernels_cached(m)]
-    if not missing:
+    if not missing or os.environ.get(CHILD_ENV):
         return
     note("xsf-sitl: compiling the dynamics kernels (first run only, about a minute)")
-    subprocess.run([sys.executable, "-m", "xsf_sitl.dynamics.precompile", *missing], check=True)
+    subprocess.run([sys.executable, "-m", "xsf_sitl.dynamics.precompile", *missing], check=True,
+                   env={**os.environ, CHILD_ENV: "1"})
 
 
 if __name__ == "__main__":

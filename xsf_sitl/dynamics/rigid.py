@@ -188,14 +188,15 @@ def assemble_rigid(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass, rhs
         height = -(pos[2] + att[2, 0] * centre[0] + att[2, 1] * centre[1] + att[2, 2] * centre[2])
         k_ge = ground_factor(height, T.aero)
         if T.aero.density <= 0.0:  # no aerodynamics (validation runs)
-            f_loc, m_loc = ZERO3, ZERO3
+            f_loc, m_loc, slope = ZERO3, ZERO3, 0.0
         else:
             flap = (aero[j, AIR_FLAP], aero[j, AIR_FLAP + 1], aero[j, AIR_FLAP + 2])
-            f_loc, m_loc, flap = disc_loads(v_loc, om_loc, sgn * w, aero[j, AIR_INFLOW], k_ge, T.aero, T.flap, flap)
+            f_loc, m_loc, flap, slope = disc_loads(v_loc, om_loc, sgn * w, aero[j, AIR_INFLOW], k_ge, T.aero, T.flap,
+                                                   flap)
             for k in range(3):
                 aero[j, AIR_FLAP + k] = flap[k]
         inflow_update(aero, j, -f_loc[2], -sgn * m_loc[2], k_ge, -v_loc[2],
-                      math.sqrt(v_loc[0] ** 2 + v_loc[1] ** 2), T.aero)
+                      math.sqrt(v_loc[0] ** 2 + v_loc[1] ** 2), T.aero, slope)
         for i in range(3):
             force[i] = f_loc[0] * frame[i, 0] + f_loc[1] * lateral[i] + f_loc[2] * axis[i]
             moment[i] = m_loc[0] * frame[i, 0] + m_loc[1] * lateral[i] + m_loc[2] * axis[i]
