@@ -13,6 +13,7 @@ or more).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -91,6 +92,29 @@ def test_fast_assembly_matches_reference(xsf, modes, lag_modes):
     for on_ground in (False, False, False, False, True):
         state = random_state(rng, fast.layout.flexible_dofs, on_ground)
         assert_same_system(assemble(ref, state), assemble(fast, state))
+
+
+def test_fast_assembly_matches_reference_with_imbalance(xsf):
+    """The rotors' imbalance and blade pitch errors (``flexible.imbalance_load``, ``_blade_aero_add``'s pitch offset)
+    against the reference's heavy spots turned by d^2/dt^2 R_z(psi) and its own station pitch: static imbalances up
+    to 1000 times G6.3's, couples and pitch errors, every rotor different.  They change f by more than 1e-3 of its
+    scale (checked), so a wrong frame, sign or rotor shows far above the tolerance."""
+    balance = replace(xsf.rotor.balance, static_kg_m=(3e-4, 1e-4, 2e-4, 5e-5),
+                      static_phase_deg=(0.0, 30.0, 200.0, 290.0),
+                      couple_kg_m2=(2e-5, 0.0, 1e-5, 3e-5), couple_phase_deg=(10.0, 200.0, 45.0, 300.0),
+                      blade_pitch_offset_rad=((0.02, -0.02), (0.0, 0.01), (-0.03, 0.0), (0.01, 0.01)))
+    ref, fast = models(xsf.with_changes(rotor={"balance": balance}))
+    balanced = FlexibleModel(xsf.with_changes(rotor={"balance": replace(balance, static_kg_m=(0.0,) * 4,
+                                                                        couple_kg_m2=(0.0,) * 4,
+                                                                        blade_pitch_offset_rad=((0.0, 0.0),) * 4)}))
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        state = random_state(rng, fast.layout.flexible_dofs)
+        system = assemble(fast, state)
+        assert_same_system(assemble(ref, state), system)
+        f, f0 = system[1], assemble(balanced, state)[1]
+        w = np.sqrt(np.diag(system[0]))
+        assert np.max(np.abs(f - f0) / w) > 1e-3 * np.max(np.abs(f) / w)
 
 
 def test_fast_assembly_matches_reference_fixed_base(xsf):

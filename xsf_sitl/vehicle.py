@@ -123,9 +123,37 @@ class Blade:
         return self.mass_per_length_kg_m * self.length_m
 
 
+ISO_21940_MAX_GRADE_MM_S = 4000.0  # the coarsest balance quality grade of ISO 21940-11 (G4000)
+MAX_BLADE_PITCH_OFFSET_RAD = 0.1  # 5.7 deg: beyond this a blade is not mismatched, it is another propeller
+
+
+@dataclass(frozen=True)
+class RotorBalance:
+    """Residual imbalance of each rotor and the pitch error of each blade: the rotors' 1/rev forcing (paper silent;
+    docs/model.md, "Rotor imbalance (1/rev forcing)").  Lists run over rotors 1..4; angles are in the rotor plane,
+    from blade a in the sense of the rotor's rotation.
+
+    ``grade_mm_s``: ISO 21940-11 balance quality grade G = e Omega (mm/s), at the hover speed: each rotor's static
+    imbalance is U = m_R G / Omega_hover (m_R the spinning mass, ``Vehicle.rotor_mass_kg``), unless ``static_kg_m``
+    gives it per rotor (then the grade is not used); its heavy spot lies at ``static_phase_deg``.
+    ``couple_kg_m2``: couple imbalance U_c = m e d of each rotor (two heavy spots m e, d apart along the axis, on
+    opposite sides), the lower spot (further along the rotor axis, which points down) at ``couple_phase_deg``.
+    ``blade_pitch_offset_rad``: per rotor, the pitch errors of blade a and blade b, added at every station.
+    Zeros throughout (and no ``static_kg_m``) are perfectly balanced, identical rotors.
+    """
+
+    grade_mm_s: float
+    static_phase_deg: tuple[float, float, float, float]
+    couple_kg_m2: tuple[float, float, float, float]
+    couple_phase_deg: tuple[float, float, float, float]
+    blade_pitch_offset_rad: tuple[tuple[float, float], ...]
+    static_kg_m: tuple[float, float, float, float] | None = None
+
+
 @dataclass(frozen=True)
 class Rotor:
-    """Rotor hub, motor and aerodynamic coefficients shared by the four rotors (paper eq. 39-41)."""
+    """Rotor hub, motor and aerodynamic coefficients shared by the four rotors (paper eq. 39-41), and the balance
+    of each rotor (``RotorBalance``)."""
 
     hub_mass_kg: float
     hub_radius_of_gyration_m: float
@@ -138,6 +166,7 @@ class Rotor:
     swivel_max_deg: float
     swivel_rate_max_deg_s: float
     swivel_time_constant_s: float
+    balance: RotorBalance
 
 
 @dataclass(frozen=True)
@@ -276,6 +305,21 @@ class Vehicle:
     def mass_at_arm_tip_kg(self) -> float:
         """Everything the arm carries at its tip: stator/mount, spinning hub and both blades."""
         return self.arm.tip_mass_kg + self.rotor.hub_mass_kg + 2.0 * self.blade.mass_kg
+
+    @property
+    def rotor_mass_kg(self) -> float:
+        """The spinning mass of one rotor: hub (motor bell) and both blades."""
+        return self.rotor.hub_mass_kg + 2.0 * self.blade.mass_kg
+
+    @property
+    def rotor_static_imbalance_kg_m(self) -> tuple[float, ...]:
+        """Each rotor's static imbalance U (kg m): ``rotor.balance.static_kg_m``, else m_R e with the eccentricity
+        e = G / Omega_hover of the balance grade (ISO 21940-11)."""
+        balance = self.rotor.balance
+        if balance.static_kg_m is not None:
+            return balance.static_kg_m
+        eccentricity_m = 1e-3 * balance.grade_mm_s / self.rotor.hover_speed_rad_s
+        return (self.rotor_mass_kg * eccentricity_m,) * len(self.rotors)
 
     @property
     def arm_mass_kg(self) -> float:
@@ -536,11 +580,24 @@ class _Section:
 
     def points(self, key: str) -> tuple[tuple[float, float, float], ...]:
         """A list of [x, y, z] points."""
+        return self.rows(key, 3, what="[x, y, z] points")  # type: ignore[return-value]
+
+    def rows(self, key: str, length: int, count: int | None = None, what: str = "") -> tuple[tuple[float, ...], ...]:
+        """A list of lists of ``length`` finite numbers, ``count`` of them when given (``what`` names them)."""
         value = self._raw(key)
-        if not isinstance(value, list):
-            raise self._error(key, f"must be a list of [x, y, z] points, got {value!r}")
-        listed = _Section({f"{key}[{i}]": point for i, point in enumerate(value)}, self.name)
-        return tuple(listed.vector(f"{key}[{i}]", 3) for i in range(len(value)))  # type: ignore[misc]
+        if not isinstance(value, list) or (count is not None and len(value) != count):
+            size = "" if count is None else f"{count} "
+            raise self._error(key, f"must be a list of {size}{what or f'lists of {length} numbers'}, got {value!r}")
+        listed = _Section({f"{key}[{i}]": row for i, row in enumerate(value)}, self.name)
+        return tuple(listed.vector(f"{key}[{i}]", length) for i in range(len(value)))
+
+    def magnitudes(self, key: str, length: int) -> tuple[float, ...]:
+        """A list of ``length`` finite numbers, none negative."""
+        value = self.vector(key, length)
+        for i, item in enumerate(value):
+            if item < 0.0:
+                raise self._error(key, f"[{i}] must not be negative, got {item!r}")
+        return value
 
     def ratios(self, key: str, length: int) -> tuple[float, ...]:
         value = self.vector(key, length)
@@ -626,6 +683,7 @@ def _vehicle_from_dict(data: dict[str, Any], source: str) -> Vehicle:
         swivel_max_deg=s.number("swivel_max_deg", non_negative=True),
         swivel_rate_max_deg_s=s.number("swivel_rate_max_deg_s", positive=True),
         swivel_time_constant_s=s.number("swivel_time_constant_s", positive=True),
+        balance=_rotor_balance(s.table("balance")),
     )
     s.finish()
 
@@ -741,6 +799,31 @@ def _vehicle_from_dict(data: dict[str, Any], source: str) -> Vehicle:
         actuators=actuators,
         notes={str(k): str(v) for k, v in notes.items()},
     )
+
+
+def _rotor_balance(s: "_Section") -> RotorBalance:
+    """The ``[rotor.balance]`` table (``RotorBalance``)."""
+    grade = s.number("grade_mm_s", non_negative=True)
+    if grade > ISO_21940_MAX_GRADE_MM_S:
+        raise s._error("grade_mm_s", f"must not exceed {ISO_21940_MAX_GRADE_MM_S:g} mm/s (ISO 21940-11's coarsest "
+                       f"grade, G4000), got {grade!r}")
+    offsets = s.rows("blade_pitch_offset_rad", 2, count=4)
+    for i, row in enumerate(offsets):
+        for b, offset in enumerate(row):
+            if abs(offset) > MAX_BLADE_PITCH_OFFSET_RAD:
+                raise s._error("blade_pitch_offset_rad", f"[{i}][{b}] must be within +-{MAX_BLADE_PITCH_OFFSET_RAD:g} "
+                               f"rad (5.7 deg: a pitch error, not another propeller), got {offset!r}")
+    balance = RotorBalance(
+        grade_mm_s=grade,
+        static_phase_deg=s.vector("static_phase_deg", 4),  # type: ignore[arg-type]
+        couple_kg_m2=s.magnitudes("couple_kg_m2", 4),  # type: ignore[arg-type]
+        couple_phase_deg=s.vector("couple_phase_deg", 4),  # type: ignore[arg-type]
+        blade_pitch_offset_rad=offsets,
+        # optional: from the grade when absent
+        static_kg_m=s.magnitudes("static_kg_m", 4) if "static_kg_m" in s.data else None,  # type: ignore[arg-type]
+    )
+    s.finish()
+    return balance
 
 
 def _check_vehicle(v: Vehicle) -> None:

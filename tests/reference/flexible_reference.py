@@ -227,6 +227,16 @@ def assemble_reference(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass,
         # the rotor centre: its height (ground effect) and velocity relative to the air, body axes
         w_c, wd_c, _, _ = _rotor_point(rx0, rx1, rx2, m0, psi, psid, psidd, beta, betad, betadd, np.zeros(3),
                                        np.zeros(3))
+        # the rotor's imbalance: heavy spots turning with the azimuth load the hub with -m (d^2/dt^2 R_z(psi)) rho
+        # (the spin only); the static one at the centre, a couple as two opposite loads a metre apart along the axis
+        spin = psid * psid * _rot(2, psi, 2) + psidd * _rot(2, psi, 1)
+        to_body = c @ ru @ rx0
+        static = np.array([T.rotor_static_imbalance_kg_m[j, 0], T.rotor_static_imbalance_kg_m[j, 1], 0.0])
+        couple = np.array([T.rotor_couple_imbalance_kg_m2[j, 0], T.rotor_couple_imbalance_kg_m2[j, 1], 0.0])
+        carried(w_c, wd_c, np.zeros(3), none, arm_idx, 0.0, -(to_body @ (spin @ static)))
+        for side in (0.5, -0.5):
+            carried(w_c + side * (rx0 @ ez), wd_c, np.zeros(3), none, arm_idx, 0.0,
+                    -2.0 * side * (to_body @ (spin @ couple)))
         s_c = root + c @ (t + ru @ w_c)
         v_c = v_body + _cross3(om, s_c) + c @ (td + rud @ w_c + ru @ wd_c) - wind_body
         height = max(-(pos[2] + att[2, :] @ s_c), air.ground_min_height)
@@ -261,7 +271,7 @@ def assemble_reference(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass,
                 u = wind_body + inflow * axis_b - v_p
                 motion = sgn * (c @ lag_axis)
                 u_t, u_p = -(u @ motion), u @ axis_b
-                pitch, dr = air.station_pitch[i], air.station_dr[i]
+                pitch, dr = air.station_pitch[i] + T.blade_pitch_offset_rad[j, bl], air.station_dr[i]
                 f_t, f_n = _element(u_t, u_p, pitch, k_ge, air)
                 load = dr * (f_t * motion + f_n * axis_b)
                 # damping derivatives by central differences (the flap rate enters u_p with -phi, the lag rate u_t

@@ -492,8 +492,8 @@ def _beam_add(acc, mom, row, rot, wo, go, omega, alpha, q, qd, oy, ny, oz, nz, s
 
 
 @kernel
-def _blade_aero_add(acc, mom, row, rot, wo, v_hub, om_h, q, qd, oy, ny, oz, nz, sgn, inflow, k_ge, radii, phi, A,
-                    damp):
+def _blade_aero_add(acc, mom, row, rot, wo, v_hub, om_h, q, qd, oy, ny, oz, nz, sgn, inflow, k_ge, pitch_offset, radii,
+                    phi, A, damp):
     """Add a blade's blade-element loads (``aero.blade_element``) at its quadrature stations to its moments.
 
     In blade axes (x span, y lag = towards increasing azimuth, z flap = the rotor axis, down; R = ``rot`` to arm
@@ -503,7 +503,8 @@ def _blade_aero_add(acc, mom, row, rot, wo, v_hub, om_h, q, qd, oy, ny, oz, nz, 
     the arm's deflection rates), so the air meets it at u = (0, 0, inflow) - V_i: u_t = -sgn u_y against the
     blade's motion (it moves along sgn e_y), u_p = u_z through the disc.  Its load F_i = dr_i (0, sgn f_t, f_n)
     is a point load at the station: it adds sum F, sum rho x F and per mode sum phi_k F (rotated by R) to the
-    moments; sum W x F adds W_o x sum F.  ``radii``, ``phi``: the stations' radii and the blade modes there;
+    moments; sum W x F adds W_o x sum F.  ``pitch_offset``: this blade's pitch error (rad), added to every
+    station's pitch (``structure.rotor_imbalance``).  ``radii``, ``phi``: the stations' radii and the blade modes there;
     ``A``: ``structure.AeroTables``.  ``damp`` (2 rows per station): each station's damping derivatives dr_i
     (c_n, c_t) for ``_blade_aero_damping``, and its load (F_y, F_z).  Returns the moments, the blade's thrust (N,
     along -z) and its torque against the spin (N m).
@@ -525,7 +526,7 @@ def _blade_aero_add(acc, mom, row, rot, wo, v_hub, om_h, q, qd, oy, ny, oz, nz, 
             zd += phi[k, i] * qd[oz + k]
         vy = vb[1] + ob[2] * r - ob[0] * z + yd
         vz = vb[2] + ob[0] * y - ob[1] * r + zd
-        f_t, f_n, c_n, c_t = blade_element(sgn * vy, inflow - vz, pitch[i], k_ge, A)
+        f_t, f_n, c_n, c_t = blade_element(sgn * vy, inflow - vz, pitch[i] + pitch_offset, k_ge, A)
         w = span[i]
         fy = sgn * f_t * w
         fz = f_n * w
@@ -567,6 +568,29 @@ def _blade_aero_damping(first_lag, nbl, first_flap, nbm, phi, damp, ct):
         for k in range(nbl):
             for l in range(nbl):
                 ct[first_lag + k, first_lag + l] += cl * phi[k, i] * phi[l, i]
+
+
+@kernel
+def imbalance_load(static, couple, psid, psidd):
+    """The load of a rotor's residual imbalance on its hub: force and moment about the rotor centre H, in the rotor
+    plane's axes turning with blade a (x along blade a, z the rotor axis), the rotor turning at ``psid`` (its signed
+    azimuth rate about z, rad/s) with acceleration ``psidd``.
+
+    Heavy spots m_i at rho_i = (x_i, y_i, z_i) in these axes move relative to H with the azimuth only; their inertial
+    loads -m_i (psidd e_z x rho_i - psid^2 rho_i) act on the hub.  With the static imbalance s = sum m_i (x_i, y_i)
+    (``static``, its spots in the rotor plane) and the couple imbalance c = sum m_i z_i (x_i, y_i) (``couple``, two
+    opposite spots whose forces cancel), both 2-vectors constant in these axes,
+
+        F = psid^2 s - psidd e_z x s,      M = psid^2 e_z x c + psidd c,
+
+    loads that turn with the rotor: its 1/rev forcing.  Neglected: the spots' mass in the inertia, and their loads
+    from the rotor frame's other motions (body and arm-tip rates, swivel): docs/model.md, "Rotor imbalance (1/rev
+    forcing)".  Returns (F, M), 3-vectors.
+    """
+    w2 = psid * psid
+    force = (w2 * static[0] + psidd * static[1], w2 * static[1] - psidd * static[0], 0.0)
+    moment = (psidd * couple[0] - w2 * couple[1], psidd * couple[1] + w2 * couple[0], 0.0)
+    return force, moment
 
 
 @kernel
@@ -679,6 +703,11 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, v_air, down, height, aero, m
     rot_h = _matmul(ru, rxz)  # rotor-plane axes -> arm axes
     sd = _congruence(rot_h, (hmo[4], hmo[5], hmo[6], hmo[7], hmo[8], hmo[9]))
     car = _cloud_add(car, mh, w_h, (mh * go[0], mh * go[1], mh * go[2]), sd, om_h, al_h)
+    # the rotor's imbalance on the hub (``imbalance_load``): from the rotor plane's axes to arm axes, at H
+    f_u, m_u = imbalance_load(T.rotor_static_imbalance_kg_m[j], T.rotor_couple_imbalance_kg_m2[j], psid, psidd)
+    f_u = _matvec(rot_h, f_u)
+    car = Moments(car.mass, car.first, car.second, _axpy(1.0, f_u, car.load),
+                  _axpy(1.0, _axpy(1.0, _cross(w_h, f_u), _matvec(rot_h, m_u)), car.torque))
     # ---- the blades in closed form: blade b's axes R_u R_x(beta) R_z(psi + pi b) (x span, y lag, z flap), origin
     # the rotor centre H, the rotor frame's motion (om_h, al_h)
     inflow = aero[j, AIR_INFLOW]
@@ -698,7 +727,8 @@ def _rotor_block(j, q, qd, rotor, T, omega, g_body, v_air, down, height, aero, m
                         T.blade_sums, T.blade_mphi, T.blade_mxphi, T.blade_mphiphi)
         if airborne:
             car, tb, qb = _blade_aero_add(car, mom, rb, rot, w_h, v_hub, om_h, q, qd, o + bo, nbl, o + bo + nbl,
-                                          nbm, sgn, inflow, k_ge, T.blade_r, T.blade_phi, T.aero, damp)
+                                          nbm, sgn, inflow, k_ge, T.blade_pitch_offset_rad[j, bl], T.blade_r,
+                                          T.blade_phi, T.aero, damp)
             thrust += tb
             torque += qb
         _blade_columns(T, frame, base, bo, rb, nbl, nj, rot, c0, ey1, mom, mass, rhs)

@@ -20,8 +20,8 @@ import math
 import numpy as np
 from .jit import kernel
 
-from .aero import AIR_INFLOW, body_drag, disc_loads, ground_factor, inflow_update
-from .flexible import R_SPEED, R_SPEED_DOT, R_SWIVEL, R_SWIVEL_RATE, ZERO3
+from .aero import AIR_INFLOW, blade_element, body_drag, disc_loads, ground_factor, inflow_update
+from .flexible import R_AZIMUTH, R_SPEED, R_SPEED_DOT, R_SWIVEL, R_SWIVEL_RATE, ZERO3, imbalance_load
 from .ground import ground_contact
 from .rotation import cross, quat_to_matrix
 from .structure import ROTORS, Field, FlexibleTables, rotor_polar_inertia, table_type
@@ -36,6 +36,9 @@ RIGID_FIELDS = (
     Field("rotor_centre", "(4, 3)", "m", "rotor hub centre, body axes"),
     Field("spin_sign", "(4,)", "-", "+1 clockwise seen from above"),
     Field("rotor_inertia", "", "kg m^2", "polar inertia of one rotor"),
+    Field("rotor_static_imbalance_kg_m", "(4, 2)", "kg m", "the flexible model's (``structure.rotor_imbalance``)"),
+    Field("rotor_couple_imbalance_kg_m2", "(4, 2)", "kg m^2", "the flexible model's"),
+    Field("blade_pitch_offset_rad", "(4, 2)", "rad", "the flexible model's"),
     Field("gravity", "", "m/s^2", "acceleration of gravity (0 switches it off)"),
     Field("fixed_base", "", "-", "1 clamps the body (test stand), else 0"),
     Field("ground", "GroundTables", "", "the landing gear"),
@@ -93,11 +96,46 @@ def build_rigid_tables(vehicle: Vehicle, flex: FlexibleTables) -> RigidTables:
         rotor_centre=centres,
         spin_sign=flex.spin_sign.copy(),
         rotor_inertia=rotor_polar_inertia(vehicle),
+        rotor_static_imbalance_kg_m=flex.rotor_static_imbalance_kg_m.copy(),
+        rotor_couple_imbalance_kg_m2=flex.rotor_couple_imbalance_kg_m2.copy(),
+        blade_pitch_offset_rad=flex.blade_pitch_offset_rad.copy(),
         gravity=flex.gravity,
         fixed_base=flex.fixed_base,
         ground=flex.ground,
         aero=flex.aero,
     )
+
+
+@kernel
+def _once_per_revolution(force, moment, T, j, psi, psid, psidd, u_p, k_ge):
+    """Rotor j's disc loads (rotor axes e_1, e_2, n; moment about its centre) plus what turns with its blades: the
+    imbalance (``flexible.imbalance_load``, in the axes turning with blade a, turned here by R_z(psi)) and the
+    blades' pitch errors, each blade's blade-element loads at pitch + offset less those at its pitch, in axial flow
+    (u_t = |psid| r, ``u_p`` the air through the disc): the 1/rev loads the azimuth-averaged ``disc_loads`` lacks
+    (docs/model.md, "Rotor imbalance (1/rev forcing)")."""
+    f_u, m_u = imbalance_load(T.rotor_static_imbalance_kg_m[j], T.rotor_couple_imbalance_kg_m2[j], psid, psidd)
+    fx, fy, fz = f_u
+    mx, my, mz = m_u
+    A = T.aero
+    sgn = 1.0 if psid >= 0.0 else -1.0
+    for b in range(T.blade_pitch_offset_rad.shape[1]):
+        offset = T.blade_pitch_offset_rad[j, b]
+        if offset == 0.0 or A.density <= 0.0:
+            continue
+        side = 1.0 if b == 0 else -1.0  # blade b's span along side e_x, its motion along sgn side e_y
+        for i in range(A.station_r.shape[0]):
+            r = A.station_r[i]
+            t1, n1, _, _ = blade_element(abs(psid) * r, u_p, A.station_pitch[i] + offset, k_ge, A)
+            t0, n0, _, _ = blade_element(abs(psid) * r, u_p, A.station_pitch[i], k_ge, A)
+            dt = (t1 - t0) * A.station_dr[i]
+            dn = (n1 - n0) * A.station_dr[i]
+            fy += sgn * side * dt  # the load (0, sgn side dt, dn) at (side r, 0, 0)
+            fz += dn
+            my -= side * r * dn
+            mz += sgn * r * dt
+    cp, sp = math.cos(psi), math.sin(psi)
+    return ((force[0] + cp * fx - sp * fy, force[1] + sp * fx + cp * fy, force[2] + fz),
+            (moment[0] + cp * mx - sp * my, moment[1] + sp * mx + cp * my, moment[2] + mz))
 
 
 @kernel
@@ -185,6 +223,8 @@ def assemble_rigid(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass, rhs
             f_loc, m_loc = disc_loads(v_loc, om_loc, sgn * w, aero[j, AIR_INFLOW], k_ge, T.aero)
         inflow_update(aero, j, -f_loc[2], -sgn * m_loc[2], k_ge, -v_loc[2],
                       math.sqrt(v_loc[0] ** 2 + v_loc[1] ** 2), T.aero)
+        f_loc, m_loc = _once_per_revolution(f_loc, m_loc, T, j, rotor[j, R_AZIMUTH], sgn * w, sgn * wd,
+                                            aero[j, AIR_INFLOW] - v_loc[2], k_ge)
         for i in range(3):
             force[i] = f_loc[0] * frame[i, 0] + f_loc[1] * lateral[i] + f_loc[2] * axis[i]
             moment[i] = m_loc[0] * frame[i, 0] + m_loc[1] * lateral[i] + m_loc[2] * axis[i]

@@ -150,6 +150,12 @@ FLEXIBLE_FIELDS = (
     Field("blade_mphiphi", "(nbm, nbm)", "kg", "sum_i m_i phi_k phi_l over the blade points: the modal mass"),
     Field("blade_mxphi", "(nbm,)", "kg m", "sum_i m_i r_i phi_k(r_i)"),
     Field("blade_sums", "(3,)", "kg, kg m, kg m^2", "sum_i m_i, sum_i m_i r_i, sum_i m_i r_i^2 (r from the axis)"),
+    Field("rotor_static_imbalance_kg_m", "(4, 2)", "kg m",
+          "static imbalance of rotor j, sum m rho over its heavy spots, in its plane's axes turning with blade a "
+          "(x along blade a, y = z x x, z the rotor axis): ``rotor_imbalance``, ``flexible.imbalance_load``"),
+    Field("rotor_couple_imbalance_kg_m2", "(4, 2)", "kg m^2",
+          "couple imbalance of rotor j, sum m z rho over its heavy spots, the same axes"),
+    Field("blade_pitch_offset_rad", "(4, 2)", "rad", "pitch error of blade b of rotor j, added at every station"),
     Field("body_inertia", "(3, 3)", "kg m^2", "central body about O_c"),
     Field("arm_length", "", "m", "arm length, root to tip"),
     Field("mast", "", "m", "height of the rotor plane above the arm's axis"),
@@ -365,6 +371,24 @@ def cloud_moments(offsets: np.ndarray, masses: np.ndarray) -> np.ndarray:
     return np.array([total, *c, h[0, 0], h[1, 1], h[2, 2], h[0, 1], h[0, 2], h[1, 2]], dtype=float)
 
 
+def rotor_imbalance(vehicle: Vehicle) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per rotor (rotor order) its static imbalance (4, 2) kg m and couple imbalance (4, 2) kg m^2 as vectors in its
+    plane's axes turning with blade a, and its blades' pitch errors (4, 2) rad (``rotor.balance``).
+
+    A heavy spot at angle phi from blade a in the sense of rotation lies at s_j phi about the rotor axis (s_j the
+    spin sign: the rotor frame's azimuth is s_j times the angle turned): U (cos s_j phi, sin s_j phi)."""
+    balance = vehicle.rotor.balance
+    spin = [p.spin_sign for p in sorted(vehicle.rotors, key=lambda r: r.number)]
+
+    def in_plane(magnitudes, phases_deg) -> np.ndarray:
+        angle = np.radians(np.asarray(phases_deg, dtype=float)) * np.asarray(spin)
+        return np.asarray(magnitudes, dtype=float)[:, None] * np.column_stack([np.cos(angle), np.sin(angle)])
+
+    return (in_plane(vehicle.rotor_static_imbalance_kg_m, balance.static_phase_deg),
+            in_plane(balance.couple_kg_m2, balance.couple_phase_deg),
+            np.array(balance.blade_pitch_offset_rad, dtype=float))
+
+
 def build_tables(vehicle: Vehicle, fixed_base: bool = False) -> tuple[FlexibleTables, DofLayout, Discretisation]:
     """Tables of the flexible model.  ``fixed_base`` clamps the central body (a test stand, for validation)."""
     disc = discretise(vehicle)
@@ -413,6 +437,7 @@ def build_tables(vehicle: Vehicle, fixed_base: bool = False) -> tuple[FlexibleTa
             blade_c[d, :n, :n] = _modal_damping(disc.blade_mass[:n, :n], blade_k[d, :n, :n], blade.damping_ratio[:n])
 
     gear = vehicle.landing_gear
+    static_imbalance, couple_imbalance, pitch_offset = rotor_imbalance(vehicle)
     tables = FlexibleTables(
         arm_frame=frames,
         arm_root=roots,
@@ -445,6 +470,9 @@ def build_tables(vehicle: Vehicle, fixed_base: bool = False) -> tuple[FlexibleTa
         blade_mphiphi=_symmetric((blade_phi * blade_m) @ blade_phi.T),
         blade_mxphi=np.ascontiguousarray(blade_phi @ (blade_m * blade_r), dtype=float),
         blade_sums=_sums(blade_m, blade_r),
+        rotor_static_imbalance_kg_m=static_imbalance,
+        rotor_couple_imbalance_kg_m2=couple_imbalance,
+        blade_pitch_offset_rad=pitch_offset,
         body_inertia=np.diag(vehicle.central_body_inertia_kg_m2),
         arm_length=arm.length_m,
         mast=rotor.mast_height_m,
