@@ -178,7 +178,8 @@ def _leaves(value: object, prefix: str = "") -> dict[str, object]:
 
 
 def _toml(data: dict) -> str:
-    """TOML text of a vehicle table (scalars and lists at the top, then tables, then arrays of tables)."""
+    """TOML text of a vehicle table (scalars and lists at the top, then tables, each followed by its own sub-tables
+    under dotted headers, then arrays of tables)."""
 
     def literal(value: object) -> str:
         if isinstance(value, bool):
@@ -192,11 +193,16 @@ def _toml(data: dict) -> str:
     def body(table: dict) -> list[str]:
         return [f"{k} = {literal(v)}" for k, v in table.items() if not isinstance(v, dict) and not _table_list(v)]
 
-    lines = body(data)
+    def tables(table: dict, prefix: str) -> list[str]:
+        out: list[str] = []
+        for key, value in table.items():
+            if isinstance(value, dict):
+                out += [f"[{prefix}{key}]", *body(value), *tables(value, f"{prefix}{key}.")]
+        return out
+
+    lines = body(data) + tables(data, "")
     for key, value in data.items():
-        if isinstance(value, dict):
-            lines += [f"[{key}]", *body(value)]
-        elif _table_list(value):
+        if _table_list(value):
             for entry in value:
                 lines += [f"[[{key}]]", *body(entry)]
     return "\n".join(lines) + "\n"
@@ -510,6 +516,26 @@ BAD_FILES = [
     pytest.param(set_key("[[rotors]]", "number", "0", 3), "rotors[3].number must be at least 1", id="rotor-number-0"),
     pytest.param(drop_table("[[rotors]]", 3), "rotors must be a list of exactly four", id="three-rotors"),
     pytest.param(duplicate_table("[[rotors]]", 3), "rotors must be a list of exactly four", id="five-rotors"),
+    # the rotors' balance ([rotor.balance])
+    pytest.param(drop_table("rotor.balance"), "rotor.balance is missing", id="missing-balance"),
+    pytest.param(set_key("rotor.balance", "grade_mm_s", "-6.3"), "rotor.balance.grade_mm_s must not be negative",
+                 id="negative-grade"),
+    pytest.param(set_key("rotor.balance", "grade_mm_s", "6300.0"), "rotor.balance.grade_mm_s must not exceed 4000",
+                 id="grade-beyond-iso"),
+    pytest.param(set_key("rotor.balance", "couple_kg_m2", "[0.0, -1e-6, 0.0, 0.0]"),
+                 "rotor.balance.couple_kg_m2[1] must not be negative", id="negative-couple"),
+    pytest.param(set_key("rotor.balance", "static_phase_deg", "[0.0, 90.0, 180.0]"),
+                 "rotor.balance.static_phase_deg must be a list of 4 numbers", id="three-phases"),
+    pytest.param(add_key("rotor.balance", "static_kg_m = [3e-7, 3e-7, nan, 3e-7]"),
+                 "rotor.balance.static_kg_m[2] must be a finite number", id="nan-static-imbalance"),
+    pytest.param(set_key("rotor.balance", "blade_pitch_offset_rad", "[[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]"),
+                 "rotor.balance.blade_pitch_offset_rad must be a list of 4 lists of 2 numbers", id="three-rotor-pitches"),
+    pytest.param(set_key("rotor.balance", "blade_pitch_offset_rad", "[[0.0, 0.0], [0.0], [0.0, 0.0], [0.0, 0.0]]"),
+                 "rotor.balance.blade_pitch_offset_rad[1] must be a list of 2 numbers", id="one-blade-pitch"),
+    pytest.param(set_key("rotor.balance", "blade_pitch_offset_rad", "[[0.0, 0.0], [0.0, 0.0], [0.0, 0.2], [0.0, 0.0]]"),
+                 "rotor.balance.blade_pitch_offset_rad[2][1] must be within +-0.1 rad", id="pitch-offset-too-big"),
+    pytest.param(add_key("rotor.balance", "static_kgm = [0.0, 0.0, 0.0, 0.0]"),
+                 "unknown key(s) in [rotor.balance]: static_kgm", id="mistyped-balance-key"),
     # not TOML at all
     pytest.param(set_key("arm", "length_m", "0.23 0.24"), "not valid TOML", id="toml-syntax"),
     pytest.param(add_key("arm", "modes = 3"), "not valid TOML", id="toml-duplicate-key"),
