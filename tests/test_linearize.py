@@ -28,7 +28,10 @@ EXCHANGE_S = 0.004
 
 @pytest.fixture(scope="module")
 def vehicle():
-    return load_vehicle(default_vehicle_path())
+    # balanced rotors: the free decays below start from the trim at one azimuth, which would hold the imbalance's
+    # 1/rev force as a static deflection (0.3 mm at the paper vehicle's arm tip) that the start then releases into
+    # the arm mode (the stand decay's fit moves by 0.4 %); the imbalance is none of what they test
+    return load_vehicle(default_vehicle_path()).with_balanced_rotors()
 
 
 # ---------------------------------------------------------------- (a) closed form: the arm with its tip body

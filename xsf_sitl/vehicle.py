@@ -359,6 +359,15 @@ class Vehicle:
         _check_vehicle(changed)
         return changed
 
+    def with_balanced_rotors(self) -> "Vehicle":
+        """A copy whose rotors are perfectly balanced (grade 0, no couple) with matched blades: no 1/rev forcing."""
+        from dataclasses import replace
+
+        b = self.rotor.balance
+        balanced = replace(b, grade_mm_s=0.0, static_kg_m=None, couple_kg_m2=(0.0,) * len(b.couple_kg_m2),
+                           blade_pitch_offset_rad=tuple((0.0, 0.0) for _ in b.blade_pitch_offset_rad))
+        return self.with_changes(rotor={"balance": balanced})
+
     def with_modes(self, modes: int, lag_modes: int | None = None) -> "Vehicle":
         """A copy with ``modes`` per bending direction on the arms and in flap, ``lag_modes`` (default: the same) in
         lag, each damped like this vehicle's first mode."""
