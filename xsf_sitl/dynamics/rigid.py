@@ -11,7 +11,8 @@ inflow and ground effect as the flexible model (``aero.disc_loads``), on rigid b
 they hold the thrust, the torque, the H-force and the hub moment of edgewise flight (the rigid-blade limit of the
 flapping moment: the flexible blades' own flap response is what the flexible model adds).  H_j = I_R s_j w_j n_j is
 rotor j's angular momentum relative to the body: the gyroscopic moment of eq. 41 and the reaction to spinning the
-rotor up.  Same rotors, aerodynamics, gravity and ground as the flexible model.
+rotor up.  Same rotors, aerodynamics, gravity and ground as the flexible model, and the same rotor imbalance and blade
+pitch errors, at each rotor's azimuth (``_once_per_revolution``).
 """
 
 from __future__ import annotations
