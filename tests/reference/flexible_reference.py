@@ -243,7 +243,7 @@ def assemble_reference(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass,
         k_ge = 1.0 / (1.0 - (air.radius / (4.0 * height)) ** 2)
         axis_b = c @ flap_axis
         inflow = aero[j, 0]
-        thrust = torque = 0.0
+        thrust = torque = slope = 0.0  # slope: dT/d(inflow) = -sum dr c_n (``aero.inflow_update``)
         for bl in range(n_blades):
             ob = R.blade_first[j, bl]
             ps = psi + 2.0 * math.pi * bl / n_blades
@@ -288,6 +288,7 @@ def assemble_reference(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass,
                     for l in range(nbl):
                         ct[ob + k, ob + l] += dr * c_t * T.blade_phi[k, i] * T.blade_phi[l, i]
                 thrust -= load @ axis_b
+                slope -= dr * c_n
                 torque -= sgn * (_cross3(s_p - s_c, load) @ axis_b)
                 carried(w, wd, wb, jw, idx, mi, mi * g_body + load)
             # centrifugal stiffening by the rotor frame's rate perpendicular to the span
@@ -299,7 +300,8 @@ def assemble_reference(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass,
             _elastic(ob, nbl, T.blade_k[0], T.blade_kg, T.blade_c[0], rate2, q, qd, kt, ct, rhs)
             _elastic(ob + nbl, nbm, T.blade_k[1], T.blade_kg, T.blade_c[1], rate2, q, qd, kt, ct, rhs)
         v_axial = -(v_c @ axis_b)
-        inflow_update(aero, j, thrust, torque, k_ge, v_axial, math.sqrt(max(v_c @ v_c - v_axial**2, 0.0)), air)
+        inflow_update(aero, j, thrust, torque, k_ge, v_axial, math.sqrt(max(v_c @ v_c - v_axial**2, 0.0)), air,
+                      slope)
         axis = c[:, 0].copy()
         rate2 = om @ om - (om @ axis) ** 2
         for d in range(2):

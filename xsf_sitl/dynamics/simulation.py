@@ -161,7 +161,8 @@ class Simulation:
             if model.vehicle is not vehicle:
                 raise ValueError("the model was built from another vehicle")
             system = model
-        ensure_compiled((system.name,))  # in a child process on a fresh cache: the same rounding as every later run
+        if system.name in MODELS:  # (not a test's own model class) compiled in a child process on a fresh cache:
+            ensure_compiled((system.name,))  # the same rounding as every later run (``precompile``)
         self.vehicle = vehicle
         self.system = system
         self.model = system.name
