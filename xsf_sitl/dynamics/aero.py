@@ -46,7 +46,7 @@ from .jit import generic_kernel, kernel
 
 PITT_PETERS_TAU = 0.849 / 4.0  # tau = 0.849 / (4 lambda Omega) (Pitt & Peters 1981): tau V_T / R
 INFLOW_MIN_MASS_FLOW_M_S = 1.0  # floor of V_T in tau: a stopped rotor in still air relaxes in <= 0.21 R s/m
-INFLOW_SLOPE_STEP = 1e-4  # relative thrust step of the central difference of the inflow target (``inflow_update``)
+INFLOW_SLOPE_STEP = 1e-4  # relative thrust step of the forward difference of the inflow target (``inflow_update``)
 INFLOW_SLOPE_FLOOR_N = 1e-3  # its absolute floor (N), where the target's slope in the thrust is infinite (T = 0)
 GLAUERT_ITERATIONS = 8  # Newton steps from above: monotone convergence, ~1e-12 relative after 6 in hover
 
@@ -121,7 +121,7 @@ def ground_factor(height, A):
     return 1.0 / (1.0 - x * x)
 
 
-@kernel
+@generic_kernel
 def _glauert(vh2, vc, vip):
     """Largest root v of v sqrt(vip^2 + (vc + v)^2) = vh2 (Newton from v_h + max(0, -vc), where f >= vh2)."""
     v = math.sqrt(vh2) + max(0.0, -vc)
@@ -167,7 +167,7 @@ def inflow_update(aero, j, thrust, torque, k_ge, vc, vip, A, thrust_slope=0.0):
     """Rotor j's outputs of this assembly into ``aero`` (``AIR_*`` columns): thrust, torque, the quasi-steady
     inflow target (from the thrust out of ground effect), the Pitt-Peters time constant and the coupling
     S = -d(target)/d(inflow) = -(d target / dT) ``thrust_slope`` (``thrust_slope`` = dT/d(inflow) <= 0, the blade
-    elements' -sum dr df_n/du_p; S at least 0), by a central difference of ``induced_velocity``."""
+    elements' -sum dr df_n/du_p; S at least 0), by a forward difference of ``induced_velocity``."""
     aero[j, AIR_THRUST] = thrust
     aero[j, AIR_TORQUE] = torque
     target = induced_velocity(thrust / k_ge, vc, vip, A)
@@ -175,8 +175,7 @@ def inflow_update(aero, j, thrust, torque, k_ge, vc, vip, A, thrust_slope=0.0):
     vt = math.sqrt(vip * vip + (vc + aero[j, AIR_INFLOW]) ** 2)
     aero[j, AIR_TAU] = PITT_PETERS_TAU * A.radius / max(vt, INFLOW_MIN_MASS_FLOW_M_S)
     dt = INFLOW_SLOPE_STEP * max(abs(thrust), INFLOW_SLOPE_FLOOR_N)
-    d_target = (induced_velocity((thrust + dt) / k_ge, vc, vip, A)
-                - induced_velocity((thrust - dt) / k_ge, vc, vip, A)) / (2.0 * dt)
+    d_target = (induced_velocity((thrust + dt) / k_ge, vc, vip, A) - target) / dt
     aero[j, AIR_SLOPE] = max(-d_target * thrust_slope, 0.0)
 
 

@@ -55,7 +55,9 @@ if "NUMBA_CACHE_DIR" not in os.environ:
     numba.config.CACHE_DIR = _cache_dir()
 
 kernel = njit(cache=True, fastmath=FASTMATH)
-# a kernel that takes compiled functions as arguments (``integrator.newmark_steps``): inlined into its caller at
-# numba's IR level, so that the functions are resolved at compile time and no pointer to a Python object is left in
-# the compiled code (such a pointer would make the caller uncacheable)
+# a kernel inlined into its caller at numba's IR level: one that takes compiled functions as arguments
+# (``integrator.newmark_steps``), so that they are resolved at compile time and no pointer to a Python object is left
+# in the compiled code (such a pointer would make the caller uncacheable); and a small leaf kernel called in a hot
+# loop (``linalg._factor``), whose caller would otherwise take a reference to each of its array arguments per call
+# (numba prunes those references only in a function that calls no other)
 generic_kernel = njit(cache=True, fastmath=FASTMATH, inline="always")

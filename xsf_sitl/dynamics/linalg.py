@@ -15,10 +15,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from .jit import kernel
+from .jit import generic_kernel, kernel
 
 
-@kernel
+@generic_kernel
 def _factor(a, o, n):
     """Cholesky factor L of the SPD block A[o:o+n, o:o+n] (lower triangle read) into that lower triangle.
 
@@ -93,7 +93,7 @@ def _back_substitute(a, b, o, p, n0, pa, npa):
     _backward_vec(a, o, p, b)
 
 
-@kernel
+@generic_kernel
 def _forward_vec(a, o, n, b):
     """b[o:o+n] = L^-1 b[o:o+n]."""
     for i in range(o, o + n):
@@ -103,7 +103,7 @@ def _forward_vec(a, o, n, b):
         b[i] = s / a[i, i]
 
 
-@kernel
+@generic_kernel
 def _backward_vec(a, o, n, b):
     """b[o:o+n] = L^-T b[o:o+n]."""
     for i in range(o + n - 1, o - 1, -1):

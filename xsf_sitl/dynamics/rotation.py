@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from .jit import kernel
+from .jit import generic_kernel, kernel
 
 
 @kernel
@@ -36,7 +36,7 @@ def quat_to_matrix(q: np.ndarray, out: np.ndarray) -> None:
     out[2, 2] = 1.0 - 2.0 * (x * x + y * y)
 
 
-@kernel
+@generic_kernel
 def quat_mul_exp(q: np.ndarray, dtheta: np.ndarray, out: np.ndarray) -> None:
     """out = q * exp(dtheta / 2), renormalised: q rotated by the body-frame rotation vector dtheta."""
     angle = math.sqrt(dtheta[0] ** 2 + dtheta[1] ** 2 + dtheta[2] ** 2)
