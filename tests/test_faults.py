@@ -175,7 +175,7 @@ def test_signal_in_lockstep_prints_the_summary_and_leaves_a_readable_recording(t
         pilot = Px4LikeAutopilot("tcp", serve.port, policy=climbing, max_frames=None, silence_s=FIRST_FRAME_S)
         pilot.start()
         serve.wait_for("lockstep from now on")
-        assert until(lambda: len(pilot.frames) > 300, 60, 0.001)
+        assert until(lambda: len(pilot.frames) > 400, 60, 0.001)
         serve.proc.send_signal(sig)
         assert serve.finish() == exit_code(Outcome.INTERRUPTED) == 130, serve.output
         pilot.join(10)
@@ -183,7 +183,9 @@ def test_signal_in_lockstep_prints_the_summary_and_leaves_a_readable_recording(t
     assert "SITL ended: stopped" in serve.output
     summary = re.search(r"simulated ([\d.]+) s in [\d.]+ s wall .*, (\d+) exchanges, (\d+) in lockstep", serve.output)
     assert summary is not None, serve.output
-    assert int(summary.group(3)) >= 300
+    # the autopilot's frames include the free-run ones before its first answer started the lockstep (up to about
+    # 125 on a loaded machine, test_autopilot_disconnect...), and the signal may cut the last exchange short
+    assert int(summary.group(3)) >= 250
     result = verify(path)
     assert result.returncode == 0, result.stdout + result.stderr
     times, _ = recorded_altitudes(path)

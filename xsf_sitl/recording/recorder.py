@@ -25,7 +25,9 @@ at interpreter exit (``atexit``).
 from __future__ import annotations
 
 import atexit
+import contextlib
 import math
+import signal
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -499,10 +501,15 @@ class Recorder:
 
     # ------------------------------------------------------------------------------------------------ sending
     def _emit(self) -> None:
-        """Send the buffered rows as columns.
+        """Send the buffered rows as columns, with SIGINT and SIGTERM held back until they are sent (``_signals_held``):
+        a Ctrl-C or SIGTERM becomes a KeyboardInterrupt (the commands), which in the middle of a send would lose the
+        rows already taken from the buffers.
 
-        The buffers are emptied before anything is sent, so a re-entrant call (``close`` from a signal handler that
-        interrupted a send) sends nothing twice."""
+        The buffers are emptied before anything is sent, so a re-entrant call sends nothing twice."""
+        with _signals_held():
+            self._send_buffered()
+
+    def _send_buffered(self) -> None:
         times, rows = self._state.take()
         scene, self._scene_rows = self._scene_rows, []
         imu_times, imu = self._imu.take()
@@ -600,6 +607,20 @@ class _Buffer:
     def take(self) -> tuple[np.ndarray, np.ndarray]:
         n, self.count = self.count, 0
         return self.times[:n].copy(), self.rows[:n].copy()
+
+
+@contextlib.contextmanager
+def _signals_held():
+    """SIGINT and SIGTERM blocked in this thread for the block, delivered at its end (POSIX; elsewhere nothing)."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    held = {signal.SIGINT, signal.SIGTERM}
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, before)
 
 
 def _scalar_column(values: np.ndarray) -> rr.ComponentColumn:
