@@ -174,9 +174,10 @@ def test_forward_flight_h_force_and_thrust(model, vehicle_name):
     """Edgewise wind along body x at advance ratios 0.05 and 0.1: the rotors' in-plane force per m/s (the H-force:
     the body sees it as sum of the rotors' drag) and the thrust gain against the closed forms above.  Tolerance 8 %:
     the closed forms' small-angle error (phi^2 ~ 0.01 at the tip, larger inboard) and, on the flexible blades, their
-    1/rev flapping, which tilts the thrust.  Measured: H/V 6 % (mu 0.05) and 4.5 % (mu 0.1) below the closed form,
-    thrust gain 3 % below, on both models: the closed form's small-angle error (its H/V is 1 % above the exact-angle
-    strip theory at hover, where the root's inflow angle is 0.8 rad) and the exact angles' change with V.  Balanced
+    1/rev flapping, which tilts the thrust.  Measured (mu 0.05, 0.1): H/V -2.4 %, +0.2 % (rigid, with its
+    quasi-steady flapping) and -6.8 %, -5.0 % (flexible carbon blades) of the closed form, thrust gain -3.5 %, -4.1 %
+    and -2.8 %, -3.4 %: the closed form's small-angle error (its H/V is 1 % above the exact-angle strip theory at
+    hover, where the root's inflow angle is 0.8 rad), the exact angles' change with V and the flapping.  Balanced
     rotors: the 40 ms average holds a non-integer number of revolutions, so the imbalance's 1/rev force (0.1 N per
     rotor at G6.3, the size of the H-force at mu 0.05) would not average out."""
     vehicle = load_vehicle(find_vehicle(vehicle_name)).with_balanced_rotors()
