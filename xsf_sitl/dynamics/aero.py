@@ -312,29 +312,35 @@ def disc_loads(v_rel, omega, spin_rate, inflow, k_ge, A, F, flap):
     return (fx, fy, fz), (mx, my, mz), (q0 + d0, qc + d1, qs + d2), slope
 
 
-def hover_loads(pitch: np.ndarray, profile_drag: float, speed: float, A, stations: tuple) -> tuple[float, float]:
+@kernel
+def _station_loads(pitch, P, speed, inflow, A):
+    """(thrust, torque) of one rotor's blades at rotor speed ``speed`` in the uniform axial ``inflow`` (m/s, down),
+    by the blade elements at ``A``'s stations with pitch ``pitch`` and the section polar ``P``."""
+    r, dr = A.station_r, A.station_dr
+    thrust = torque = 0.0
+    for i in range(r.shape[0]):
+        f_t, f_n, _, _ = blade_element(speed * r[i], inflow, pitch[i], 1.0, P)
+        thrust -= A.blades * dr[i] * f_n
+        torque -= A.blades * dr[i] * f_t * r[i]
+    return thrust, torque
+
+
+@kernel
+def hover_loads(pitch, profile_drag, speed, A):
     """(thrust, torque) of one rotor in hover at ``speed`` with uniform momentum inflow, by the blade elements at
-    ``stations`` = (r, dr) (numpy; the model's quadrature).  Thrust and inflow are solved together (bisection on
-    v: T(v) = 2 rho A v^2)."""
-    r, dr = stations
-    tables = A._replace(profile_drag=profile_drag)
-
-    def loads(v: float) -> tuple[float, float]:
-        t = q = 0.0
-        for ri, wi, th in zip(r, dr, pitch):
-            f_t, f_n, _, _ = blade_element(speed * ri, v, th, 1.0, polar(tables))
-            t -= A.blades * wi * f_n
-            q -= A.blades * wi * f_t * ri
-        return t, q
-
-    lo, hi = 0.0, speed * float(r[-1])
+    ``A``'s stations (``station_r``, ``station_dr``; the model's quadrature) with pitch ``pitch`` and profile drag
+    ``profile_drag`` (``A``'s own ignored).  Thrust and inflow are solved together (bisection on v:
+    T(v) = 2 rho A v^2)."""
+    p = polar(A)
+    P = (p[0], p[1], p[2], p[3], profile_drag, p[5])
+    lo, hi = 0.0, speed * A.station_r[A.station_r.shape[0] - 1]
     for _ in range(80):
         mid = 0.5 * (lo + hi)
-        if loads(mid)[0] > 2.0 * A.density * A.disc_area * mid * mid:
+        if _station_loads(pitch, P, speed, mid, A)[0] > 2.0 * A.density * A.disc_area * mid * mid:
             lo = mid
         else:
             hi = mid
-    return loads(0.5 * (lo + hi))
+    return _station_loads(pitch, P, speed, 0.5 * (lo + hi), A)
 
 
 def calibrate(A, twist: np.ndarray, speed: float, thrust: float, torque: float) -> tuple[np.ndarray, float]:
@@ -344,22 +350,21 @@ def calibrate(A, twist: np.ndarray, speed: float, thrust: float, torque: float) 
     pitch relative to the root.  Returns (station pitch, C_d0).  Thrust grows monotonically with the collective
     below stall: bisection; torque is nearly affine in C_d0 (the inflow moves a little with it): a secant step at the
     collective, and the two alternated until both hold to 1e-12."""
-    stations = (np.asarray(A.station_r), np.asarray(A.station_dr))
     cd0 = 0.01
     pitch = twist.copy()
     for _ in range(20):
         lo, hi = -0.2, 0.6
         for _ in range(60):
             mid = 0.5 * (lo + hi)
-            if hover_loads(twist + mid, cd0, speed, A, stations)[0] < thrust:
+            if hover_loads(twist + mid, cd0, speed, A)[0] < thrust:
                 lo = mid
             else:
                 hi = mid
         pitch = twist + 0.5 * (lo + hi)
-        q0 = hover_loads(pitch, cd0, speed, A, stations)[1]
-        q1 = hover_loads(pitch, cd0 + 0.01, speed, A, stations)[1]
+        q0 = hover_loads(pitch, cd0, speed, A)[1]
+        q1 = hover_loads(pitch, cd0 + 0.01, speed, A)[1]
         cd0 += 0.01 * (torque - q0) / (q1 - q0)
-        t, q = hover_loads(pitch, cd0, speed, A, stations)
+        t, q = hover_loads(pitch, cd0, speed, A)
         if abs(t - thrust) < 1e-12 * thrust and abs(q - torque) < 1e-12 * torque:
             break
     if not (0.0 < cd0 < 0.2) or pitch.max() > 0.6 - 1e-6:

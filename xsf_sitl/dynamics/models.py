@@ -95,6 +95,10 @@ class _Model:
 
     def _common(self, vehicle: Vehicle, fixed_base: bool, gravity: bool, aerodynamics: bool,
                 centrifugal_stiffening: bool) -> None:
+        if self.name in MODELS:  # (not a test's own model class) its kernels compiled in a child process on a fresh
+            from .precompile import ensure_compiled  # cache before the tables' calibration runs one of them: the same
+
+            ensure_compiled((self.name,))  # rounding as every later run (``precompile``)
         flex, layout, disc = build_tables(vehicle, fixed_base=fixed_base)
         changes = {}
         if not gravity:

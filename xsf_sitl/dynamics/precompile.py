@@ -6,8 +6,9 @@ kernels compiled by another process first, both runs were identical to every lat
 cache incomplete has the kernels compiled here, in a child process, and then loads them from the cache like every
 later run: the same seed gives the same trajectory from the first run on.  The child builds both models of the
 default vehicle (or those named) and steps each once (every kernel a run uses), then marks the cache complete for
-them (``jit.mark_complete``).  ``Simulation`` calls ``ensure_compiled`` for its model, so this holds for the
-library as for the commands.
+them (``jit.mark_complete``).  Building a model (``models.FlexibleModel``, ``RigidModel``: every ``Simulation``)
+calls ``ensure_compiled`` for it before its tables' calibration (``aero.hover_loads``) runs a kernel, so this holds
+for the library as for the commands.
 """
 
 from __future__ import annotations

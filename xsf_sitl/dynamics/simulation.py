@@ -20,7 +20,6 @@ from .actuators import A_MAX_SPEED
 from .aero import AIR_INFLOW, AIR_TARGET, AIR_THRUST, AIR_TORQUE
 from .flexible import R_AZIMUTH, R_SPEED, R_SPEED_DOT, R_SWIVEL
 from .integrator import NON_FINITE, NOT_POSITIVE_DEFINITE, advance
-from .precompile import ensure_compiled
 from .kinematics import DeformedShapes
 from .models import MODELS, Model
 from .rotation import euler_from_quat, quat_to_matrix
@@ -161,8 +160,6 @@ class Simulation:
             if model.vehicle is not vehicle:
                 raise ValueError("the model was built from another vehicle")
             system = model
-        if system.name in MODELS:  # (not a test's own model class) compiled in a child process on a fresh cache:
-            ensure_compiled((system.name,))  # the same rounding as every later run (``precompile``)
         self.vehicle = vehicle
         self.system = system
         self.model = system.name
