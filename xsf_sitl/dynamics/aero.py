@@ -145,7 +145,7 @@ def _axial_descent(x):
     return -0.5 * x - math.sqrt(0.25 * x * x - 1.0)
 
 
-@kernel
+@generic_kernel
 def induced_velocity(thrust, vc, vip, A):
     """Quasi-steady uniform induced velocity (m/s, along the axis, down) of a rotor of thrust ``thrust`` (N, up)
     with the air through its disc at vc (m/s, down) and vip in its plane: module docstring."""
@@ -162,7 +162,7 @@ def induced_velocity(thrust, vc, vip, A):
     return sign * v
 
 
-@kernel
+@generic_kernel
 def inflow_update(aero, j, thrust, torque, k_ge, vc, vip, A, thrust_slope=0.0):
     """Rotor j's outputs of this assembly into ``aero`` (``AIR_*`` columns): thrust, torque, the quasi-steady
     inflow target (from the thrust out of ground effect), the Pitt-Peters time constant and the coupling

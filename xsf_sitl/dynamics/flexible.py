@@ -43,7 +43,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from .jit import kernel
+from .jit import generic_kernel, kernel
 
 from .aero import AIR_INFLOW, blade_element, polar, body_drag, ground_factor, inflow_update
 from .ground import ground_contact
@@ -491,7 +491,7 @@ def _beam_add(acc, mom, row, rot, wo, go, omega, alpha, q, qd, oy, ny, oz, nz, s
     )
 
 
-@kernel
+@generic_kernel
 def _blade_aero_add(acc, mom, row, rot, wo, v_hub, om_h, q, qd, oy, ny, oz, nz, sgn, inflow, k_ge, pitch_offset, radii,
                     pitch, span, phi, P, damp):
     """Add a blade's blade-element loads (``aero.blade_element``) at its quadrature stations to its moments.
@@ -646,14 +646,14 @@ def _blade_columns(nam, nbm, blade_mphi, blade_mphiphi, arm_phi_tip, arm_dphi_ti
                 mass[g, base + first + k2] = blade_mphiphi[k, k2]
 
 
-@kernel
+@generic_kernel
 def _rotor_blocks(q, qd, rotor, T, omega, g_body, v_air, down, height, aero, mass, rhs, kt, ct, mom, damp):
     """Each rotor j's contribution to M, f, K_t and C_t by mass moments (see ``assemble_flexible``).
 
     ``v_air``: O_c's velocity relative to the air, ``down`` the NED down axis (both body axes), ``height``: O_c's
     height above the ground; ``aero``: the rotors' inflow states, and where rotor j's outputs go
-    (``aero.inflow_update``).  One call for the four rotors: numba takes a reference to every array of the tables
-    ``T`` on each call, so a call per rotor would cost four times that."""
+    (``aero.inflow_update``).  One loop over the four rotors, inlined into ``assemble_flexible`` (``jit.generic_kernel``):
+    numba takes a reference to every array of the tables ``T`` where a function that calls others receives them."""
     lay = T.layout
     section_polar = polar(T.aero)
     nam = lay.arm_modes
@@ -838,7 +838,7 @@ def _rotor_blocks(q, qd, rotor, T, omega, g_body, v_air, down, height, aero, mas
             _elastic_block(base + d * nam, nam, T.arm_k, T.arm_kg, T.arm_c[d], wperp2, q, qd, kt, ct, rhs)
 
 
-@kernel
+@generic_kernel
 def assemble_flexible(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass, rhs, kt, ct, work):
     """Fill M (mass), f (rhs), the tangent stiffness kt and damping ct of the flexible XSF at one state.
 

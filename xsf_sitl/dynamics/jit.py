@@ -59,5 +59,8 @@ kernel = njit(cache=True, fastmath=FASTMATH)
 # (``integrator.newmark_steps``), so that they are resolved at compile time and no pointer to a Python object is left
 # in the compiled code (such a pointer would make the caller uncacheable); and a small leaf kernel called in a hot
 # loop (``linalg._factor``), whose caller would otherwise take a reference to each of its array arguments per call
-# (numba prunes those references only in a function that calls no other)
+# (numba prunes those references only in a function that calls no other); and the flexible assembly's layers that
+# take the tables (``flexible.assemble_flexible``, ``_rotor_blocks``, ``_blade_aero_add``): a function that calls
+# others takes a reference to each of the tables' ~40 arrays on entry and drops it on return, every step (as
+# separate calls they make the default flexible vehicle's step about 20 % slower)
 generic_kernel = njit(cache=True, fastmath=FASTMATH, inline="always")
