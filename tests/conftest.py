@@ -1,5 +1,5 @@
 """Compile the dynamics kernels once before any test, so no test's time-outs include numba's first compile
-(about a minute on a fresh machine; cached on disk afterwards), in a child process as the commands do
+(a few minutes on a fresh machine; cached on disk afterwards), in a child process as the commands do
 (``xsf_sitl.dynamics.precompile``): the tests run the same compiled code as every command run."""
 
 from __future__ import annotations

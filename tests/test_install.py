@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 MISSION_NAMES = sorted({p.stem for p in (ROOT / "missions").iterdir() if p.suffix in (".plan", ".waypoints")})
 VEHICLE_NAMES = sorted(p.stem for p in (ROOT / "vehicles").glob("*.toml"))
 BUILD_TIMEOUT_S = 600.0  # a wheel build downloads setuptools into an isolated environment: slow on a busy machine
-FLIGHT_TIMEOUT_S = 900.0  # a fresh install compiles its kernels (about a minute alone, several on a loaded machine)
+FLIGHT_TIMEOUT_S = 900.0  # a fresh install compiles its kernels (a few minutes alone, more on a loaded machine)
 
 
 # ------------------------------------------------------------------------------------------------ the checkout

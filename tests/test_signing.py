@@ -282,7 +282,7 @@ def test_serve_gives_its_signing_key_to_the_builtin_firmware(key_file: Path) -> 
     reader.start()
     signed = unsigned = None
     try:
-        port, seen, deadline = None, [], time.monotonic() + 90.0  # the first run of a machine compiles (a minute)
+        port, seen, deadline = None, [], time.monotonic() + 90.0  # ready in seconds (kernels compiled by conftest)
         while port is None and time.monotonic() < deadline and proc.poll() is None:
             try:
                 seen.append(lines.get(timeout=1.0))

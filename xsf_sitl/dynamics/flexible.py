@@ -111,7 +111,7 @@ def _matvec(m, v):
     return (_dot(m[0], v), _dot(m[1], v), _dot(m[2], v))
 
 
-@kernel
+@generic_kernel
 def _to_arm(frame, v):
     """C^T v: body components -> arm components (``frame`` = C as an array, columns the arm axes)."""
     return (
@@ -121,7 +121,7 @@ def _to_arm(frame, v):
     )
 
 
-@kernel
+@generic_kernel
 def _to_body(frame, v):
     """C v: arm components -> body components."""
     return (
@@ -132,7 +132,7 @@ def _to_body(frame, v):
 
 
 # ---------------------------------------------------------------- kinematics shared by both assemblies
-@kernel
+@generic_kernel
 def _bias_load(m, s, sd, sb, force, omega):
     """F - m a_b with a_b = omega x (omega x s) + 2 omega x sdot + s''_bias (all in one frame's components)."""
     c1 = _cross(omega, s)
@@ -145,7 +145,7 @@ def _bias_load(m, s, sd, sb, force, omega):
     )
 
 
-@kernel
+@generic_kernel
 def _rotor_motion(rotor, j, spin_sign):
     """Rotor j's prescribed motion (``rotor`` row, motor and servo models): speed, azimuth rate and acceleration
     (signed by the spin direction), azimuth, swivel angle, rate and acceleration, cos and sin of the swivel."""
@@ -154,7 +154,7 @@ def _rotor_motion(rotor, j, spin_sign):
             beta, rotor[j, R_SWIVEL_RATE], rotor[j, R_SWIVEL_ACC], math.cos(beta), math.sin(beta))
 
 
-@kernel
+@generic_kernel
 def _arm_tip(phi_tip, dphi_tip, q, qd, o, nam, arm_length):
     """Arm tip deflection t, its rate, section rotation R_u (rows), the axis ey1, omega_u and its bias (arm axes).
 
@@ -187,7 +187,7 @@ def _arm_tip(phi_tip, dphi_tip, q, qd, o, nam, arm_length):
     return (arm_length, ty, tz), (0.0, tyd, tzd), ru, ey1, omu, omub
 
 
-@kernel
+@generic_kernel
 def _tip_point(tipd, ru, omu, omub, w, wd, wb):
     """W = R_u w, the rate and the bias acceleration (qddot = 0) of the point p = t + W carried by the arm tip.
 
@@ -211,7 +211,7 @@ def _tip_point(tipd, ru, omu, omub, w, wd, wb):
     return big_w, pd, pb
 
 
-@kernel
+@generic_kernel
 def _rotor_offset(rho, rhod, cpsi, spsi, psid, psidd, cb, sb, betad, betadd, mast):
     """w = R_x(beta) (m0 + R_z(psi) rho) in arm axes, its rate wd and bias acceleration wb (rhoddot = 0).
 
@@ -246,7 +246,7 @@ def _rotor_offset(rho, rhod, cpsi, spsi, psid, psidd, cb, sb, betad, betadd, mas
     return w, wd, wb
 
 
-@kernel
+@generic_kernel
 def _elastic_block(off, n_modes, k_mat, kg_mat, c_mat, wperp2, q, qd, kt, ct, rhs):
     """One body direction's elasticity with centrifugal stiffening: K_t = K + w_perp^2 K_g1, C_t = C, and
     f -= K_t q + C qdot, for the n_modes coordinates starting at generalised index ``off``."""
@@ -259,14 +259,14 @@ def _elastic_block(off, n_modes, k_mat, kg_mat, c_mat, wperp2, q, qd, kt, ct, rh
             rhs[off + k] -= kk * q[off - 6 + l] + cc * qd[off - 6 + l]
 
 
-@kernel
+@generic_kernel
 def _arm_perp_rate2(frame, omega):
     """Squared body rate perpendicular to the arm axis (the arm's centrifugal stiffening)."""
     ax = omega[0] * frame[0, 0] + omega[1] * frame[1, 0] + omega[2] * frame[2, 0]
     return omega[0] ** 2 + omega[1] ** 2 + omega[2] ** 2 - ax * ax
 
 
-@kernel
+@generic_kernel
 def _central_body(omega, g_body, T, mass, rhs):
     """The rigid central body (O_c at its centre of mass): assigns M[0:6, 0:6] and f[0:6]."""
     mc = T.body_mass
@@ -298,7 +298,7 @@ def _clamp_base(mass, rhs):
 
 
 # ---------------------------------------------------------------- fast assembly: mass moments per rotor
-@kernel
+@generic_kernel
 def _sym_matvec(q6, v):
     """S v for the symmetric S stored as (xx, yy, zz, xy, xz, yz)."""
     return (
@@ -308,7 +308,7 @@ def _sym_matvec(q6, v):
     )
 
 
-@kernel
+@generic_kernel
 def _matmul(a, b):
     """a b for 3 x 3 matrices given as tuples of rows."""
     c0 = (b[0][0], b[1][0], b[2][0])
@@ -319,7 +319,7 @@ def _matmul(a, b):
             (_dot(a[2], c0), _dot(a[2], c1), _dot(a[2], c2)))
 
 
-@kernel
+@generic_kernel
 def _congruence(r, h6):
     """R H R^T, H symmetric as (xx, yy, zz, xy, xz, yz), R as rows; the result in the same form."""
     h0 = _sym_matvec(h6, r[0])
@@ -328,7 +328,7 @@ def _congruence(r, h6):
     return (_dot(r[0], h0), _dot(r[1], h1), _dot(r[2], h2), _dot(r[0], h1), _dot(r[0], h2), _dot(r[1], h2))
 
 
-@kernel
+@generic_kernel
 def _cloud_add(acc, m, wc, e, sd, omega, alpha):
     """Add a rigid point cloud to the moments (``Moments``) in closed form.
 
@@ -366,7 +366,7 @@ def _cloud_add(acc, m, wc, e, sd, omega, alpha):
     )
 
 
-@kernel
+@generic_kernel
 def _to_local(rot, v):
     """R^T v for R given as a tuple of rows."""
     return (
@@ -376,7 +376,7 @@ def _to_local(rot, v):
     )
 
 
-@kernel
+@generic_kernel
 def _relative_bias(alpha, omega, x, xd):
     """alpha x x + omega x (omega x x) + 2 omega x xd: the bias acceleration of a point at x moving at xd in a frame
     of angular velocity omega and bias angular acceleration alpha (relative to that frame's origin), or the same
@@ -387,7 +387,7 @@ def _relative_bias(alpha, omega, x, xd):
     return (c1[0] + c2[0] + 2.0 * c3[0], c1[1] + c2[1] + 2.0 * c3[1], c1[2] + c2[2] + 2.0 * c3[2])
 
 
-@kernel
+@generic_kernel
 def _shifted_second_moment(acc, m, o, s1, s2):
     """acc + sum m (o + x)(o + x)^T = acc + m o o^T + o s1^T + s1 o^T + s2 for points at o + x with sum m = m,
     sum m x = s1, sum m x x^T = s2; symmetric 3 x 3 as (xx, yy, zz, xy, xz, yz)."""
@@ -401,7 +401,7 @@ def _shifted_second_moment(acc, m, o, s1, s2):
     )
 
 
-@kernel
+@generic_kernel
 def _mode_sums(acc, c, cd, mk, xk, py, pz):
     """Add one mode's coordinate c (rate cd) in one direction to the 8 sums of ``_beam_add``: m phi q, m phi qdot,
     m x phi q, m x phi qdot, q (P q_y), q (P q_z), qdot (P q_y), qdot (P q_z) (mk = sum m phi_k, xk = sum m x phi_k,
@@ -410,7 +410,7 @@ def _mode_sums(acc, c, cd, mk, xk, py, pz):
             acc[4] + c * py, acc[5] + c * pz, acc[6] + cd * py, acc[7] + cd * pz)
 
 
-@kernel
+@generic_kernel
 def _beam_add(acc, mom, row, rot, wo, go, omega, alpha, q, qd, oy, ny, oz, nz, sums, mphi, mxphi, mphiphi):
     """Add a deflecting beam (arm or blade) to the moments (``Moments``) in closed form, from its constant
     modal integrals.  Its points sit at W_i = W_o + R rho_i, rho_i = (x_i, sum_k phi_k(x_i) q_y,k,
@@ -554,7 +554,7 @@ def _blade_aero_add(acc, mom, row, rot, wo, v_hub, om_h, q, qd, oy, ny, oz, nz, 
                     (a4[0] + t[0], a4[1] + t[1], a4[2] + t[2])), -fz_tot, -sgn * tz, slope)
 
 
-@kernel
+@generic_kernel
 def _blade_aero_damping(first_lag, nbl, first_flap, nbm, phi, damp, ct):
     """The blade's aerodynamic damping in the iteration matrix: C_t += sum_i dr_i c_n,i phi_k phi_l on its flap
     block, sum_i dr_i c_t,i phi_k phi_l on its lag block (station rates enter u_p and u_t with phi_k: the partial
@@ -572,7 +572,7 @@ def _blade_aero_damping(first_lag, nbl, first_flap, nbm, phi, damp, ct):
                     ct[first + l, first + k] += acc
 
 
-@kernel
+@generic_kernel
 def imbalance_load(static, couple, psid, psidd):
     """The load of a rotor's residual imbalance on its hub: force and moment about the rotor centre H, in the rotor
     plane's axes turning with blade a (x along blade a, z the rotor axis), the rotor turning at ``psid`` (its signed
@@ -595,7 +595,7 @@ def imbalance_load(static, couple, psid, psidd):
     return force, moment
 
 
-@kernel
+@generic_kernel
 def _arm_column(c, nam, phi_tip, dphi_tip, ey1):
     """Arm-mode column c of a rotor block: (mode k, direction d, tip shape a_k, B_c).
 
@@ -610,7 +610,7 @@ def _arm_column(c, nam, phi_tip, dphi_tip, ey1):
     return k, (0.0, 0.0, 1.0), phi_tip[k], (-b * ey1[0], -b * ey1[1], -b * ey1[2])
 
 
-@kernel
+@generic_kernel
 def _blade_columns(nam, nbm, blade_mphi, blade_mphiphi, arm_phi_tip, arm_dphi_tip, frame, base, bo, rb, nbl, nj,
                    rot, c0, ey1, mom, mass, rhs):
     """One blade's mode columns of its rotor block: J = phi_k(r) u, u the blade's lag axis R e_y for its first

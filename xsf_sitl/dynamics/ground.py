@@ -20,12 +20,12 @@ import math
 
 import numpy as np
 
-from .jit import kernel
+from .jit import generic_kernel, kernel
 
 from .rotation import cross
 
 
-@kernel
+@generic_kernel
 def ground_contact(pos, vel, omega, att, gear, rhs, kt, ct, tmp, fb, v):
     """The feet, then the other contact points, on the ground plane z_NED = 0 (``_point_contact`` for each point
     below it).

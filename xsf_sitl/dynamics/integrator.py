@@ -46,7 +46,7 @@ NEWMARK_GAMMA = 0.5
 OK, NON_FINITE, NOT_POSITIVE_DEFINITE = 0, 1, 2
 
 
-@kernel
+@generic_kernel
 def _configure(x, u, a, anew, h, nq, pos, quat, vel, omega, q, qd, d):
     """State at the end of the step for the trial acceleration ``anew`` (Newmark update, see module doc)."""
     n = 6 + nq
@@ -62,7 +62,7 @@ def _configure(x, u, a, anew, h, nq, pos, quat, vel, omega, q, qd, d):
         qd[i] = u[6 + i] + h * ((1.0 - NEWMARK_GAMMA) * a[6 + i] + NEWMARK_GAMMA * anew[6 + i])
 
 
-@kernel
+@generic_kernel
 def iteration_system(mass, rhs, kt, ct, d, c1, c2, n_full, nb, r, s):
     """r = f - M d and the lower triangle of S = M + c1 C_t + c2 K_t, on a block-arrow pattern only.
 
@@ -93,7 +93,7 @@ def iteration_system(mass, rhs, kt, ct, d, c1, c2, n_full, nb, r, s):
             r[i] = acc
 
 
-@kernel
+@generic_kernel
 def block_arrow_iteration(mass, rhs, kt, ct, d, c1, c2, blocks, r, s):
     """One Newton correction's linear solve: r = f - M d, S = M + c1 C_t + c2 K_t on the block arrow, r <- S^-1 r
     (``linalg.block_arrow_solve``; ``blocks`` = (rotor block, arm, blade lag, blade flap) sizes).  False if S is

@@ -41,7 +41,7 @@ def _marker(model: str) -> Path:
 
 def kernels_cached(model: str) -> bool:
     """True when numba's cache directory holds every compiled kernel of ``model`` ("flexible", "rigid":
-    ``precompile.compile_kernels`` ran with it); False on a fresh install, where they compile (about a minute)."""
+    ``precompile.compile_kernels`` ran with it); False on a fresh install, where they compile (a few minutes)."""
     return _marker(model).is_file()
 
 
@@ -57,10 +57,10 @@ if "NUMBA_CACHE_DIR" not in os.environ:
 kernel = njit(cache=True, fastmath=FASTMATH)
 # a kernel inlined into its caller at numba's IR level: one that takes compiled functions as arguments
 # (``integrator.newmark_steps``), so that they are resolved at compile time and no pointer to a Python object is left
-# in the compiled code (such a pointer would make the caller uncacheable); and a small leaf kernel called in a hot
-# loop (``linalg._factor``), whose caller would otherwise take a reference to each of its array arguments per call
-# (numba prunes those references only in a function that calls no other); and the flexible assembly's layers that
-# take the tables (``flexible.assemble_flexible``, ``_rotor_blocks``, ``_blade_aero_add``): a function that calls
-# others takes a reference to each of the tables' ~40 arrays on entry and drops it on return, every step (as
-# separate calls they make the default flexible vehicle's step about 20 % slower)
+# in the compiled code (such a pointer would make the caller uncacheable); and every layer of a model's step
+# (assembly, Newmark configuration, block solve, ground contact) down to the small vector helpers, which stay plain
+# kernels.  A function that calls others takes a reference to each of its array arguments on entry and drops it on
+# return (numba prunes those references only in a function that calls no other), and numba does not let LLVM inline
+# across kernels: as separate calls the default flexible vehicle's step is about 1.45 x slower (21.1 against 14.6
+# us, 2026-12-17), but its first compile takes about 3 minutes instead of 1.
 generic_kernel = njit(cache=True, fastmath=FASTMATH, inline="always")

@@ -40,7 +40,7 @@ def _factor(a, o, n):
     return True
 
 
-@kernel
+@generic_kernel
 def _eliminate(a, b, o, p, n0, pa, npa):
     """Eliminate the leaf block [o, o+p) onto its parents (rigid columns [0, n0) and hub columns [pa, pa+npa)).
 
@@ -80,7 +80,7 @@ def _eliminate(a, b, o, p, n0, pa, npa):
     return True
 
 
-@kernel
+@generic_kernel
 def _back_substitute(a, b, o, p, n0, pa, npa):
     """x_l = L^-T (y_l - X x_parents) for the leaf block [o, o+p), once its parents are solved."""
     for m in range(o, o + p):
@@ -127,7 +127,7 @@ def cholesky_solve(a: np.ndarray, b: np.ndarray, n: int) -> bool:
     return True
 
 
-@kernel
+@generic_kernel
 def block_arrow_solve(a: np.ndarray, b: np.ndarray, nb: int, n_hub: int, leaf: int, leaf2: int) -> bool:
     """Solve A x = b in place for SPD A with a nested block-arrow pattern, eliminating the small blocks first.
 

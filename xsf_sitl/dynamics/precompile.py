@@ -42,7 +42,7 @@ def ensure_compiled(models: Sequence[str] = MODEL_NAMES,
     missing = [m for m in models if not kernels_cached(m)]
     if not missing or os.environ.get(CHILD_ENV):
         return
-    note("xsf-sitl: compiling the dynamics kernels (first run only, about a minute)")
+    note("xsf-sitl: compiling the dynamics kernels (first run only, a few minutes)")
     subprocess.run([sys.executable, "-m", "xsf_sitl.dynamics.precompile", *missing], check=True,
                    env={**os.environ, CHILD_ENV: "1"})
 
