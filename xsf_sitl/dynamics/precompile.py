@@ -5,10 +5,10 @@ cache (measured: on an empty cache a first ``fly hover`` and a second one gave d
 kernels compiled by another process first, both runs were identical to every later one).  So a run that finds the
 cache incomplete has the kernels compiled here, in a child process, and then loads them from the cache like every
 later run: the same seed gives the same trajectory from the first run on.  The child builds both models of the
-default vehicle (or those named) and steps each once (every kernel a run uses), then marks the cache complete for
-them (``jit.mark_complete``).  Building a model (``models.FlexibleModel``, ``RigidModel``: every ``Simulation``)
-calls ``ensure_compiled`` for it before its tables' calibration (``aero.hover_loads``) runs a kernel, so this holds
-for the library as for the commands.
+default vehicle (or those named), steps each once and computes its deformed shapes (every kernel a run and its
+recording use), then marks the cache complete for them (``jit.mark_complete``).  Building a model
+(``models.FlexibleModel``, ``RigidModel``: every ``Simulation``) calls ``ensure_compiled`` for it before its
+tables' calibration (``aero.hover_loads``) runs a kernel, so this holds for the library as for the commands.
 """
 
 from __future__ import annotations
@@ -32,7 +32,9 @@ def compile_kernels(models: Sequence[str] = MODEL_NAMES) -> None:
 
     vehicle = load_vehicle(default_vehicle_path())
     for model in models:
-        Simulation(vehicle, model).step([0.0] * 4, [0.0, 0.0], 0.004)
+        sim = Simulation(vehicle, model)
+        sim.step([0.0] * 4, [0.0, 0.0], 0.004)
+        sim.deformed_shapes()  # the recorder's kinematics (``flexible.deformed_points``)
         mark_complete(model)
 
 
