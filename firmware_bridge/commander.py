@@ -41,6 +41,7 @@ from enum import Enum
 import numpy as np
 
 from xsf_sitl.wire.geodesy import Home, geodetic_to_ned, ned_to_geodetic
+from xsf_sitl.wire.rotation import clip, dot3, norm3
 from xsf_sitl.wire.mavlink import (PX4_CUSTOM_MAIN_MODE_AUTO, PX4_CUSTOM_MAIN_MODE_POSCTL,
                                    PX4_CUSTOM_SUB_MODE_AUTO_LAND, PX4_CUSTOM_SUB_MODE_AUTO_LOITER,
                                    PX4_CUSTOM_SUB_MODE_AUTO_MISSION, PX4_CUSTOM_SUB_MODE_AUTO_READY,
@@ -485,7 +486,7 @@ class Commander:
         leg = end - start
         if yaw_deg is not None and math.isfinite(yaw_deg):
             self._hold_yaw = math.radians(yaw_deg)
-        elif float(np.linalg.norm(leg[:2])) > 1.0:
+        elif math.hypot(leg[0], leg[1]) > 1.0:
             self._hold_yaw = math.atan2(leg[1], leg[0])
         return self._smooth(est, start, end, final_speed)
 
@@ -513,7 +514,7 @@ class Commander:
         self._setpoint_time = est.time_s
         traj.update(dt, start, target, final_speed, self._limits(), est.position_ned, descent_m_s)
         step = math.radians(self.params["MPC_YAWRAUTO_MAX"]) * dt
-        self._yaw_sp += float(np.clip(_wrap(self._hold_yaw - self._yaw_sp), -step, step))
+        self._yaw_sp += clip(_wrap(self._hold_yaw - self._yaw_sp), -step, step)
         self._yaw_sp = _wrap(self._yaw_sp)
         return Setpoint("position", traj.position.copy(), traj.velocity.copy(), traj.acceleration.copy(),
                         target.copy(), yaw_rad=self._yaw_sp, descend=descent_m_s is not None)
@@ -526,9 +527,12 @@ class Commander:
         also the set-point at rest there and a given yaw reached within MIS_YAW_ERR; flown through, also once the
         set-point alone is within NAV_ACC_RAD (it turns onto the next leg then)."""
         radius = self.params["NAV_ACC_RAD"]
-        near = float(np.linalg.norm(est.position_ned[:2] - target[:2])) < radius and self._altitude_reached(est, target)
+        x, y, _ = est.position_ned.tolist()
+        tx, ty, tz = target.tolist()
+        near = math.hypot(x - tx, y - ty) < radius and self._altitude_reached(est, target)
         if final_speed > 0.0:
-            return near or float(np.linalg.norm(self._trajectory.position - target)) < radius
+            sx, sy, sz = self._trajectory.position.tolist()
+            return near or norm3((sx - tx, sy - ty, sz - tz)) < radius
         if not (near and self._trajectory.arrived(target)):
             return False
         if yaw_deg is None or not math.isfinite(yaw_deg):
@@ -548,15 +552,17 @@ class Commander:
             nxt += 1
         if nxt >= len(items) or items[nxt].command != M.MAV_CMD_NAV_WAYPOINT:
             return 0.0
-        after = self.item_ned(items[nxt])
+        after = self.item_ned(items[nxt]).tolist()
         radius = self.params["NAV_ACC_RAD"]
-        back, ahead = start - target, after - target
-        if np.linalg.norm(back) < radius or np.linalg.norm(ahead) < radius:
+        start_, target_ = start.tolist(), target.tolist()
+        back = (start_[0] - target_[0], start_[1] - target_[1], start_[2] - target_[2])
+        ahead = (after[0] - target_[0], after[1] - target_[1], after[2] - target_[2])
+        if norm3(back) < radius or norm3(ahead) < radius:
             return 0.0
-        angle = math.acos(float(np.clip(back @ ahead / (np.linalg.norm(back) * np.linalg.norm(ahead)), -1.0, 1.0)))
+        angle = math.acos(clip(dot3(back, ahead) / (norm3(back) * norm3(ahead)), -1.0, 1.0))
         accel = self.params["MPC_ACC_HOR"]
         return min(self._cruise, max_speed_in_waypoint(angle, accel, radius),
-                   max_speed_from_distance(self.params["MPC_JERK_AUTO"], accel, float(np.linalg.norm(ahead)), 0.0))
+                   max_speed_from_distance(self.params["MPC_JERK_AUTO"], accel, norm3(ahead), 0.0))
 
     def _mission_setpoint(self, est: Estimate, now: float) -> Setpoint:
         store = self.mission

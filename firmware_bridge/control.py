@@ -21,11 +21,10 @@ Mixer (rotor j at r_j, thrust f_j; R the arm radius, c = k_D / k_L; rotors 1..4 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass
 
-import numpy as np
-
-from xsf_sitl.wire.rotation import cross3, rotation_matrix
+from xsf_sitl.wire.rotation import Matrix3, Vector3, clip, cross3, dot3, norm3, rotation_matrix
 from xsf_sitl.vehicle import GRAVITY_M_S2
 
 from .airframe import Airframe
@@ -34,8 +33,8 @@ from .params import Params
 
 IDLE_COMMAND = 0.15  # armed on the ground: rotors turning slowly
 MIN_THRUST_SHARE = 0.05  # in flight no rotor goes below 5 % of its maximum thrust
-MAX_RATE_RAD_S = np.array([3.0, 3.0, 1.5])
-INTEGRATOR_LIMIT = np.array([3.0, 3.0, 3.0])
+MAX_RATE_RAD_S = (3.0, 3.0, 1.5)
+INTEGRATOR_LIMIT = 3.0  # of the velocity integral, each axis [m/s^2]
 TOUCHDOWN_THRUST_SHARE = 0.2  # collective on the ground after touch-down, share of hover thrust
 TOUCHDOWN_RAMP_PER_S = 1.0  # how fast it gets there: hover thrust per second
 
@@ -45,7 +44,7 @@ class Actuation:
     motors: list[float]  # 4 commands 0..1, rotors 1..4
     swivels: list[float]  # rotors 1 and 3, -1..1, positive tilts thrust forward
     thrust_n: float = 0.0
-    torque_nm: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    torque_nm: Vector3 = (0.0, 0.0, 0.0)
 
     def controls(self) -> list[float]:
         """HIL_ACTUATOR_CONTROLS order of the default vehicle mapping: motors 0..3, swivels 4, 5."""
@@ -61,8 +60,8 @@ class FlightController:
         self.reset()
 
     def reset(self) -> None:
-        self._vel_integral = np.zeros(3)
-        self._rate_integral = np.zeros(3)
+        self._vel_integral: Vector3 = (0.0, 0.0, 0.0)
+        self._rate_integral = [0.0, 0.0, 0.0]
         self._thrust = 0.0
 
     # ---------------------------------------------------------------------------------------------- cascade
@@ -78,75 +77,89 @@ class FlightController:
         p = self.params
         af = self.airframe
         # position -> velocity
-        error = sp.position_ned - est.position_ned
-        vel_sp = sp.velocity_ned.copy()
-        vel_sp[:2] += p["MPC_XY_P"] * error[:2]
-        vel_sp[2] += p["MPC_Z_P"] * error[2]
+        px, py, pz = est.position_ned.tolist()
+        sx, sy, sz = sp.position_ned.tolist()
+        fx, fy, fz = sp.velocity_ned.tolist()  # the set-point's velocity: feed-forward
+        xy_p = p["MPC_XY_P"]
+        vx, vy, vz = fx + xy_p * (sx - px), fy + xy_p * (sy - py), fz + p["MPC_Z_P"] * (sz - pz)
         if sp.descend:  # the set-point's descent rate, whatever the height
-            vel_sp[2] = sp.velocity_ned[2]
-        horizontal = np.linalg.norm(vel_sp[:2])
-        limit = max(p["MPC_XY_CRUISE"], np.linalg.norm(sp.velocity_ned[:2])) * 1.2
+            vz = fz
+        horizontal = math.sqrt(vx * vx + vy * vy)
+        limit = max(p["MPC_XY_CRUISE"], math.sqrt(fx * fx + fy * fy)) * 1.2
         if horizontal > limit:
-            vel_sp[:2] *= limit / horizontal
-        vel_sp[2] = float(np.clip(vel_sp[2], -p["MPC_Z_VEL_MAX_UP"], p["MPC_Z_VEL_MAX_DN"]))
+            vx, vy = vx * (limit / horizontal), vy * (limit / horizontal)
+        vz = clip(vz, -p["MPC_Z_VEL_MAX_UP"], p["MPC_Z_VEL_MAX_DN"])
         # velocity -> acceleration (PID, derivative on the measurement through the acceleration feed-back)
-        verr = vel_sp - est.velocity_ned
-        kp = np.array([p["MPC_XY_VEL_P"], p["MPC_XY_VEL_P"], p["MPC_Z_VEL_P"]])
-        ki = np.array([p["MPC_XY_VEL_I"], p["MPC_XY_VEL_I"], p["MPC_Z_VEL_I"]])
-        self._vel_integral = np.clip(self._vel_integral + ki * verr * dt, -INTEGRATOR_LIMIT, INTEGRATOR_LIMIT)
-        acc_sp = sp.acceleration_ned + kp * verr + self._vel_integral
+        ux, uy, uz = est.velocity_ned.tolist()
+        ex, ey, ez = vx - ux, vy - uy, vz - uz
+        xy_kp, xy_ki, z_ki = p["MPC_XY_VEL_P"], p["MPC_XY_VEL_I"], p["MPC_Z_VEL_I"]
+        ix, iy, iz = self._vel_integral
+        self._vel_integral = ix, iy, iz = (clip(ix + xy_ki * ex * dt, -INTEGRATOR_LIMIT, INTEGRATOR_LIMIT),
+                                           clip(iy + xy_ki * ey * dt, -INTEGRATOR_LIMIT, INTEGRATOR_LIMIT),
+                                           clip(iz + z_ki * ez * dt, -INTEGRATOR_LIMIT, INTEGRATOR_LIMIT))
+        ax, ay, az = sp.acceleration_ned.tolist()
+        ax, ay, az = ax + xy_kp * ex + ix, ay + xy_kp * ey + iy, az + p["MPC_Z_VEL_P"] * ez + iz
         # acceleration -> thrust vector (NED): m a = F + m g
-        force = af.mass_kg * (acc_sp - np.array([0.0, 0.0, GRAVITY_M_S2]))
-        force[2] = min(force[2], -0.2 * af.hover_thrust_n)  # always some upward thrust
-        yaw_sp = sp.yaw_rad
-        rot = rotation_matrix(est.attitude_wxyz)
+        mass = af.mass_kg
+        force = (mass * ax, mass * ay, min(mass * (az - GRAVITY_M_S2), -0.2 * af.hover_thrust_n))  # always some
+        # upward thrust
+        rot = rotation_matrix(est.attitude_wxyz.tolist())
         # the swivels take a share of the force along the body's actual (horizontal) x axis; half of their range
         # at most, so that the differential swivel keeps its authority over yaw
-        body_x = np.array([rot[0, 0], rot[1, 0], 0.0])
-        body_x /= max(np.linalg.norm(body_x), 1e-6)
+        bx, by = rot[0][0], rot[1][0]
+        size = max(math.sqrt(bx * bx + by * by), 1e-6)
+        bx, by = bx / size, by / size
         fwd_max = 0.5 * 2.0 * 0.25 * af.hover_thrust_n * math.sin(af.swivel_max_rad)
-        forward = float(np.clip(p["XSF_SWIVEL_FWD"] * float(force @ body_x), -fwd_max, fwd_max))
-        tilt_force = force - forward * body_x
+        forward = clip(p["XSF_SWIVEL_FWD"] * (force[0] * bx + force[1] * by), -fwd_max, fwd_max)
+        tx, ty, tz = force[0] - forward * bx, force[1] - forward * by, force[2]
         # tilt limit
-        tilt_max = math.radians(p["MPC_TILTMAX_AIR"])
-        h = np.linalg.norm(tilt_force[:2])
-        if h > -tilt_force[2] * math.tan(tilt_max):
-            tilt_force[:2] *= -tilt_force[2] * math.tan(tilt_max) / h
-        b3 = -tilt_force / np.linalg.norm(tilt_force)
-        thrust = float(-tilt_force @ rot[:, 2])
+        tilt = -tz * math.tan(math.radians(p["MPC_TILTMAX_AIR"]))
+        h = math.sqrt(tx * tx + ty * ty)
+        if h > tilt:
+            tx, ty = tx * (tilt / h), ty * (tilt / h)
+        size = norm3((tx, ty, tz))
+        b3 = (-tx / size, -ty / size, -tz / size)
+        thrust = -(tx * rot[0][2] + ty * rot[1][2] + tz * rot[2][2])
         self._thrust = thrust
-        return self.mix(thrust, self._torque(est, rot, b3, yaw_sp, dt), forward)
+        return self.mix(thrust, self._torque(est, rot, b3, sp.yaw_rad, dt), forward)
 
-    def _torque(self, est: Estimate, rot: np.ndarray, b3: np.ndarray, yaw_sp: float, dt: float) -> np.ndarray:
+    def _torque(self, est: Estimate, rot: Matrix3, b3: Vector3, yaw_sp: float, dt: float) -> Vector3:
         """Attitude (thrust axis ``b3`` and yaw set-point) --P--> body rates --PI--> torques."""
         p = self.params
-        heading = np.array([math.cos(yaw_sp), math.sin(yaw_sp), 0.0])
-        # desired frame from b3 and the yaw set-point (geometric error, Lee et al.)
-        b2 = cross3(b3, heading)
-        b2 /= np.linalg.norm(b2)
-        rot_d = np.column_stack([cross3(b2, b3), b2, b3])
-        e = rot_d.T @ rot - rot.T @ rot_d
-        e_r = 0.5 * np.array([e[2, 1], e[0, 2], e[1, 0]])
-        k_att = np.array([p["MC_ROLL_P"], p["MC_PITCH_P"], p["MC_YAW_P"]])
-        rate_sp = np.clip(-k_att * e_r, -MAX_RATE_RAD_S, MAX_RATE_RAD_S)
-        rerr = rate_sp - est.rates_frd
-        k_rate = np.array([p["MC_ROLLRATE_P"], p["MC_PITCHRATE_P"], p["MC_YAWRATE_P"]])
-        k_rate_i = np.array([p["MC_ROLLRATE_I"], p["MC_PITCHRATE_I"], p["MC_YAWRATE_I"]])
-        self._rate_integral = np.clip(self._rate_integral + k_rate_i * rerr * dt, -2.0, 2.0)
+        # desired frame from b3 and the yaw set-point (geometric error, Lee et al.): columns d1, d2, d3 = b3
+        b2 = cross3(b3, (math.cos(yaw_sp), math.sin(yaw_sp), 0.0))
+        size = norm3(b2)
+        b2 = (b2[0] / size, b2[1] / size, b2[2] / size)
+        b1 = cross3(b2, b3)
+        # e = R_d^T R - R^T R_d, e_r = vee(e) / 2; (R_d^T R)_ij = d_i . r_j with d_i, r_j the matrices' columns
+        r1, r2, r3 = zip(*rot)
+        e_roll = 0.5 * (dot3(b3, r2) - dot3(r3, b2))
+        e_pitch = 0.5 * (dot3(b1, r3) - dot3(r1, b3))
+        e_yaw = 0.5 * (dot3(b2, r1) - dot3(r2, b1))
+        rates = est.rates_frd.tolist()
+        integral = self._rate_integral
         inertia = self.airframe.inertia_kg_m2
-        omega = est.rates_frd
-        return inertia * (k_rate * rerr + self._rate_integral) + cross3(omega, inertia * omega)
+        gains = (("MC_ROLL_P", "MC_ROLLRATE_P", "MC_ROLLRATE_I", e_roll),
+                 ("MC_PITCH_P", "MC_PITCHRATE_P", "MC_PITCHRATE_I", e_pitch),
+                 ("MC_YAW_P", "MC_YAWRATE_P", "MC_YAWRATE_I", e_yaw))
+        wanted = []
+        for k, (att, rate, rate_i, error) in enumerate(gains):
+            rerr = clip(-p[att] * error, -MAX_RATE_RAD_S[k], MAX_RATE_RAD_S[k]) - rates[k]
+            integral[k] = clip(integral[k] + p[rate_i] * rerr * dt, -2.0, 2.0)
+            wanted.append(inertia[k] * (p[rate] * rerr + integral[k]))
+        spin = cross3(rates, (inertia[0] * rates[0], inertia[1] * rates[1], inertia[2] * rates[2]))
+        return wanted[0] + spin[0], wanted[1] + spin[1], wanted[2] + spin[2]
 
     def _touchdown(self, est: Estimate, sp: Setpoint, dt: float) -> Actuation:
         """On the ground with the motors still on (land detector's ground contact): level, no integrators (they
         would wind up against the ground), swivels centred, collective ramped down to ``TOUCHDOWN_THRUST_SHARE``
         of hover at ``TOUCHDOWN_RAMP_PER_S`` (PX4 likewise lowers the thrust once it senses ground contact)."""
         hover = self.airframe.hover_thrust_n
-        self._vel_integral[:] = 0.0
+        self._vel_integral = (0.0, 0.0, 0.0)
         self._thrust = max(TOUCHDOWN_THRUST_SHARE * hover, self._thrust - TOUCHDOWN_RAMP_PER_S * hover * dt)
-        rot = rotation_matrix(est.attitude_wxyz)
-        torque = self._torque(est, rot, np.array([0.0, 0.0, -1.0]), sp.yaw_rad, dt)
-        self._rate_integral[:] = 0.0  # P only: an integral would wind up against the ground
+        rot = rotation_matrix(est.attitude_wxyz.tolist())
+        torque = self._torque(est, rot, (0.0, 0.0, -1.0), sp.yaw_rad, dt)
+        self._rate_integral = [0.0, 0.0, 0.0]  # P only: an integral would wind up against the ground
         return self.mix(self._thrust, torque, 0.0, yaw_by_swivel=False)
 
     @property
@@ -155,38 +168,36 @@ class FlightController:
         return self._thrust / self.airframe.hover_thrust_n
 
     # ---------------------------------------------------------------------------------------------- mixer
-    def mix(self, thrust: float, torque: np.ndarray, forward: float, yaw_by_swivel: bool = True) -> Actuation:
+    def mix(self, thrust: float, torque: Sequence[float], forward: float, yaw_by_swivel: bool = True) -> Actuation:
         """Collective thrust, body torques and the swivels' forward force -> motor and swivel commands
         (``yaw_by_swivel`` False: swivels centred, no yaw torque)."""
         af = self.airframe
         r, c = af.arm_radius_m, af.torque_ratio_m
         f_max, f_min = af.max_thrust_n, MIN_THRUST_SHARE * af.max_thrust_n
         tx, ty, tz = (float(v) for v in torque)
-
-        def split(t: float, scale: float) -> np.ndarray:
-            a, b = scale * tx / (2 * r), scale * ty / (2 * r)
-            return np.array([t / 4 - a, t / 4 + b, t / 4 + a, t / 4 - b])
-
         scale = 1.0
         for _ in range(2):  # attitude first: move the collective, then scale the torques if still out of range
-            f = split(thrust, scale)
-            if f.max() > f_max:
-                f -= f.max() - f_max
-            if f.min() < f_min:
-                f += f_min - f.min()
-            if f.max() <= f_max + 1e-9:
+            a, b, share = scale * tx / (2 * r), scale * ty / (2 * r), thrust / 4
+            f = [share - a, share + b, share + a, share - b]
+            if max(f) > f_max:
+                excess = max(f) - f_max
+                f = [fj - excess for fj in f]
+            if min(f) < f_min:
+                lack = f_min - min(f)
+                f = [fj + lack for fj in f]
+            if max(f) <= f_max + 1e-9:
                 break
-            spread = (np.abs(tx) + np.abs(ty)) / (2 * r)
+            spread = (abs(tx) + abs(ty)) / (2 * r)
             scale = min(1.0, max(0.0, (f_max - f_min) / (2 * spread))) if spread > 0 else 1.0
         # yaw by the swivels: what the motors' drag torque does not give
         tz_motors = c * (-f[0] - f[1] + f[2] + f[3])
         delta = (tz - tz_motors) / r if yaw_by_swivel else 0.0
-        sw_forces = np.array([(forward - delta) / 2.0, (forward + delta) / 2.0])  # rotors 1, 3
+        sw_forces = ((forward - delta) / 2.0, (forward + delta) / 2.0)  # rotors 1, 3
         swivels = []
+        s_max = math.sin(af.swivel_max_rad)
         for k, j in enumerate((0, 2)):
-            s = float(np.clip(sw_forces[k] / max(f[j], 1e-6), -math.sin(af.swivel_max_rad), math.sin(af.swivel_max_rad)))
-            beta = math.asin(s)
+            beta = math.asin(clip(sw_forces[k] / max(f[j], 1e-6), -s_max, s_max))
             f[j] = min(f_max, f[j] / math.cos(beta))  # keep the vertical share
             swivels.append(beta / af.swivel_max_rad)
-        motors = [float(min(1.0, math.sqrt(max(fj, 0.0) / af.lift_coefficient) / af.max_speed_rad_s)) for fj in f]
-        return Actuation(motors, swivels, float(f.sum()), np.array([tx, ty, tz]))
+        motors = [min(1.0, math.sqrt(max(fj, 0.0) / af.lift_coefficient) / af.max_speed_rad_s) for fj in f]
+        return Actuation(motors, swivels, f[0] + f[1] + f[2] + f[3], (tx, ty, tz))

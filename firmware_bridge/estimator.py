@@ -18,13 +18,14 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from xsf_sitl.wire.geodesy import Home, geodetic_to_ned, isa_pressure_altitude_m
 from xsf_sitl.wire.hil import FIELDS_BARO, FIELDS_MAG, HPA_TO_PA
-from xsf_sitl.wire.rotation import cross3, rotation_matrix
+from xsf_sitl.wire.rotation import Vector3, body_to_ned, cross3, ned_to_body, norm3, rotation_matrix
 from xsf_sitl.vehicle import GRAVITY_M_S2
 
 from .commander import Estimate
@@ -40,53 +41,58 @@ BARO_ZERO_SAMPLES = 50  # the baro's reference height: the mean of its first sec
 K_GPS_HEIGHT = 0.002  # per fix: height is the baro's (as PX4's EKF2_HGT_REF), GPS only bounds its drift (~50 s)
 ACC_FILTER_S = 0.2  # low-pass time constant of the acceleration estimate
 
+Quaternion = tuple[float, float, float, float]
+
 
 @dataclass(frozen=True)
 class ImuReading:
-    accel_frd: np.ndarray
-    gyro_frd: np.ndarray
-    mag_frd_gauss: np.ndarray | None
+    accel_frd: Vector3
+    gyro_frd: Vector3
+    mag_frd_gauss: Vector3 | None
     pressure_altitude_m: float | None
 
 
 def read_sensor(msg) -> ImuReading:
     """HIL_SENSOR -> SI (magnetometer kept in gauss: only its direction is used)."""
-    mag = np.array([msg.xmag, msg.ymag, msg.zmag]) if msg.fields_updated & FIELDS_MAG == FIELDS_MAG else None
+    mag = (msg.xmag, msg.ymag, msg.zmag) if msg.fields_updated & FIELDS_MAG == FIELDS_MAG else None
     baro = None
     if msg.fields_updated & FIELDS_BARO == FIELDS_BARO:
         baro = isa_pressure_altitude_m(msg.abs_pressure * HPA_TO_PA)
-    return ImuReading(np.array([msg.xacc, msg.yacc, msg.zacc]), np.array([msg.xgyro, msg.ygyro, msg.zgyro]), mag, baro)
+    return ImuReading((msg.xacc, msg.yacc, msg.zacc), (msg.xgyro, msg.ygyro, msg.zgyro), mag, baro)
 
 
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def _quat_mul(a: Sequence[float], b: Sequence[float]) -> Quaternion:
     w1, x1, y1, z1 = a
     w2, x2, y2, z2 = b
-    return np.array([
+    return (
         w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
         w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
         w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
         w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-    ])
+    )
 
 
 class StateEstimator:
-    """Feeds on HIL frames; ``estimate`` is ready once the first GPS fix has set home."""
+    """Feeds on HIL frames; ``estimate`` is ready once the first GPS fix has set home.
+
+    Its state is plain floats (``q`` a 4-tuple, ``position`` and ``velocity`` lists, the rest 3-tuples): it is
+    updated 250 times a second, a few operations on each component."""
 
     def __init__(self) -> None:
-        self.q = np.array([1.0, 0.0, 0.0, 0.0])
-        self.gyro_bias = np.zeros(3)
-        self.position = np.zeros(3)
-        self.velocity = np.zeros(3)
-        self.rates = np.zeros(3)
+        self.q: Quaternion = (1.0, 0.0, 0.0, 0.0)
+        self.gyro_bias: Vector3 = (0.0, 0.0, 0.0)
+        self.position = [0.0, 0.0, 0.0]
+        self.velocity = [0.0, 0.0, 0.0]
+        self.rates: Vector3 = (0.0, 0.0, 0.0)
         self.home: Home | None = None
         self._baro0: float | None = None
         self._baro_samples = 0
-        self._mag_ref: np.ndarray | None = None
+        self._mag_ref: Vector3 | None = None
         self._last_gps: float = -1e9
-        self._history: deque = deque(maxlen=64)
+        self._history: deque[tuple[float, Vector3, Vector3]] = deque(maxlen=64)
         self._time = 0.0
         self._aligned = False
-        self._acc_ned = np.zeros(3)
+        self._acc_ned: Vector3 = (0.0, 0.0, 0.0)
 
     @property
     def ready(self) -> bool:
@@ -109,50 +115,63 @@ class StateEstimator:
         if gps is not None:
             self._gps(time_s, gps)
         self._update_acceleration(dt)
-        self._history.append((time_s, self.position.copy(), self.velocity.copy()))
+        self._history.append((time_s, tuple(self.position), tuple(self.velocity)))
 
     def _align(self, reading: ImuReading) -> None:
         """Level from the accelerometer at start (the vehicle is at rest); yaw from the magnetometer later."""
         f = reading.accel_frd
-        if np.linalg.norm(f) < 1.0:
+        if norm3(f) < 1.0:
             return
         roll = math.atan2(-f[1], -f[2])
         pitch = math.atan2(f[0], math.hypot(f[1], f[2]))
         cr, sr, cp, sp = math.cos(roll / 2), math.sin(roll / 2), math.cos(pitch / 2), math.sin(pitch / 2)
-        self.q = np.array([cr * cp, sr * cp, cr * sp, -sr * sp])
+        self.q = (cr * cp, sr * cp, cr * sp, -sr * sp)
         self._aligned = True
 
     def _attitude(self, reading: ImuReading, dt: float) -> None:
         rot = rotation_matrix(self.q)
-        correction = np.zeros(3)
+        cx = cy = cz = 0.0  # the correction, body axes
         f = reading.accel_frd
-        norm = np.linalg.norm(f)
+        norm = norm3(f)
         # expected specific force: the estimated acceleration minus gravity, in body axes (the XSF accelerates
         # level on its swivels, so the accelerometer is not a gravity sensor while it does)
-        expected = rot.T @ (self._acc_ned - np.array([0.0, 0.0, GRAVITY_M_S2]))
+        ax, ay, az = self._acc_ned
+        expected = ned_to_body(rot, (ax, ay, az - GRAVITY_M_S2))
         if norm > 0.5 * GRAVITY_M_S2:
-            correction += K_ACC * cross3(f / norm, expected / np.linalg.norm(expected))
+            size = norm3(expected)
+            ex, ey, ez = cross3((f[0] / norm, f[1] / norm, f[2] / norm),
+                                (expected[0] / size, expected[1] / size, expected[2] / size))
+            cx, cy, cz = K_ACC * ex, K_ACC * ey, K_ACC * ez
         if reading.mag_frd_gauss is not None and self._mag_ref is not None:
-            m_ned = rot @ reading.mag_frd_gauss
-            m_h = np.array([m_ned[0], m_ned[1], 0.0])
-            r_h = np.array([self._mag_ref[0], self._mag_ref[1], 0.0])
-            if np.linalg.norm(m_h) > 1e-6:
-                yaw_error = math.atan2(cross3(m_h, r_h)[2], float(m_h @ r_h))  # from measured to reference
-                correction += K_MAG * yaw_error * (rot.T @ np.array([0.0, 0.0, 1.0]))  # about NED down, body axes
-        self.gyro_bias -= K_BIAS * correction * dt
-        self.rates = reading.gyro_frd - self.gyro_bias
-        omega = self.rates + correction
-        angle = np.linalg.norm(omega) * dt
+            mx, my, _ = body_to_ned(rot, reading.mag_frd_gauss)
+            rx, ry = self._mag_ref[0], self._mag_ref[1]
+            if math.sqrt(mx * mx + my * my) > 1e-6:
+                yaw_error = math.atan2(mx * ry - my * rx, mx * rx + my * ry)  # from measured to reference
+                gain = K_MAG * yaw_error  # about NED down, in body axes: R^T (0, 0, 1), the last row of R
+                down = rot[2]
+                cx, cy, cz = cx + gain * down[0], cy + gain * down[1], cz + gain * down[2]
+        bx, by, bz = self.gyro_bias
+        bx, by, bz = bx - K_BIAS * cx * dt, by - K_BIAS * cy * dt, bz - K_BIAS * cz * dt
+        self.gyro_bias = (bx, by, bz)
+        gx, gy, gz = reading.gyro_frd
+        self.rates = (gx - bx, gy - by, gz - bz)
+        omega = (gx - bx + cx, gy - by + cy, gz - bz + cz)
+        rate = norm3(omega)
+        angle = rate * dt
         if angle > 0:
-            axis = omega / np.linalg.norm(omega)
-            dq = np.concatenate([[math.cos(angle / 2)], math.sin(angle / 2) * axis])
-            self.q = _quat_mul(self.q, dq)
-            self.q /= np.linalg.norm(self.q)
+            s = math.sin(angle / 2)
+            q = _quat_mul(self.q, (math.cos(angle / 2), s * (omega[0] / rate), s * (omega[1] / rate),
+                                   s * (omega[2] / rate)))
+            size = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+            self.q = (q[0] / size, q[1] / size, q[2] / size, q[3] / size)
 
     def _predict(self, reading: ImuReading, dt: float) -> None:
-        acc = rotation_matrix(self.q) @ reading.accel_frd + np.array([0.0, 0.0, GRAVITY_M_S2])
-        self.position += self.velocity * dt + 0.5 * acc * dt * dt
-        self.velocity += acc * dt
+        ax, ay, az = body_to_ned(rotation_matrix(self.q), reading.accel_frd)
+        acc = (ax, ay, az + GRAVITY_M_S2)
+        p, v = self.position, self.velocity
+        for i in range(3):
+            p[i] += v[i] * dt + 0.5 * acc[i] * dt * dt
+            v[i] += acc[i] * dt
 
     def _update_acceleration(self, dt: float) -> None:
         """The acceleration estimate that the attitude filter expects the accelerometer to feel: the *corrected*
@@ -164,44 +183,49 @@ class StateEstimator:
         if dt <= 0.0 or not self._history:
             return
         blend = dt / (ACC_FILTER_S + dt)
-        self._acc_ned += blend * ((self.velocity - self._history[-1][2]) / dt - self._acc_ned)
+        v, before = self.velocity, self._history[-1][2]
+        self._acc_ned = tuple(a + blend * ((v[i] - before[i]) / dt - a)  # type: ignore[assignment]
+                              for i, a in enumerate(self._acc_ned))
 
     def _gps(self, time_s: float, gps) -> None:
         lat, lon, alt = gps.lat * 1e-7, gps.lon * 1e-7, gps.alt * 1e-3
-        vel = np.array([gps.vn, gps.ve, gps.vd]) * 1e-2
+        vel = (gps.vn * 1e-2, gps.ve * 1e-2, gps.vd * 1e-2)
         if gps.fix_type < 3:
             return
         self._last_gps = time_s
         if self.home is None:
             self.home = Home(lat, lon, alt)  # where the vehicle stands at the first fix: heights relative to it
             self._set_mag_reference(lat, lon, alt)
-            self.position[:2] = 0.0
+            self.position[0] = self.position[1] = 0.0
             return
-        measured = geodetic_to_ned(lat, lon, alt, self.home)
+        measured = geodetic_to_ned(lat, lon, alt, self.home).tolist()
         past_p, past_v = self._state_at(time_s - GPS_DELAY_S)
-        self.position[:2] += K_POS * (measured[:2] - past_p[:2])
-        self.position[2] += K_GPS_HEIGHT * (measured[2] - past_p[2])
-        self.velocity += K_VEL * (vel - past_v)
+        p, v = self.position, self.velocity
+        p[0] += K_POS * (measured[0] - past_p[0])
+        p[1] += K_POS * (measured[1] - past_p[1])
+        p[2] += K_GPS_HEIGHT * (measured[2] - past_p[2])
+        for i in range(3):
+            v[i] += K_VEL * (vel[i] - past_v[i])
 
     def _set_mag_reference(self, lat: float, lon: float, alt: float) -> None:
         from pygeomag import GeoMag
 
         result = GeoMag().calculate(glat=lat, glon=lon, alt=alt / 1000.0, time=2026.95)
-        self._mag_ref = np.array([result.x, result.y, result.z])
+        self._mag_ref = (result.x, result.y, result.z)
 
-    def _state_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+    def _state_at(self, t: float) -> tuple[Sequence[float], Sequence[float]]:
         for stamp, p, v in reversed(self._history):
             if stamp <= t:
                 return p, v
-        return self.position, self.velocity
+        return tuple(self.position), tuple(self.velocity)
 
     def estimate(self) -> Estimate:
         return Estimate(
             time_s=self._time,
-            position_ned=self.position.copy(),
-            velocity_ned=self.velocity.copy(),
-            attitude_wxyz=self.q.copy(),
-            rates_frd=self.rates.copy(),
+            position_ned=np.array(self.position),
+            velocity_ned=np.array(self.velocity),
+            attitude_wxyz=np.array(self.q),
+            rates_frd=np.array(self.rates),
             position_valid=self.ready,
             gps_ok=self._time - self._last_gps < GPS_TIMEOUT_S,
         )

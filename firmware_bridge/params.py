@@ -74,11 +74,14 @@ class ParamError(ValueError):
 
 
 class Params:
-    """Thread-safe parameter table with PX4-style names (see ``SPECS``)."""
+    """Thread-safe parameter table with PX4-style names (see ``SPECS``).
+
+    A set replaces the whole table (copy on write, writers serialised by a lock), so a read is one dictionary look-up
+    without a lock: the control loop reads some thirty values per cycle."""
 
     def __init__(self, overrides: dict[str, float] | None = None) -> None:
         self._lock = threading.Lock()
-        self._values = {name: spec.default for name, spec in SPECS.items()}
+        self._values: dict[str, float] = {name: spec.default for name, spec in SPECS.items()}
         for name, value in (overrides or {}).items():
             self.set(name, value)
 
@@ -86,8 +89,7 @@ class Params:
         return list(SPECS)
 
     def __getitem__(self, name: str) -> float:
-        with self._lock:
-            return self._values[name]
+        return self._values[name]
 
     def get(self, name: str) -> float:
         if name not in SPECS:
@@ -105,5 +107,5 @@ class Params:
         if name in INTEGER:
             value = float(round(value))
         with self._lock:
-            self._values[name] = value
+            self._values = {**self._values, name: value}
         return value

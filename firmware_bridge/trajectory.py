@@ -28,9 +28,12 @@ angle ``alpha`` between the legs, ``r`` the acceptance radius) is chosen by the 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+from xsf_sitl.wire.rotation import clip
 
 ARRIVED_M = 0.05  # the set-point has arrived at a target it stops at: this close ...
 ARRIVED_M_S = 0.1  # ... and this slow
@@ -65,75 +68,104 @@ def max_speed_in_waypoint(angle_rad: float, accel: float, radius: float) -> floa
 
 
 class PositionSmoothing:
-    """The set-point state and its update (module docstring)."""
+    """The set-point state and its update (module docstring).
+
+    ``position``, ``velocity`` and ``acceleration`` are numpy 3-vectors (NED); ``update`` works on their components
+    as floats (numpy's call overhead is most of the cost at this size) and stores new arrays."""
 
     def __init__(self) -> None:
         self.position = np.zeros(3)
         self.velocity = np.zeros(3)
         self.acceleration = np.zeros(3)
 
-    def reset(self, position: np.ndarray, velocity: np.ndarray | None = None) -> None:
+    def reset(self, position: Sequence[float], velocity: Sequence[float] | None = None) -> None:
         """Start from the vehicle's state (at rest if no velocity given)."""
         self.position = np.array(position, dtype=float)
         self.velocity = np.zeros(3) if velocity is None else np.array(velocity, dtype=float)
         self.acceleration = np.zeros(3)
 
-    def arrived(self, target: np.ndarray) -> bool:
-        return bool(np.linalg.norm(self.position - target) < ARRIVED_M
-                    and np.linalg.norm(self.velocity) < ARRIVED_M_S)
+    def arrived(self, target: Sequence[float]) -> bool:
+        return _arrived(self.position.tolist(), self.velocity.tolist(), _floats(target))
 
-    def update(self, dt: float, start: np.ndarray, target: np.ndarray, final_speed: float, limits: Limits,
-               vehicle_position: np.ndarray, descent_m_s: float | None = None) -> None:
+    def update(self, dt: float, start: Sequence[float], target: Sequence[float], final_speed: float,
+               limits: Limits, vehicle_position: Sequence[float], descent_m_s: float | None = None) -> None:
         """One cycle towards ``target`` on the leg from ``start``; ``descent_m_s``: descend at this rate instead of
         going to the target's height (landing; the vertical set-point then follows the vehicle)."""
-        wanted, accel = self._wanted_velocity(start, target, final_speed, limits)
+        start, target, vehicle = _floats(start), _floats(target), _floats(vehicle_position)
+        position, velocity, acceleration = self.position.tolist(), self.velocity.tolist(), self.acceleration.tolist()
+        wanted, accel = _wanted_velocity(position, start, target, final_speed, limits)
         if descent_m_s is not None:
             wanted[2] = descent_m_s
-            self.position[2] = vehicle_position[2]
+            position[2] = vehicle[2]
             accel = min(limits.acc_hor_m_s2, limits.acc_down_m_s2)
-        lead = float(np.linalg.norm(self.position[:2] - vehicle_position[:2]))
-        if lead > limits.max_error_m:  # the vehicle lags: the set-point waits for it
-            wanted[:2] = 0.0
+        if math.hypot(position[0] - vehicle[0], position[1] - vehicle[1]) > limits.max_error_m:  # the vehicle
+            wanted[0] = wanted[1] = 0.0  # lags: the set-point waits for it
         # one vector law (not one per axis, which would bend a diagonal leg: each axis would reach its share
         # of the speed at its own time)
-        e = wanted - self.velocity
-        size = float(np.linalg.norm(e))
-        goal = e / size * min(accel, math.sqrt(2.0 * limits.jerk_m_s3 * size)) if size > 1e-9 else np.zeros(3)
-        change = goal - self.acceleration
+        e = [wanted[i] - velocity[i] for i in range(3)]
+        size = _norm(e)
+        if size > 1e-9:
+            scale = min(accel, math.sqrt(2.0 * limits.jerk_m_s3 * size))
+            goal = [v / size * scale for v in e]
+        else:
+            goal = [0.0, 0.0, 0.0]
+        change = [goal[i] - acceleration[i] for i in range(3)]
         step = limits.jerk_m_s3 * dt
-        if float(np.linalg.norm(change)) > step:
-            change *= step / float(np.linalg.norm(change))
-        self.acceleration += change
-        horizontal = float(np.linalg.norm(self.acceleration[:2]))  # each direction within its own limit
-        if horizontal > limits.acc_hor_m_s2:
-            self.acceleration[:2] *= limits.acc_hor_m_s2 / horizontal
-        self.acceleration[2] = float(np.clip(self.acceleration[2], -limits.acc_up_m_s2, limits.acc_down_m_s2))
-        self.position += self.velocity * dt + 0.5 * self.acceleration * dt * dt
-        self.velocity += self.acceleration * dt
-        if final_speed == 0.0 and descent_m_s is None and self.arrived(target):
+        if _norm(change) > step:
+            shrink = step / _norm(change)
+            change = [v * shrink for v in change]
+        acceleration = [acceleration[i] + change[i] for i in range(3)]
+        horizontal = math.sqrt(acceleration[0] * acceleration[0] + acceleration[1] * acceleration[1])
+        if horizontal > limits.acc_hor_m_s2:  # each direction within its own limit
+            shrink = limits.acc_hor_m_s2 / horizontal
+            acceleration[0], acceleration[1] = acceleration[0] * shrink, acceleration[1] * shrink
+        acceleration[2] = clip(acceleration[2], -limits.acc_up_m_s2, limits.acc_down_m_s2)
+        for i in range(3):
+            position[i] += velocity[i] * dt + 0.5 * acceleration[i] * dt * dt
+            velocity[i] += acceleration[i] * dt
+        if final_speed == 0.0 and descent_m_s is None and _arrived(position, velocity, target):
             self.reset(target)  # at rest on a stop (the last centimetres would take long at the braking's rate)
+        else:
+            self.position, self.velocity, self.acceleration = np.array(position), np.array(velocity), np.array(
+                acceleration)
 
-    def _wanted_velocity(self, start: np.ndarray, target: np.ndarray, final_speed: float, limits: Limits
-                         ) -> tuple[np.ndarray, float]:
-        """The wanted velocity and the acceleration allowed along the leg."""
-        leg = target - start
-        length = float(np.linalg.norm(leg))
-        to_target = target - self.position
-        if length < 1e-6:  # no leg (a waypoint at the previous one): straight to the target
-            leg, length = to_target, float(np.linalg.norm(to_target))
-            if length < 1e-6:
-                return np.zeros(3), limits.acc_hor_m_s2
-        u = leg / length
-        # the limits along u: each component within its own
-        hor, ver = float(np.linalg.norm(u[:2])), abs(float(u[2]))
-        climb = u[2] < 0.0
-        speed_max = min(limits.cruise_m_s / hor if hor > 1e-6 else math.inf,
-                        (limits.up_m_s if climb else limits.down_m_s) / ver if ver > 1e-6 else math.inf)
-        acc_ver = limits.acc_up_m_s2 if climb else limits.acc_down_m_s2
-        accel = min(limits.acc_hor_m_s2 / hor if hor > 1e-6 else math.inf, acc_ver / ver if ver > 1e-6 else math.inf)
-        along = float(to_target @ u)  # still to go along the leg (negative: past the target)
-        speed = min(speed_max, max_speed_from_distance(limits.jerk_m_s3, accel, abs(along), final_speed))
-        if along < 0.0 and final_speed == 0.0:
-            speed = -speed  # past a stop: back to it
-        on_leg = start + u * float(np.clip((self.position - start) @ u, 0.0, length))
-        return u * speed + limits.cross_track_gain * (on_leg - self.position), accel
+
+def _floats(v: Sequence[float]) -> list[float]:
+    return v.tolist() if isinstance(v, np.ndarray) else [float(x) for x in v]
+
+
+def _norm(v: Sequence[float]) -> float:
+    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+
+
+def _arrived(position: Sequence[float], velocity: Sequence[float], target: Sequence[float]) -> bool:
+    """The set-point at rest on ``target``: within ARRIVED_M of it and slower than ARRIVED_M_S."""
+    return (_norm([position[i] - target[i] for i in range(3)]) < ARRIVED_M and _norm(velocity) < ARRIVED_M_S)
+
+
+def _wanted_velocity(position: list[float], start: list[float], target: list[float], final_speed: float,
+                     limits: Limits) -> tuple[list[float], float]:
+    """The wanted velocity of the set-point at ``position`` and the acceleration allowed along the leg."""
+    leg = [target[i] - start[i] for i in range(3)]
+    length = _norm(leg)
+    to_target = [target[i] - position[i] for i in range(3)]
+    if length < 1e-6:  # no leg (a waypoint at the previous one): straight to the target
+        leg, length = to_target, _norm(to_target)
+        if length < 1e-6:
+            return [0.0, 0.0, 0.0], limits.acc_hor_m_s2
+    u = [v / length for v in leg]
+    # the limits along u: each component within its own
+    hor, ver = math.sqrt(u[0] * u[0] + u[1] * u[1]), abs(u[2])
+    climb = u[2] < 0.0
+    speed_max = min(limits.cruise_m_s / hor if hor > 1e-6 else math.inf,
+                    (limits.up_m_s if climb else limits.down_m_s) / ver if ver > 1e-6 else math.inf)
+    acc_ver = limits.acc_up_m_s2 if climb else limits.acc_down_m_s2
+    accel = min(limits.acc_hor_m_s2 / hor if hor > 1e-6 else math.inf, acc_ver / ver if ver > 1e-6 else math.inf)
+    along = to_target[0] * u[0] + to_target[1] * u[1] + to_target[2] * u[2]  # still to go along the leg
+    # (negative: past the target)
+    speed = min(speed_max, max_speed_from_distance(limits.jerk_m_s3, accel, abs(along), final_speed))
+    if along < 0.0 and final_speed == 0.0:
+        speed = -speed  # past a stop: back to it
+    offset = clip(sum((position[i] - start[i]) * u[i] for i in range(3)), 0.0, length)
+    gain = limits.cross_track_gain
+    return [u[i] * speed + gain * (start[i] + u[i] * offset - position[i]) for i in range(3)], accel

@@ -77,7 +77,7 @@ def test_attitude_error_decays_at_rest(seed):
     errors = np.array(errors)
     assert np.abs(errors[15]).max() > 4.0, errors[15]  # the perturbation took
     last = np.abs(errors[-int(2.0 / PERIOD_S):].mean(axis=0))  # over the last 2 s
-    accel_tilt = np.degrees(np.abs(sensors._accel_bias[[1, 0]]) / 9.81)  # roll from b_y, pitch from b_x
+    accel_tilt = np.degrees(np.abs(np.asarray(sensors._accel_bias)[[1, 0]]) / 9.81)  # roll from b_y, pitch from b_x
     gyro_tilt = np.degrees(np.abs(sensors._gyro_bias[:2]) / K_ACC)
     assert (last[:2] <= accel_tilt + gyro_tilt + 0.15).all(), (last, accel_tilt, gyro_tilt)
     assert last[2] <= np.degrees(abs(sensors._gyro_bias[2]) / K_MAG) + 0.5, last

@@ -93,8 +93,9 @@ class FlightLog:
         rel = s.position_ned_m - self.start_ned
         altitude = -float(rel[2])
         self.max_altitude_m = max(self.max_altitude_m, altitude)
-        self.max_arm_m = max(self.max_arm_m, float(np.abs(s.arm_tip_deflection_m).max()))
-        self.max_blade_m = max(self.max_blade_m, float(np.abs(s.blade_tip_deflection_m).max()))
+        self.max_arm_m = max(self.max_arm_m, max(map(abs, s.arm_tip_deflection_m.ravel().tolist()), default=0.0))
+        self.max_blade_m = max(self.max_blade_m, max(map(abs, s.blade_tip_deflection_m.ravel().tolist()),
+                                                       default=0.0))
         airborne = altitude > AIRBORNE_M
         if airborne and self.takeoff_s is None:
             self.takeoff_s = s.time_s
@@ -107,13 +108,18 @@ class FlightLog:
 
 
 def distance_to_path(p: np.ndarray, path: np.ndarray) -> float:
-    """Distance from p to the polyline through ``path`` (N x 3)."""
-    best = math.inf
-    for a, b in zip(path[:-1], path[1:]):
-        ab = b - a
-        t = 0.0 if not ab.any() else float(np.clip((p - a) @ ab / (ab @ ab), 0.0, 1.0))
-        best = min(best, float(np.linalg.norm(p - (a + t * ab))))
-    return best
+    """Distance from p to the polyline through ``path`` (N x 3): to the nearest point of its nearest segment
+    a + t (b - a), t = clip((p - a) . (b - a) / |b - a|^2, 0, 1) (t = 0 on a segment of no length); all segments
+    at once.  Infinite for fewer than two points."""
+    if len(path) < 2:
+        return math.inf
+    a = path[:-1]
+    ab = path[1:] - a
+    ap = p - a
+    length2 = np.einsum("ij,ij->i", ab, ab)
+    t = np.clip(np.einsum("ij,ij->i", ap, ab) / np.where(length2 > 0.0, length2, 1.0), 0.0, 1.0)
+    off = ap - t[:, None] * ab
+    return math.sqrt(float(np.einsum("ij,ij->i", off, off).min()))
 
 
 PATH_COMMANDS = frozenset({mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_TIME, mavlink.MAV_CMD_NAV_LAND,

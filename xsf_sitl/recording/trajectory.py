@@ -7,7 +7,6 @@ by name.  Used by ``simulate --csv`` and ``fly --csv``.
 
 from __future__ import annotations
 
-import csv
 import math
 from pathlib import Path
 from typing import IO
@@ -31,30 +30,35 @@ def _columns() -> list[str]:
 
 
 COLUMNS = _columns()
+LINE_END = "\r\n"
 
 
 class TrajectoryWriter:
-    """Writes State rows to a CSV file; use as a context manager so the file is flushed and closed."""
+    """Writes State rows to a CSV file; use as a context manager so the file is flushed and closed.
+
+    Every value is written with 9 significant digits (``format(v, ".9g")``).  No field needs quoting (numbers,
+    and column names without commas or quotes), so each line is formatted with one format string and ends in
+    CRLF, as the ``csv`` module's default dialect writes it."""
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self._file: IO[str] = open(self.path, "w", newline="", encoding="utf-8")
-        self._csv = csv.writer(self._file)
-        self._csv.writerow(COLUMNS)
+        self._file.write(",".join(COLUMNS) + LINE_END)
+        self._row = ",".join(["{:.9g}"] * len(COLUMNS)) + LINE_END
 
     def write(self, s: State) -> None:
         roll, pitch, yaw = s.euler_rad
-        row = [s.time_s, *s.position_ned_m, *s.velocity_ned_m_s, *s.attitude_wxyz]
-        row += [math.degrees(roll), math.degrees(pitch), math.degrees(yaw), *s.angular_velocity_frd_rad_s]
-        for j in range(4):
-            row += [s.arm_tip_deflection_m[j, 1], s.arm_tip_deflection_m[j, 0]]
-        for j in range(4):
-            for b in range(2):
-                row += [s.blade_tip_deflection_m[j, b, 1], s.blade_tip_deflection_m[j, b, 0]]
-        row += list(s.rotor_speed_rad_s)
-        row += [math.degrees(s.swivel_rad[0]), math.degrees(s.swivel_rad[2])]
-        row += [*s.wind_ned_m_s, *s.rotor_thrust_n]
-        self._csv.writerow([f"{v:.9g}" for v in row])
+        row = [s.time_s, *s.position_ned_m.tolist(), *s.velocity_ned_m_s.tolist(), *s.attitude_wxyz.tolist(),
+               math.degrees(roll), math.degrees(pitch), math.degrees(yaw), *s.angular_velocity_frd_rad_s.tolist()]
+        for lateral, vertical in s.arm_tip_deflection_m.tolist():
+            row += (vertical, lateral)
+        for rotor in s.blade_tip_deflection_m.tolist():
+            for lag, flap in rotor:
+                row += (flap, lag)
+        swivel = s.swivel_rad.tolist()
+        row += [*s.rotor_speed_rad_s.tolist(), math.degrees(swivel[0]), math.degrees(swivel[2]),
+                *s.wind_ned_m_s.tolist(), *s.rotor_thrust_n.tolist()]
+        self._file.write(self._row.format(*row))
 
     def close(self) -> None:
         self._file.close()

@@ -54,6 +54,13 @@ LOCKSTEP_TIMEOUT_S = 0.5  # a lockstep step goes on without its actuator message
 POLL_S = 0.05  # longest blocking wait, so a stop request is seen promptly
 
 
+def _parser() -> mavlink2.MAVLink:
+    """Our MAVLink encoder and parser (robust parsing: bad bytes become BAD_DATA messages, counted)."""
+    parser = mavlink2.MAVLink(None, SIM_SYSTEM_ID, SIM_COMPONENT_ID)
+    parser.robust_parsing = True
+    return parser
+
+
 class LinkClosed(Exception):
     """The autopilot closed the connection (TCP) or the socket failed."""
 
@@ -287,8 +294,8 @@ class SitlVehicle:
         if abs(round(self.period_s / sim.step_s) * sim.step_s - self.period_s) > 1e-9:
             raise ValueError(f"the exchange period {self.period_s} s is not a multiple of the step {sim.step_s} s")
         self.stats = LinkStats()
-        self.mav = mavlink2.MAVLink(None, SIM_SYSTEM_ID, SIM_COMPONENT_ID)
-        self.mav.robust_parsing = True
+        self.mav = _parser()
+        self._datagram_parser = _parser()  # UDP: parses one datagram at a time, replaced when one ends inside a frame
         self.motors = [0.0] * 4
         self.swivels = [0.0, 0.0]
         self.imu_sample: ImuSample | None = None  # the IMU sample of the latest exchange, for observers to read
@@ -322,17 +329,19 @@ class SitlVehicle:
     def _handle(self, data: bytes) -> bool:
         """Parse received bytes; apply actuator messages. Returns True if a HIL_ACTUATOR_CONTROLS arrived."""
         got_actuators = False
-        parser = self.mav
-        if self.config.transport == "udp":  # a datagram holds whole frames: a truncated one must not eat the next
-            parser = mavlink2.MAVLink(None, SIM_SYSTEM_ID, SIM_COMPONENT_ID)
-            parser.robust_parsing = True
+        udp = self.config.transport == "udp"
+        parser = self._datagram_parser if udp else self.mav
         try:
             messages = parser.parse_buffer(data) or []
         except Exception as exc:  # pymavlink raises on some malformed frames even with robust parsing
             self._note(self.stats.dropped, "malformed bytes", str(exc))
+            if udp:
+                self._datagram_parser = _parser()
             return False
-        if parser is not self.mav and parser.buf_len():
+        if udp and parser.buf_len():  # a datagram holds whole frames: a truncated one must not eat the next,
+            # so its bytes go with the parser
             self._note(self.stats.dropped, "truncated frame", "a datagram ended inside a frame")
+            self._datagram_parser = _parser()
         for msg in messages:
             kind = msg.get_type()
             if kind == "BAD_DATA":

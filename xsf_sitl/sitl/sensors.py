@@ -67,7 +67,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from pygeomag import GeoMag, decimal_year_from_date
 
-from ..wire.rotation import cross3
+from ..wire.rotation import Vector3, body_to_ned, clip, cross3, dot3, ned_to_body, rotation_matrix
 from ..wire.geodesy import (
     CELSIUS_OFFSET_K,
     DEFAULT_HOME,
@@ -87,7 +87,6 @@ if TYPE_CHECKING:
 DEFAULT_EPOCH_YEAR = 2026.95  # a fixed date inside WMM-2025's life span (2025.0-2030.0), for reproducible runs
 COURSE_MIN_SPEED_M_S = 0.5  # below this ground speed a receiver's course over ground is meaningless
 GPS_FIX_3D = 3
-_G_NED = np.array([0.0, 0.0, GRAVITY_M_S2])
 _TIME_EPS_S = 1e-9  # simulated times are sums of float steps: compare them with this slack
 
 
@@ -162,16 +161,16 @@ class SensorSuite:
             epoch_year = decimal_year_from_date(datetime.datetime.now(datetime.UTC))
         self.epoch_year = float(epoch_year)
         self._imu_rng, self._baro_rng, self._mag_rng, self._gps_rng = np.random.default_rng(seed).spawn(4)
-        self._imu_position_m = np.array(vehicle.imu.position_m, dtype=float)
+        self._imu_position_m: Vector3 = tuple(float(v) for v in vehicle.imu.position_m)  # type: ignore[assignment]
         self._home_ecef_m = geodetic_to_ecef(home.latitude_deg, home.longitude_deg, home.altitude_m)
         self._ned_to_ecef = ned_to_ecef_rotation(home)
         self._truth_state: State | None = None  # the state of the last true_specific_force, and its result
-        self._truth_frd_m_s2 = np.zeros(3)
+        self._truth_frd_m_s2: Vector3 = (0.0, 0.0, 0.0)
 
         cfg = self.config
         turn_on = self._imu_rng.standard_normal(6)
-        self._accel_bias = cfg.accel_turn_on_bias_m_s2 * turn_on[0:3] if noise else np.zeros(3)
-        self._gyro_bias = cfg.gyro_turn_on_bias_rad_s * turn_on[3:6] if noise else np.zeros(3)
+        self._accel_bias = tuple((cfg.accel_turn_on_bias_m_s2 * turn_on[0:3] if noise else np.zeros(3)).tolist())
+        self._gyro_bias = tuple((cfg.gyro_turn_on_bias_rad_s * turn_on[3:6] if noise else np.zeros(3)).tolist())
 
         field = GeoMag(coefficients_file="wmm/WMM_2025.COF").calculate(
             glat=home.latitude_deg, glon=home.longitude_deg, alt=home.altitude_m / 1000.0, time=self.epoch_year
@@ -203,18 +202,26 @@ class SensorSuite:
 
         Computed once per state (the IMU and the ground truth of the same exchange ask for it); a new array each
         call."""
+        return np.array(self._specific_force(state))
+
+    def _specific_force(self, state: State) -> Vector3:
+        """:meth:`true_specific_force` as floats, cached for the last state."""
         if state is not self._truth_state:
-            att = state.rotation_body_to_ned
-            omega = state.angular_velocity_frd_rad_s
+            rot = rotation_matrix(state.attitude_wxyz.tolist())
+            omega = state.angular_velocity_frd_rad_s.tolist()
             r = self._imu_position_m
-            rigid = cross3(state.angular_acceleration_frd_rad_s2, r) + cross3(omega, cross3(omega, r))
-            self._truth_frd_m_s2 = att.T @ (state.acceleration_ned_m_s2 + att @ rigid - _G_NED)
+            a = cross3(state.angular_acceleration_frd_rad_s2.tolist(), r)
+            b = cross3(omega, cross3(omega, r))
+            rx, ry, rz = body_to_ned(rot, (a[0] + b[0], a[1] + b[1], a[2] + b[2]))
+            ax, ay, az = state.acceleration_ned_m_s2.tolist()
+            self._truth_frd_m_s2 = ned_to_body(rot, (ax + rx, ay + ry, az + rz - GRAVITY_M_S2))
             self._truth_state = state
-        return self._truth_frd_m_s2.copy()
+        return self._truth_frd_m_s2
 
     def _board_altitude_m(self, state: State) -> float:
-        offset = state.rotation_body_to_ned @ self._imu_position_m
-        return self.home.altitude_m - float(state.position_ned_m[2] + offset[2])
+        w, x, y, z = state.attitude_wxyz.tolist()
+        down = rotation_matrix((w, x, y, z))[2]  # the last row of R: the down component of R r
+        return self.home.altitude_m - (float(state.position_ned_m[2]) + dot3(down, self._imu_position_m))
 
     # ------------------------------------------------------------------ sensors
     def imu(self, state: State, dt: float) -> ImuSample:
@@ -222,19 +229,21 @@ class SensorSuite:
         if not (dt > 0.0 and math.isfinite(dt)):
             raise ValueError(f"dt must be positive, got {dt!r}")
         cfg = self.config
-        accel = self.true_specific_force(state)
-        gyro = np.array(state.angular_velocity_frd_rad_s, dtype=float)
+        accel = self._specific_force(state)
+        gyro = state.angular_velocity_frd_rad_s.tolist()
         if self.noise:
-            z = self._imu_rng.standard_normal(12)
+            z = self._imu_rng.standard_normal(12).tolist()
             root_dt = math.sqrt(dt)
-            self._accel_bias = self._accel_bias + cfg.accel_bias_random_walk_m_s3_rthz * root_dt * z[0:3]
-            self._gyro_bias = self._gyro_bias + cfg.gyro_bias_random_walk_rad_s2_rthz * root_dt * z[3:6]
-            accel = accel + self._accel_bias + cfg.accel_noise_density_m_s2_rthz / root_dt * z[6:9]
-            gyro = gyro + self._gyro_bias + cfg.gyro_noise_density_rad_s_rthz / root_dt * z[9:12]
-        accel = np.clip(accel, -cfg.accel_range_m_s2, cfg.accel_range_m_s2)
-        gyro = np.clip(gyro, -cfg.gyro_range_rad_s, cfg.gyro_range_rad_s)
+            walk_a, walk_g = cfg.accel_bias_random_walk_m_s3_rthz * root_dt, cfg.gyro_bias_random_walk_rad_s2_rthz * root_dt
+            white_a, white_g = cfg.accel_noise_density_m_s2_rthz / root_dt, cfg.gyro_noise_density_rad_s_rthz / root_dt
+            self._accel_bias = tuple(b + walk_a * z[i] for i, b in enumerate(self._accel_bias))
+            self._gyro_bias = tuple(b + walk_g * z[3 + i] for i, b in enumerate(self._gyro_bias))
+            accel = [accel[i] + self._accel_bias[i] + white_a * z[6 + i] for i in range(3)]
+            gyro = [gyro[i] + self._gyro_bias[i] + white_g * z[9 + i] for i in range(3)]
+        a_range, g_range = cfg.accel_range_m_s2, cfg.gyro_range_rad_s
         temperature = isa_temperature_k(self._board_altitude_m(state)) - CELSIUS_OFFSET_K
-        return ImuSample(accel_frd_m_s2=accel, gyro_frd_rad_s=gyro, temperature_c=temperature)
+        return ImuSample(accel_frd_m_s2=np.array([clip(v, -a_range, a_range) for v in accel]),
+                         gyro_frd_rad_s=np.array([clip(v, -g_range, g_range) for v in gyro]), temperature_c=temperature)
 
     def baro(self, state: State) -> BaroSample:
         """Static pressure and temperature of the ISA at the board's altitude, with noise and drift."""

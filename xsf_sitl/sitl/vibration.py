@@ -17,6 +17,7 @@ above the exchange's Nyquist frequency (125 Hz) appears aliased, as it would to 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,13 +49,16 @@ class VibrationReport:
 
 
 class VibrationMonitor:
-    """Feed it each accelerometer sample (specific force, body axes, m/s^2) with the time since the previous one."""
+    """Feed it each accelerometer sample (specific force, body axes, m/s^2) with the time since the previous one.
+
+    The filters run per axis on plain floats: one sample per exchange, three components."""
 
     def __init__(self) -> None:
-        self._floor: np.ndarray | None = None
-        self._mean_square = np.zeros(3)
-        self._max = np.zeros(3)
-        self._sum = np.zeros(3)
+        self._floor: list[float] | None = None
+        self._mean_square = [0.0, 0.0, 0.0]
+        self._max = [0.0, 0.0, 0.0]
+        self._sum = [0.0, 0.0, 0.0]
+        self._gains = (math.nan, 0.0, 0.0)  # (dt, floor gain, vibe gain) of the last sample interval
         self.samples = 0
         self.clips = 0
 
@@ -63,22 +67,28 @@ class VibrationMonitor:
         """The current vibration level per axis (ArduPilot's VIBE.VibeX/Y/Z)."""
         return np.sqrt(self._mean_square)
 
-    def add(self, specific_force_m_s2: np.ndarray, dt: float) -> None:
-        f = np.asarray(specific_force_m_s2, dtype=float)
-        if np.any(np.abs(f) > CLIP_THRESHOLD_M_S2):
+    def add(self, specific_force_m_s2: Sequence[float], dt: float) -> None:
+        f = np.asarray(specific_force_m_s2, dtype=float).tolist()
+        if any(abs(v) > CLIP_THRESHOLD_M_S2 for v in f):
             self.clips += 1
-        if self._floor is None:
-            self._floor = f.copy()  # ArduPilot's filter starts at its first sample
-        else:
-            self._floor += (f - self._floor) * _low_pass_gain(dt, FLOOR_CUTOFF_HZ)
-        d = f - self._floor
-        self._mean_square += (d * d - self._mean_square) * _low_pass_gain(dt, VIBE_CUTOFF_HZ)
-        level = self.level_m_s2
-        np.maximum(self._max, level, out=self._max)
-        self._sum += level
+        if self._gains[0] != dt:
+            self._gains = (dt, _low_pass_gain(dt, FLOOR_CUTOFF_HZ), _low_pass_gain(dt, VIBE_CUTOFF_HZ))
+        _, floor_gain, vibe_gain = self._gains
+        first = self._floor is None
+        if first:
+            self._floor = list(f)  # ArduPilot's filter starts at its first sample
+        floor, mean_square = self._floor, self._mean_square
+        for i in range(3):
+            if not first:
+                floor[i] += (f[i] - floor[i]) * floor_gain
+            d = f[i] - floor[i]
+            mean_square[i] += (d * d - mean_square[i]) * vibe_gain
+            level = math.sqrt(mean_square[i])
+            self._max[i] = max(self._max[i], level)
+            self._sum[i] += level
         self.samples += 1
 
     def report(self) -> VibrationReport:
-        mean = self._sum / max(self.samples, 1)
-        return VibrationReport(tuple(float(v) for v in self._max), tuple(float(v) for v in mean), self.clips,
+        n = max(self.samples, 1)
+        return VibrationReport(tuple(self._max), tuple(v / n for v in self._sum), self.clips,  # type: ignore[arg-type]
                                self.samples)

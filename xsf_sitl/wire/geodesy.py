@@ -37,6 +37,7 @@ International Standard Atmosphere (troposphere, ICAO Doc 7488/3, US Standard Atm
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -117,16 +118,22 @@ def ned_to_ecef_rotation(home: Home) -> np.ndarray:
     )
 
 
+@functools.lru_cache(maxsize=16)
+def _home_frame(home: Home) -> tuple[np.ndarray, np.ndarray]:
+    """Home's ECEF position and R_ne: computed once per home (the control loop converts points every cycle)."""
+    return geodetic_to_ecef(home.latitude_deg, home.longitude_deg, home.altitude_m), ned_to_ecef_rotation(home)
+
+
 def ned_to_geodetic(ned_m: Sequence[float], home: Home) -> tuple[float, float, float]:
     """(latitude deg, longitude deg, height m) of the point at NED offset ``ned_m`` from ``home``."""
-    origin = geodetic_to_ecef(home.latitude_deg, home.longitude_deg, home.altitude_m)
-    return ecef_to_geodetic(origin + ned_to_ecef_rotation(home) @ np.asarray(ned_m, dtype=float))
+    origin, rotation = _home_frame(home)
+    return ecef_to_geodetic(origin + rotation @ np.asarray(ned_m, dtype=float))
 
 
 def geodetic_to_ned(latitude_deg: float, longitude_deg: float, altitude_m: float, home: Home) -> np.ndarray:
     """NED offset (m) from ``home`` of a geodetic point: the inverse of :func:`ned_to_geodetic`."""
-    origin = geodetic_to_ecef(home.latitude_deg, home.longitude_deg, home.altitude_m)
-    return ned_to_ecef_rotation(home).T @ (geodetic_to_ecef(latitude_deg, longitude_deg, altitude_m) - origin)
+    origin, rotation = _home_frame(home)
+    return rotation.T @ (geodetic_to_ecef(latitude_deg, longitude_deg, altitude_m) - origin)
 
 
 def isa_temperature_k(altitude_m: float) -> float:
