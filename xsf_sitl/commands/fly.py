@@ -241,7 +241,11 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
     progress = Progress(quiet, wall0)
     writer = TrajectoryWriter(csv_path) if csv_path else None
     gate = StartGate(START_AT_S)
-    observers = [gate.observe, flight.observe, progress.observe]
+    # what reads only the state and its IMU sample runs while the firmware computes its answer; the gate holds
+    # once the answer is in (the firmware waits for the next frame then, serving its ground-station port), and the
+    # recorder logs that answer
+    waiting = [flight.observe, progress.observe]
+    observers = [gate.observe]
     trajectory = ([writer.write] if writer else []) + list(trajectory_observers)
     if trajectory:
         def write(s: State) -> None:  # the trajectory ends 0.5 s after touch-down (before the firmware disarms, 1 s
@@ -250,10 +254,10 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
                 for observe in trajectory:
                     observe(s)
 
-        observers.append(write)
+        waiting.append(write)
     vibration = VibrationMonitor()
-    observers.append(lambda s: vibration.add(endpoint.imu_sample.accel_frd_m_s2, EXCHANGE_PERIOD_S)
-                     if endpoint.imu_sample is not None else None)
+    waiting.append(lambda s: vibration.add(endpoint.imu_sample.accel_frd_m_s2, EXCHANGE_PERIOD_S)
+                   if endpoint.imu_sample is not None else None)
     recorder = None
     if record is not None:
         from ..recording.recorder import Recorder
@@ -276,7 +280,7 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
     warnings: list[str] = []
     try:
         rig = build_rig(vehicle, model, config, seed=seed, sim=sim, firmware=FirmwareOptions(args=firmware_args),
-                        log=log if not quiet else (lambda line: None), observers=observers)
+                        log=log if not quiet else (lambda line: None), observers=observers, waiting_observers=waiting)
     except BaseException:
         _close(writer, recorder)
         raise

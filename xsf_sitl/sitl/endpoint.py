@@ -16,7 +16,10 @@ On the wire it behaves as Gazebo Classic's mavlink_interface and jMAVSim do towa
   (or waits for a new connection with ``reconnect``).  Why a run ended is an :class:`EndReason` in its summary.
 
 Flow: the endpoint reads the simulation's State, turns it into sensor samples (``sensors.py``) and MAVLink units
-(``wire/hil.py``), and writes actuator commands back.  Observers (a recorder) get each state; they only read.
+(``wire/hil.py``), and writes actuator commands back.  Observers get each state; they only read.  Those that need
+only the state and its IMU sample (``waiting_observers``: a flight log, a CSV writer) run while the autopilot
+computes its answer, on the other core; the others (``observers``: a recorder of the commands) once the answer is
+in.
 """
 
 from __future__ import annotations
@@ -284,12 +287,18 @@ class SitlVehicle:
         config: SitlConfig,
         log: Callable[[str], None] = print,
         observers: tuple[Callable[[State], None], ...] = (),
+        waiting_observers: tuple[Callable[[State], None], ...] = (),
     ) -> None:
+        """``observers`` are called with each state once the autopilot's answer to it is in (``motors`` and
+        ``swivels`` are then the commands answering it), before the step; ``waiting_observers`` right after the
+        state's sensor messages went out, while the autopilot computes that answer (``imu_sample`` is the state's
+        own)."""
         self.sim = sim
         self.sensors = sensors
         self.config = config
         self.log = log
         self.observers = observers
+        self.waiting_observers = waiting_observers
         self.period_s = 1.0 / config.exchange_hz
         if abs(round(self.period_s / sim.step_s) * sim.step_s - self.period_s) > 1e-9:
             raise ValueError(f"the exchange period {self.period_s} s is not a multiple of the step {sim.step_s} s")
@@ -518,6 +527,10 @@ class SitlVehicle:
                 return EndReason.DURATION_REACHED, f"duration {cfg.duration_s:g} s reached"
             self._send_sensors(state)
             self.stats.exchanges += 1
+            observed = time.perf_counter()
+            for observer in self.waiting_observers:
+                observer(state)
+            times.other_s += time.perf_counter() - observed
             if lockstep_on:
                 self._wait_for_actuators()
                 self.stats.lockstep_exchanges += 1

@@ -157,13 +157,14 @@ class Rig:
 def build_rig(vehicle: Vehicle, model: str = "flexible", config: SitlConfig | None = None, *, seed: int = 0,
               noise: bool = True, home: Home = DEFAULT_HOME, sim: Simulation | None = None,
               firmware: FirmwareOptions | None = None, log: Callable[[str], None] = print,
-              observers: Sequence[Callable[[State], None]] = ()) -> Rig:
+              observers: Sequence[Callable[[State], None]] = (),
+              waiting_observers: Sequence[Callable[[State], None]] = ()) -> Rig:
     """Assemble the rig.  ``sim``: a simulation set up by the caller (default :func:`simulation` for the config's
     exchange period, with the model's own step for it); ``firmware``: start the built-in firmware on the HIL link and wait for its ready line (UDP: it
     binds ``config.port``, 0 or None for any, and the endpoint sends to the port it reports; TCP: the endpoint
     listens on ``config.port``, 0 or None for any, and the firmware connects there).  With the built-in firmware a
     lockstep step waits for its answer however long it takes (``SitlConfig.lockstep_timeout_s`` None), so the flight
-    does not depend on the machine's load."""
+    does not depend on the machine's load.  ``observers`` and ``waiting_observers``: see :class:`SitlVehicle`."""
     config = config or SitlConfig()
     if firmware is not None:
         config.lockstep_timeout_s = None
@@ -188,7 +189,8 @@ def build_rig(vehicle: Vehicle, model: str = "flexible", config: SitlConfig | No
     if firmware is not None and config.transport == "udp":
         ready = start(f"udp:{config.host}:{config.port}")
         config.port = ready.hil_port
-    endpoint = SitlVehicle(sim, sensors, config, log=log, observers=tuple(observers))
+    endpoint = SitlVehicle(sim, sensors, config, log=log, observers=tuple(observers),
+                           waiting_observers=tuple(waiting_observers))
     if firmware is not None and config.transport == "tcp":
         try:
             ready = start(f"tcp:127.0.0.1:{endpoint.port}")
