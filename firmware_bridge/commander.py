@@ -33,6 +33,7 @@ Behaviour (documented in README, "Built-in firmware"):
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -85,6 +86,12 @@ class FlightMode(Enum):
 def _wrap(angle: float) -> float:
     """The angle in [-pi, pi)."""
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@functools.lru_cache(maxsize=1024)
+def _point_ned(latitude_deg: float, longitude_deg: float, home: Home) -> tuple[float, float, float]:
+    """NED from ``home`` of a point at home's height (a mission item's position, asked for every cycle)."""
+    return tuple(geodetic_to_ned(latitude_deg, longitude_deg, home.altitude_m, home).tolist())  # type: ignore[return-value]
 
 
 def mode_from_px4(main: int, sub: int) -> FlightMode | None:
@@ -226,7 +233,7 @@ class Commander:
         if not math.isfinite(item.x) or not math.isfinite(item.y) or (item.x == 0.0 and item.y == 0.0):
             ned = self._position.copy()
         else:
-            ned = geodetic_to_ned(item.x, item.y, self.home.altitude_m, self.home)
+            ned = np.array(_point_ned(item.x, item.y, self.home))
         ned[2] = -item.z if math.isfinite(item.z) else self._position[2]
         return ned
 

@@ -258,6 +258,7 @@ class GroundStationLink:
             signing.allow_unsigned_callback = lambda _mav, msg_id: msg_id in UNSIGNED_ALLOWED
             signing.timestamp = _signing_timestamp()
         self._streams = {msg_id: _Stream(interval) for msg_id, interval in DEFAULT_INTERVALS_S.items()}
+        self._quiet = (math.inf, -math.inf)  # ``_quiet_span``: none yet
         self._builders: dict[int, Callable[[], M.MAVLink_message]] = {
             M.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
             M.MAVLINK_MSG_ID_SYS_STATUS: self._sys_status,
@@ -482,17 +483,28 @@ class GroundStationLink:
                 self._send_message(M.MAVLINK_MSG_ID_MISSION_CURRENT)
 
     def _send_streams(self, now_s: float) -> None:
-        for msg_id, stream in self._streams.items():
-            interval, last = stream.interval_s, stream.last_s
-            if interval is None or (last is not None and last <= now_s < last + interval - 1e-9):
-                continue
-            self._send_message(msg_id)
-            # drift-free while on time; restarted after a gap or when time went back
-            stream.last_s = now_s if last is None or not last <= now_s < last + 2.0 * interval else last + interval
+        if not self._quiet[0] <= now_s < self._quiet[1]:  # some stream may be due
+            for msg_id, stream in self._streams.items():
+                interval, last = stream.interval_s, stream.last_s
+                if interval is None or (last is not None and last <= now_s < last + interval - 1e-9):
+                    continue
+                self._send_message(msg_id)
+                # drift-free while on time; restarted after a gap or when time went back
+                stream.last_s = now_s if last is None or not last <= now_s < last + 2.0 * interval else last + interval
+            self._quiet = self._quiet_span()
         # streams run on simulated time, but ground stations judge the link by the wall clock: while the
         # simulation is slow or holding, a heartbeat still goes out at least once per wall-clock second
         if time.monotonic() - self._heartbeat_wall >= HEARTBEAT_WALL_S + 0.1:
             self._send_message(M.MAVLINK_MSG_ID_HEARTBEAT)
+
+    def _quiet_span(self) -> tuple[float, float]:
+        """The simulated times [from, until) in which no stream is due: from the latest stream's last sending to the
+        earliest next one (empty while a stream has not gone out yet).  A poll in it skips the streams."""
+        active = [s for s in self._streams.values() if s.interval_s is not None]
+        if any(s.last_s is None for s in active):
+            return math.inf, -math.inf
+        return (max((s.last_s for s in active), default=-math.inf),  # type: ignore[type-var]
+                min((s.last_s + s.interval_s - 1e-9 for s in active), default=math.inf))  # type: ignore[operator]
 
     # ---------------------------------------------------------------------------------------------- telemetry
     def _status(self) -> VehicleStatus:
@@ -678,6 +690,7 @@ class GroundStationLink:
         stream = self._streams.get(int(p[0]))
         if stream is None:
             return M.MAV_RESULT_UNSUPPORTED
+        self._quiet = (math.inf, -math.inf)  # the next poll looks at every stream again
         if p[1] == -1:
             stream.interval_s = None
         elif p[1] == 0:

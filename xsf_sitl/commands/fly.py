@@ -91,7 +91,7 @@ class FlightLog:
     def observe(self, s: State) -> None:
         self.last = s
         rel = s.position_ned_m - self.start_ned
-        altitude = -float(rel[2])
+        altitude = -rel[2].item()
         self.max_altitude_m = max(self.max_altitude_m, altitude)
         self.max_arm_m = max(self.max_arm_m, max(map(abs, s.arm_tip_deflection_m.ravel().tolist()), default=0.0))
         self.max_blade_m = max(self.max_blade_m, max(map(abs, s.blade_tip_deflection_m.ravel().tolist()),

@@ -176,6 +176,7 @@ class SensorSuite:
             glat=home.latitude_deg, glon=home.longitude_deg, alt=home.altitude_m / 1000.0, time=self.epoch_year
         )
         self.earth_field_ned_tesla = np.array([field.x, field.y, field.z]) * 1e-9  # WMM gives nT
+        self._earth_field: Vector3 = tuple(self.earth_field_ned_tesla.tolist())  # type: ignore[assignment]
 
         self._baro_bias_pa = 0.0
         self._baro_time_s: float | None = None
@@ -267,10 +268,11 @@ class SensorSuite:
 
     def mag(self, state: State) -> MagSample:
         """The Earth's field at home in body axes, with white noise."""
-        field = state.rotation_body_to_ned.T @ self.earth_field_ned_tesla
+        field = ned_to_body(rotation_matrix(state.attitude_wxyz.tolist()), self._earth_field)
         if self.noise:
-            field = field + self.config.mag_noise_tesla * self._mag_rng.standard_normal(3)
-        return MagSample(field_frd_tesla=field)
+            sigma, z = self.config.mag_noise_tesla, self._mag_rng.standard_normal(3).tolist()
+            field = (field[0] + sigma * z[0], field[1] + sigma * z[1], field[2] + sigma * z[2])
+        return MagSample(field_frd_tesla=np.array(field))
 
     def gps(self, state: State) -> GpsSample | None:
         """Record the state; return a fix when one is due (every 1 / rate_hz s), else None.  Call every step."""

@@ -88,14 +88,19 @@ def _clip(value: float, limit: float) -> float:
     return -limit if value < -limit else limit if value > limit else value
 
 
+def _floats(values) -> list[float]:
+    """A vector's components as Python floats (``tolist`` for an array: one call instead of one per element)."""
+    return values.tolist() if isinstance(values, np.ndarray) else [float(v) for v in values]
+
+
 def hil_sensor_fields(imu, baro, mag, time_usec: int) -> dict:
     """Keyword arguments of ``hil_sensor_encode`` (id 0) for the samples present (baro, mag may be None)."""
-    accel = [_clip(float(v), PX4_ACCEL_LIMIT_M_S2) for v in imu.accel_frd_m_s2]
-    gyro = [_clip(float(v), PX4_GYRO_LIMIT_RAD_S) for v in imu.gyro_frd_rad_s]
+    accel = [_clip(v, PX4_ACCEL_LIMIT_M_S2) for v in _floats(imu.accel_frd_m_s2)]
+    gyro = [_clip(v, PX4_GYRO_LIMIT_RAD_S) for v in _floats(imu.gyro_frd_rad_s)]
     fields = FIELDS_ACCEL | FIELDS_GYRO
     xmag = ymag = zmag = 0.0
     if mag is not None:
-        xmag, ymag, zmag = (float(v) * TESLA_TO_GAUSS for v in mag.field_frd_tesla)
+        xmag, ymag, zmag = (v * TESLA_TO_GAUSS for v in _floats(mag.field_frd_tesla))
         fields |= FIELDS_MAG
     abs_pressure = pressure_alt = 0.0
     temperature = float(imu.temperature_c)
@@ -126,7 +131,7 @@ def hil_sensor_fields(imu, baro, mag, time_usec: int) -> dict:
 
 def hil_gps_fields(gps, time_utc_usec: int) -> dict:
     """Keyword arguments of ``hil_gps_encode``: degE7, mm, cm, cm/s, cdeg (65535: course unknown)."""
-    vn, ve, vd = (float(v) for v in gps.velocity_ned_m_s)
+    vn, ve, vd = _floats(gps.velocity_ned_m_s)
     ground = math.hypot(vn, ve)
     cog = COG_UNKNOWN
     if gps.course_over_ground_rad is not None:
@@ -153,13 +158,13 @@ def hil_gps_fields(gps, time_utc_usec: int) -> dict:
 def hil_state_quaternion_fields(state, latitude_deg: float, longitude_deg: float, altitude_m: float,
                                 specific_force_frd_m_s2: np.ndarray, time_usec: int) -> dict:
     """Keyword arguments of ``hil_state_quaternion_encode``: ground truth (velocities cm/s, accel m/s^2 x 1000)."""
-    vn, ve, vd = (float(v) for v in state.velocity_ned_m_s)
+    vn, ve, vd = _floats(state.velocity_ned_m_s)
     speed = min(65535, int(round(100.0 * math.sqrt(vn * vn + ve * ve + vd * vd))))
-    p, q, r = (float(v) for v in state.angular_velocity_frd_rad_s)
-    acc = [int16(1000.0 * float(a)) for a in specific_force_frd_m_s2]
+    p, q, r = _floats(state.angular_velocity_frd_rad_s)
+    acc = [int16(1000.0 * a) for a in _floats(specific_force_frd_m_s2)]
     return dict(
         time_usec=int(time_usec),
-        attitude_quaternion=[float(v) for v in state.attitude_wxyz],
+        attitude_quaternion=_floats(state.attitude_wxyz),
         rollspeed=p,
         pitchspeed=q,
         yawspeed=r,
