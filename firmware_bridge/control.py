@@ -94,15 +94,15 @@ class FlightController:
         ex, ey, ez = vx - ux, vy - uy, vz - uz
         xy_kp, xy_ki, z_ki = p["MPC_XY_VEL_P"], p["MPC_XY_VEL_I"], p["MPC_Z_VEL_I"]
         ix, iy, iz = self._vel_integral
-        self._vel_integral = ix, iy, iz = (clip(ix + xy_ki * ex * dt, -INTEGRATOR_LIMIT, INTEGRATOR_LIMIT),
-                                           clip(iy + xy_ki * ey * dt, -INTEGRATOR_LIMIT, INTEGRATOR_LIMIT),
-                                           clip(iz + z_ki * ez * dt, -INTEGRATOR_LIMIT, INTEGRATOR_LIMIT))
+        ix = clip(ix + xy_ki * ex * dt, -INTEGRATOR_LIMIT, INTEGRATOR_LIMIT)
+        iy = clip(iy + xy_ki * ey * dt, -INTEGRATOR_LIMIT, INTEGRATOR_LIMIT)
+        iz = clip(iz + z_ki * ez * dt, -INTEGRATOR_LIMIT, INTEGRATOR_LIMIT)
+        self._vel_integral = (ix, iy, iz)
         ax, ay, az = sp.acceleration_ned.tolist()
         ax, ay, az = ax + xy_kp * ex + ix, ay + xy_kp * ey + iy, az + p["MPC_Z_VEL_P"] * ez + iz
         # acceleration -> thrust vector (NED): m a = F + m g
         mass = af.mass_kg
-        force = (mass * ax, mass * ay, min(mass * (az - GRAVITY_M_S2), -0.2 * af.hover_thrust_n))  # always some
-        # upward thrust
+        force = (mass * ax, mass * ay, min(mass * (az - GRAVITY_M_S2), -0.2 * af.hover_thrust_n))  # some thrust up
         rot = rotation_matrix(est.attitude_wxyz.tolist())
         # the swivels take a share of the force along the body's actual (horizontal) x axis; half of their range
         # at most, so that the differential swivel keeps its authority over yaw
@@ -126,7 +126,7 @@ class FlightController:
     def _torque(self, est: Estimate, rot: Matrix3, b3: Vector3, yaw_sp: float, dt: float) -> Vector3:
         """Attitude (thrust axis ``b3`` and yaw set-point) --P--> body rates --PI--> torques."""
         p = self.params
-        # desired frame from b3 and the yaw set-point (geometric error, Lee et al.): columns d1, d2, d3 = b3
+        # desired frame from b3 and the yaw set-point (geometric error, Lee et al.): columns b2 x b3, b2, b3
         b2 = cross3(b3, (math.cos(yaw_sp), math.sin(yaw_sp), 0.0))
         size = norm3(b2)
         b2 = (b2[0] / size, b2[1] / size, b2[2] / size)
