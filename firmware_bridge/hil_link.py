@@ -20,7 +20,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from xsf_sitl.wire.hil import STATE_INTERVAL_US, ReadableWait
-from xsf_sitl.wire.mavlink import mavlink, mode_flags
+from xsf_sitl.wire.mavlink import mavlink, mode_flags, parse_datagram
 
 CONNECT_POLL_S = 0.05  # while connecting, how often ``stop`` is asked
 
@@ -155,7 +155,10 @@ class HilLink:
             self.sock.sendto(data, self.peer)
 
     def _queue(self, data: bytes) -> None:
-        self._pending.extend(self.mav.parse_buffer(data) or [])
+        if self.transport == "udp":
+            self._pending.extend(parse_datagram(self.mav, data))
+        else:
+            self._pending.extend(self.mav.parse_buffer(data) or [])
 
     def _read(self, timeout_s: float) -> None:
         assert self.sock is not None

@@ -22,6 +22,7 @@ from xsf_sitl.sitl.endpoint import EndReason  # noqa: E402
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle  # noqa: E402
 from xsf_sitl.wire.geodesy import DEFAULT_HOME, isa_pressure_pa  # noqa: E402
 from xsf_sitl.wire.hil import EXCHANGE_PERIOD_S, FIELDS_BARO, FIELDS_MAG  # noqa: E402
+from xsf_sitl.wire.mavlink import mavlink, parse_datagram  # noqa: E402
 
 from .firmware_rig import Served, serve_autopilot  # noqa: E402  (Served: also used by test_fuzz)
 from .helpers import until  # noqa: E402
@@ -316,3 +317,28 @@ def test_binds_to_loopback_by_default(xsf):
     served.endpoint.stop()
     served.join(10)
 
+
+
+def test_a_datagram_parses_as_pymavlink_parses_it():
+    # parse_datagram decodes the usual datagram (one whole unsigned MAVLink 2 frame) without the byte-stream parser:
+    # the same messages, fields, header and bytes as parse_buffer gives, for that datagram and for every other
+    # kind (two frames, a bad CRC, a truncated frame, MAVLink 1, garbage), which go through parse_buffer
+    sender = mavlink.MAVLink(None, 1, 200)
+    state = sender.hil_state_quaternion_encode(123456, [0.5, 0.5, -0.5, 0.5], 0.1, -0.2, 0.3, 486172220, 24086110,
+                                               85000, 1, -2, 3, 4, 5, 6, -7, 8).pack(sender)
+    sensor = sender.hil_sensor_encode(4000, 0.1, 0.2, -9.8, 0.01, 0.02, 0.03, 0.2, 0.0, 0.4, 1001.0, 0.0, 85.0,
+                                      15.0, 0x1FFF, 0).pack(sender)
+    bad_crc = bytearray(state)
+    bad_crc[-1] ^= 0xFF
+    heartbeat_v1 = sender.heartbeat_encode(2, 12, 0, 0, 0).pack(sender, force_mavlink1=True)
+    for data in (state, sensor, state + sensor, bytes(bad_crc), state[:-3], heartbeat_v1, b"\x00\x01garbage"):
+        fast, reference = mavlink.MAVLink(None, 1, 1), mavlink.MAVLink(None, 1, 1)
+        fast.robust_parsing = reference.robust_parsing = True
+        got, expected = parse_datagram(fast, data), reference.parse_buffer(data) or []
+        assert [m.get_type() for m in got] == [m.get_type() for m in expected], data
+        for a, b in zip(got, expected):
+            assert a.to_dict() == b.to_dict() and bytes(a.get_msgbuf()) == bytes(b.get_msgbuf())
+            if a.get_type() != "BAD_DATA":
+                assert (a.get_srcSystem(), a.get_srcComponent(), a.get_seq()) == (1, 200, 0)
+        assert fast.buf_len() == reference.buf_len()
+    assert parse_datagram(mavlink.MAVLink(None), state)[0].get_type() == "HIL_STATE_QUATERNION"

@@ -41,7 +41,7 @@ from ..wire.hil import (
     hil_state_quaternion_fields,
     ReadableWait,
 )
-from ..wire.mavlink import mavlink as mavlink2
+from ..wire.mavlink import mavlink as mavlink2, parse_datagram
 from .sensors import ImuSample, SensorSuite
 from ..dynamics.simulation import LinearRangeReport, Simulation, SimulationError, State
 
@@ -341,7 +341,7 @@ class SitlVehicle:
         udp = self.config.transport == "udp"
         parser = self._datagram_parser if udp else self.mav
         try:
-            messages = parser.parse_buffer(data) or []
+            messages = parse_datagram(parser, data) if udp else parser.parse_buffer(data) or []
         except Exception as exc:  # pymavlink raises on some malformed frames even with robust parsing
             self._note(self.stats.dropped, "malformed bytes", str(exc))
             if udp:

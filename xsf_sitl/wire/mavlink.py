@@ -50,6 +50,22 @@ def mode_flags(armed: bool) -> int:
     return mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
 
 
+def parse_datagram(parser: mavlink.MAVLink, data: bytes) -> list[mavlink.MAVLink_message]:
+    """The messages of one datagram, read by ``parser`` (as its ``parse_buffer``).
+
+    The usual datagram, one whole unsigned MAVLink 2 frame with nothing left in the parser from before, goes straight
+    to pymavlink's ``decode`` (the byte-stream parser around it costs a third of the time); anything else, and a
+    frame ``decode`` refuses, through ``parse_buffer``, which reports it as it always does (BAD_DATA with robust
+    parsing)."""
+    if len(data) >= 12 and data[0] == mavlink.PROTOCOL_MARKER_V2 and data[2] == 0 and len(data) == data[1] + 12 \
+            and not parser.buf_len():
+        try:
+            return [parser.decode(bytearray(data))]
+        except mavlink.MAVError:
+            pass
+    return parser.parse_buffer(data) or []
+
+
 def enum_name(enum: str, value: int) -> str:
     """The MAVLink name of ``value`` in ``enum`` ("MAV_RESULT_DENIED"), or "ENUM value" if it has none."""
     entry = mavlink.enums[enum].get(value)
