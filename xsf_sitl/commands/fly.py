@@ -87,6 +87,7 @@ class FlightLog:
     max_blade_m: float = 0.0
     errors: list[float] = field(default_factory=list)
     last: State | None = None
+    _distance: tuple[np.ndarray, PathDistance] | None = None  # path_ned and its distance function
 
     def observe(self, s: State) -> None:
         self.last = s
@@ -104,22 +105,35 @@ class FlightLog:
         elif airborne:
             self.landing_s = None
         if airborne and self.path_ned is not None and altitude > 1.0:
-            self.errors.append(distance_to_path(rel, self.path_ned))
+            if self._distance is None or self._distance[0] is not self.path_ned:
+                self._distance = (self.path_ned, PathDistance(self.path_ned))
+            self.errors.append(self._distance[1](rel))
+
+
+class PathDistance:
+    """Distance from a point p to the polyline through ``path`` (N x 3): to the nearest point of its nearest segment
+    a + t (b - a), t = clip((p - a) . (b - a) / |b - a|^2, 0, 1) (t = 0 on a segment of no length), all segments at
+    once; infinite for fewer than two points.  The segments are computed once, for the many points of a flight."""
+
+    def __init__(self, path: np.ndarray) -> None:
+        path = np.asarray(path, dtype=float)
+        self.start = path[:-1]
+        self.direction = path[1:] - self.start
+        length2 = np.einsum("ij,ij->i", self.direction, self.direction)
+        self._divisor = np.where(length2 > 0.0, length2, 1.0)  # no length: (p - a) . 0 / 1 = 0
+
+    def __call__(self, p: np.ndarray) -> float:
+        if not len(self.start):
+            return math.inf
+        ap = p - self.start
+        t = np.minimum(np.maximum(np.einsum("ij,ij->i", ap, self.direction) / self._divisor, 0.0), 1.0)
+        off = ap - t[:, None] * self.direction
+        return math.sqrt(float(np.einsum("ij,ij->i", off, off).min()))
 
 
 def distance_to_path(p: np.ndarray, path: np.ndarray) -> float:
-    """Distance from p to the polyline through ``path`` (N x 3): to the nearest point of its nearest segment
-    a + t (b - a), t = clip((p - a) . (b - a) / |b - a|^2, 0, 1) (t = 0 on a segment of no length); all segments
-    at once.  Infinite for fewer than two points."""
-    if len(path) < 2:
-        return math.inf
-    a = path[:-1]
-    ab = path[1:] - a
-    ap = p - a
-    length2 = np.einsum("ij,ij->i", ab, ab)
-    t = np.clip(np.einsum("ij,ij->i", ap, ab) / np.where(length2 > 0.0, length2, 1.0), 0.0, 1.0)
-    off = ap - t[:, None] * ab
-    return math.sqrt(float(np.einsum("ij,ij->i", off, off).min()))
+    """Distance from p to the polyline through ``path`` (N x 3), see :class:`PathDistance`."""
+    return PathDistance(path)(p)
 
 
 PATH_COMMANDS = frozenset({mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_TIME, mavlink.MAV_CMD_NAV_LAND,
