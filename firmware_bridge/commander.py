@@ -91,7 +91,8 @@ def _wrap(angle: float) -> float:
 @functools.lru_cache(maxsize=1024)
 def _point_ned(latitude_deg: float, longitude_deg: float, home: Home) -> tuple[float, float, float]:
     """NED from ``home`` of a point at home's height (a mission item's position, asked for every cycle)."""
-    return tuple(geodetic_to_ned(latitude_deg, longitude_deg, home.altitude_m, home).tolist())  # type: ignore[return-value]
+    north, east, down = geodetic_to_ned(latitude_deg, longitude_deg, home.altitude_m, home).tolist()
+    return north, east, down
 
 
 def mode_from_px4(main: int, sub: int) -> FlightMode | None:

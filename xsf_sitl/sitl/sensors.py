@@ -220,8 +220,7 @@ class SensorSuite:
         return self._truth_frd_m_s2
 
     def _board_altitude_m(self, state: State) -> float:
-        w, x, y, z = state.attitude_wxyz.tolist()
-        down = rotation_matrix((w, x, y, z))[2]  # the last row of R: the down component of R r
+        down = rotation_matrix(state.attitude_wxyz.tolist())[2]  # the last row of R: the down component of R r
         return self.home.altitude_m - (float(state.position_ned_m[2]) + dot3(down, self._imu_position_m))
 
     # ------------------------------------------------------------------ sensors
@@ -235,8 +234,10 @@ class SensorSuite:
         if self.noise:
             z = self._imu_rng.standard_normal(12).tolist()
             root_dt = math.sqrt(dt)
-            walk_a, walk_g = cfg.accel_bias_random_walk_m_s3_rthz * root_dt, cfg.gyro_bias_random_walk_rad_s2_rthz * root_dt
-            white_a, white_g = cfg.accel_noise_density_m_s2_rthz / root_dt, cfg.gyro_noise_density_rad_s_rthz / root_dt
+            walk_a = cfg.accel_bias_random_walk_m_s3_rthz * root_dt
+            walk_g = cfg.gyro_bias_random_walk_rad_s2_rthz * root_dt
+            white_a = cfg.accel_noise_density_m_s2_rthz / root_dt
+            white_g = cfg.gyro_noise_density_rad_s_rthz / root_dt
             self._accel_bias = tuple(b + walk_a * z[i] for i, b in enumerate(self._accel_bias))
             self._gyro_bias = tuple(b + walk_g * z[3 + i] for i, b in enumerate(self._gyro_bias))
             accel = [accel[i] + self._accel_bias[i] + white_a * z[6 + i] for i in range(3)]
