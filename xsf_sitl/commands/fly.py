@@ -87,7 +87,8 @@ class FlightLog:
     max_blade_m: float = 0.0
     errors: list[float] = field(default_factory=list)
     last: State | None = None
-    _distance: tuple[np.ndarray, PathDistance] | None = None  # path_ned and its distance function
+    # path_ned and its distance function, made at the first error measured
+    _distance: tuple[np.ndarray, PathDistance] | None = field(default=None, init=False, repr=False)
 
     def observe(self, s: State) -> None:
         self.last = s
