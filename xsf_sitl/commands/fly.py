@@ -87,14 +87,17 @@ class FlightLog:
     max_blade_m: float = 0.0
     errors: list[float] = field(default_factory=list)
     last: State | None = None
+    # path_ned and its distance function, made at the first error measured
+    _distance: tuple[np.ndarray, PathDistance] | None = field(default=None, init=False, repr=False)
 
     def observe(self, s: State) -> None:
         self.last = s
         rel = s.position_ned_m - self.start_ned
-        altitude = -float(rel[2])
+        altitude = -rel[2].item()
         self.max_altitude_m = max(self.max_altitude_m, altitude)
-        self.max_arm_m = max(self.max_arm_m, float(np.abs(s.arm_tip_deflection_m).max()))
-        self.max_blade_m = max(self.max_blade_m, float(np.abs(s.blade_tip_deflection_m).max()))
+        self.max_arm_m = max(self.max_arm_m, max(map(abs, s.arm_tip_deflection_m.ravel().tolist()), default=0.0))
+        self.max_blade_m = max(self.max_blade_m, max(map(abs, s.blade_tip_deflection_m.ravel().tolist()),
+                                                       default=0.0))
         airborne = altitude > AIRBORNE_M
         if airborne and self.takeoff_s is None:
             self.takeoff_s = s.time_s
@@ -103,17 +106,35 @@ class FlightLog:
         elif airborne:
             self.landing_s = None
         if airborne and self.path_ned is not None and altitude > 1.0:
-            self.errors.append(distance_to_path(rel, self.path_ned))
+            if self._distance is None or self._distance[0] is not self.path_ned:
+                self._distance = (self.path_ned, PathDistance(self.path_ned))
+            self.errors.append(self._distance[1](rel))
+
+
+class PathDistance:
+    """Distance from a point p to the polyline through ``path`` (N x 3): to the nearest point of its nearest segment
+    a + t (b - a), t = clip((p - a) . (b - a) / |b - a|^2, 0, 1) (t = 0 on a segment of no length), all segments at
+    once; infinite for fewer than two points.  The segments are computed once, for the many points of a flight."""
+
+    def __init__(self, path: np.ndarray) -> None:
+        path = np.asarray(path, dtype=float)
+        self.start = path[:-1]
+        self.direction = path[1:] - self.start
+        length2 = np.einsum("ij,ij->i", self.direction, self.direction)
+        self._divisor = np.where(length2 > 0.0, length2, 1.0)  # no length: (p - a) . 0 / 1 = 0
+
+    def __call__(self, p: np.ndarray) -> float:
+        if not len(self.start):
+            return math.inf
+        ap = p - self.start
+        t = np.minimum(np.maximum(np.einsum("ij,ij->i", ap, self.direction) / self._divisor, 0.0), 1.0)
+        off = ap - t[:, None] * self.direction
+        return math.sqrt(float(np.einsum("ij,ij->i", off, off).min()))
 
 
 def distance_to_path(p: np.ndarray, path: np.ndarray) -> float:
-    """Distance from p to the polyline through ``path`` (N x 3)."""
-    best = math.inf
-    for a, b in zip(path[:-1], path[1:]):
-        ab = b - a
-        t = 0.0 if not ab.any() else float(np.clip((p - a) @ ab / (ab @ ab), 0.0, 1.0))
-        best = min(best, float(np.linalg.norm(p - (a + t * ab))))
-    return best
+    """Distance from p to the polyline through ``path`` (N x 3), see :class:`PathDistance`."""
+    return PathDistance(path)(p)
 
 
 PATH_COMMANDS = frozenset({mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_TIME, mavlink.MAV_CMD_NAV_LAND,
@@ -235,7 +256,11 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
     progress = Progress(quiet, wall0)
     writer = TrajectoryWriter(csv_path) if csv_path else None
     gate = StartGate(START_AT_S)
-    observers = [gate.observe, flight.observe, progress.observe]
+    # what reads only the state and its IMU sample runs while the firmware computes its answer; the gate holds
+    # once the answer is in (the firmware waits for the next frame then, serving its ground-station port), and the
+    # recorder logs that answer
+    waiting = [flight.observe, progress.observe]
+    observers = [gate.observe]
     trajectory = ([writer.write] if writer else []) + list(trajectory_observers)
     if trajectory:
         def write(s: State) -> None:  # the trajectory ends 0.5 s after touch-down (before the firmware disarms, 1 s
@@ -244,10 +269,10 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
                 for observe in trajectory:
                     observe(s)
 
-        observers.append(write)
+        waiting.append(write)
     vibration = VibrationMonitor()
-    observers.append(lambda s: vibration.add(endpoint.imu_sample.accel_frd_m_s2, EXCHANGE_PERIOD_S)
-                     if endpoint.imu_sample is not None else None)
+    waiting.append(lambda s: vibration.add(endpoint.imu_sample.accel_frd_m_s2, EXCHANGE_PERIOD_S)
+                   if endpoint.imu_sample is not None else None)
     recorder = None
     if record is not None:
         from ..recording.recorder import Recorder
@@ -270,7 +295,7 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
     warnings: list[str] = []
     try:
         rig = build_rig(vehicle, model, config, seed=seed, sim=sim, firmware=FirmwareOptions(args=firmware_args),
-                        log=log if not quiet else (lambda line: None), observers=observers)
+                        log=log if not quiet else (lambda line: None), observers=observers, waiting_observers=waiting)
     except BaseException:
         _close(writer, recorder)
         raise

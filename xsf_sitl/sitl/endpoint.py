@@ -16,7 +16,10 @@ On the wire it behaves as Gazebo Classic's mavlink_interface and jMAVSim do towa
   (or waits for a new connection with ``reconnect``).  Why a run ended is an :class:`EndReason` in its summary.
 
 Flow: the endpoint reads the simulation's State, turns it into sensor samples (``sensors.py``) and MAVLink units
-(``wire/hil.py``), and writes actuator commands back.  Observers (a recorder) get each state; they only read.
+(``wire/hil.py``), and writes actuator commands back.  Observers get each state; they only read.  Those that need
+only the state and its IMU sample (``waiting_observers``: a flight log, a CSV writer) run while the autopilot
+computes its answer, on the other core; the others (``observers``: a recorder of the commands) once the answer is
+in.
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ from ..wire.hil import (
     hil_state_quaternion_fields,
     ReadableWait,
 )
-from ..wire.mavlink import mavlink as mavlink2
+from ..wire.mavlink import mavlink as mavlink2, parse_datagram
 from .sensors import ImuSample, SensorSuite
 from ..dynamics.simulation import LinearRangeReport, Simulation, SimulationError, State
 
@@ -52,6 +55,13 @@ UTC_START_USEC = int(UTC_START.timestamp() * 1e6)
 WAIT_REPORT_S = 2.0  # period of the "waiting for autopilot" line
 LOCKSTEP_TIMEOUT_S = 0.5  # a lockstep step goes on without its actuator message after this long (wall clock)
 POLL_S = 0.05  # longest blocking wait, so a stop request is seen promptly
+
+
+def _parser() -> mavlink2.MAVLink:
+    """Our MAVLink encoder and parser (robust parsing: bad bytes become BAD_DATA messages, counted)."""
+    parser = mavlink2.MAVLink(None, SIM_SYSTEM_ID, SIM_COMPONENT_ID)
+    parser.robust_parsing = True
+    return parser
 
 
 class LinkClosed(Exception):
@@ -277,18 +287,24 @@ class SitlVehicle:
         config: SitlConfig,
         log: Callable[[str], None] = print,
         observers: tuple[Callable[[State], None], ...] = (),
+        waiting_observers: tuple[Callable[[State], None], ...] = (),
     ) -> None:
+        """``observers`` are called with each state once the autopilot's answer to it is in (``motors`` and
+        ``swivels`` are then the commands answering it), before the step; ``waiting_observers`` right after the
+        state's sensor messages went out, while the autopilot computes that answer (``imu_sample`` is the state's
+        own)."""
         self.sim = sim
         self.sensors = sensors
         self.config = config
         self.log = log
         self.observers = observers
+        self.waiting_observers = waiting_observers
         self.period_s = 1.0 / config.exchange_hz
         if abs(round(self.period_s / sim.step_s) * sim.step_s - self.period_s) > 1e-9:
             raise ValueError(f"the exchange period {self.period_s} s is not a multiple of the step {sim.step_s} s")
         self.stats = LinkStats()
-        self.mav = mavlink2.MAVLink(None, SIM_SYSTEM_ID, SIM_COMPONENT_ID)
-        self.mav.robust_parsing = True
+        self.mav = _parser()
+        self._datagram_parser = _parser()  # UDP: parses one datagram at a time, replaced when one ends inside a frame
         self.motors = [0.0] * 4
         self.swivels = [0.0, 0.0]
         self.imu_sample: ImuSample | None = None  # the IMU sample of the latest exchange, for observers to read
@@ -322,17 +338,19 @@ class SitlVehicle:
     def _handle(self, data: bytes) -> bool:
         """Parse received bytes; apply actuator messages. Returns True if a HIL_ACTUATOR_CONTROLS arrived."""
         got_actuators = False
-        parser = self.mav
-        if self.config.transport == "udp":  # a datagram holds whole frames: a truncated one must not eat the next
-            parser = mavlink2.MAVLink(None, SIM_SYSTEM_ID, SIM_COMPONENT_ID)
-            parser.robust_parsing = True
+        udp = self.config.transport == "udp"
+        parser = self._datagram_parser if udp else self.mav
         try:
-            messages = parser.parse_buffer(data) or []
+            messages = parse_datagram(parser, data) if udp else parser.parse_buffer(data) or []
         except Exception as exc:  # pymavlink raises on some malformed frames even with robust parsing
             self._note(self.stats.dropped, "malformed bytes", str(exc))
+            if udp:
+                self._datagram_parser = _parser()
             return False
-        if parser is not self.mav and parser.buf_len():
+        if udp and parser.buf_len():  # a datagram holds whole frames: a truncated one must not eat the next,
+            # so its bytes go with the parser
             self._note(self.stats.dropped, "truncated frame", "a datagram ended inside a frame")
+            self._datagram_parser = _parser()
         for msg in messages:
             kind = msg.get_type()
             if kind == "BAD_DATA":
@@ -509,6 +527,10 @@ class SitlVehicle:
                 return EndReason.DURATION_REACHED, f"duration {cfg.duration_s:g} s reached"
             self._send_sensors(state)
             self.stats.exchanges += 1
+            observed = time.perf_counter()
+            for observer in self.waiting_observers:
+                observer(state)
+            times.other_s += time.perf_counter() - observed
             if lockstep_on:
                 self._wait_for_actuators()
                 self.stats.lockstep_exchanges += 1
