@@ -308,7 +308,11 @@ def test_disconnect_ends_cleanly_or_reconnects(xsf):
     served.endpoint.stop()
     summary = served.join(30)
     assert summary.connections == 2
-    assert second.frames[0].time_usec > first.frames[-1].time_usec
+    # the second picks up at the frame the first left (its last answer is lost when the first closes with frames
+    # unread: TCP then resets the connection, and the reset discards what the simulator had not read) or at the
+    # frame after it, and time runs on from there
+    assert second.frames[0].time_usec - first.frames[-1].time_usec in (0, EXCHANGE_US)
+    assert np.all(np.diff([f.time_usec for f in second.frames]) > 0)
 
 
 def test_binds_to_loopback_by_default(xsf):
