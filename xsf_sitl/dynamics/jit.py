@@ -35,8 +35,11 @@ def _cache_dir() -> str:
 
 
 def _marker(model: str) -> Path:
-    """The file ``precompile`` writes into the cache directory once every kernel of ``model`` is in it."""
-    return Path(numba.config.CACHE_DIR) / f"complete-{model}"
+    """The file ``precompile`` writes into the cache directory once every kernel of ``model`` is in it.  numba files
+    a kernel's cache entry under its source file's path, so two copies of the same sources (a checkout and an
+    install, two checkouts) share the directory but not the entries: the marker names the copy."""
+    copy = hashlib.sha256(str(Path(__file__).resolve().parent).encode()).hexdigest()[:12]
+    return Path(numba.config.CACHE_DIR) / f"complete-{model}-{copy}"
 
 
 def kernels_cached(model: str) -> bool:
