@@ -87,8 +87,11 @@ class FlightLog:
     max_blade_m: float = 0.0
     errors: list[float] = field(default_factory=list)
     last: State | None = None
-    # path_ned and its distance function, made at the first error measured
-    _distance: tuple[np.ndarray, PathDistance] | None = field(default=None, init=False, repr=False)
+    _distance: PathDistance | None = field(default=None, init=False, repr=False)  # to path_ned
+
+    def __post_init__(self) -> None:
+        if self.path_ned is not None:
+            self._distance = PathDistance(self.path_ned)
 
     def observe(self, s: State) -> None:
         self.last = s
@@ -105,10 +108,8 @@ class FlightLog:
             self.landing_s = self.landing_s or s.time_s
         elif airborne:
             self.landing_s = None
-        if airborne and self.path_ned is not None and altitude > 1.0:
-            if self._distance is None or self._distance[0] is not self.path_ned:
-                self._distance = (self.path_ned, PathDistance(self.path_ned))
-            self.errors.append(self._distance[1](rel))
+        if airborne and self._distance is not None and altitude > 1.0:
+            self.errors.append(self._distance(rel))
 
 
 class PathDistance:
@@ -250,8 +251,7 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
     log = log or (lambda line: print(line, file=sys.stderr, flush=True))
     mission = load_mission(mission_path_file)
     sim = Simulation(vehicle, model, wind=wind_model(wind, seed), stop_outside_linear_range=stop_outside_linear_range)
-    flight = FlightLog(start_ned=sim.state.position_ned_m.copy())
-    flight.path_ned = mission_path(mission, DEFAULT_HOME)
+    flight = FlightLog(path_ned=mission_path(mission, DEFAULT_HOME), start_ned=sim.state.position_ned_m.copy())
     wall0 = time.monotonic()
     progress = Progress(quiet, wall0)
     writer = TrajectoryWriter(csv_path) if csv_path else None

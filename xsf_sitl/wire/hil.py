@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..vehicle import Actuators
+from .rotation import clip
 
 EXCHANGE_PERIOD_S = 0.004  # the HIL exchange period (250 Hz): one HIL_SENSOR, one HIL_ACTUATOR_CONTROLS
 STATE_INTERVAL_US = 5000  # the HIL_STATE_QUATERNION interval PX4 asks for with SET_MESSAGE_INTERVAL
@@ -83,11 +84,6 @@ class ReadableWait:
         return bool(select.select([sock], [], [], timeout)[0])
 
 
-def _clip(value: float, limit: float) -> float:
-    """``value`` within [-limit, limit], as ``np.clip`` does (NaN stays NaN), for one float."""
-    return -limit if value < -limit else limit if value > limit else value
-
-
 def _floats(values) -> list[float]:
     """A vector's components as Python floats (``tolist`` for an array: one call instead of one per element)."""
     return values.tolist() if isinstance(values, np.ndarray) else [float(v) for v in values]
@@ -95,8 +91,8 @@ def _floats(values) -> list[float]:
 
 def hil_sensor_fields(imu, baro, mag, time_usec: int) -> dict:
     """Keyword arguments of ``hil_sensor_encode`` (id 0) for the samples present (baro, mag may be None)."""
-    accel = [_clip(v, PX4_ACCEL_LIMIT_M_S2) for v in _floats(imu.accel_frd_m_s2)]
-    gyro = [_clip(v, PX4_GYRO_LIMIT_RAD_S) for v in _floats(imu.gyro_frd_rad_s)]
+    accel = [clip(v, -PX4_ACCEL_LIMIT_M_S2, PX4_ACCEL_LIMIT_M_S2) for v in _floats(imu.accel_frd_m_s2)]
+    gyro = [clip(v, -PX4_GYRO_LIMIT_RAD_S, PX4_GYRO_LIMIT_RAD_S) for v in _floats(imu.gyro_frd_rad_s)]
     fields = FIELDS_ACCEL | FIELDS_GYRO
     xmag = ymag = zmag = 0.0
     if mag is not None:
