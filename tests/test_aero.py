@@ -108,19 +108,24 @@ def mean_loads(sim: Simulation, seconds: float, average_s: float) -> tuple[np.nd
 @pytest.mark.parametrize("model, vehicle_name", [("rigid", "xsf"), ("flexible", "xsf"), ("flexible", "xsf_carbon")])
 def test_hover_gives_k_l_and_k_d(model, vehicle_name):
     """Free hover at the file's hover speed: thrust k_L w^2 and torque k_D w^2 within 0.5 % (the issue's
-    tolerance: what remains is the blades' coning and the body's small heave), and the vehicle holds altitude."""
+    tolerance: what remains is the blades' coning and the body's small heave), and the vehicle holds altitude.
+    Thrust, torque and inflow are means over 0.1-0.2 s after the start, which rings the flexible vehicle's arms
+    (their twist swings by 0.03 rad as the rotors' angular momentum meets the body's start: the inflow by 3 %)."""
     vehicle = load_vehicle(find_vehicle(vehicle_name))
     sim = Simulation(vehicle, model, on_ground=False)
     hover = vehicle.rotor.hover_speed_rad_s
     sim.set_state(position_ned_m=[0.0, 0.0, -50.0], rotor_speed_rad_s=[hover] * 4)
     command = [hover / vehicle.rotor.max_speed_rad_s] * 4
-    state = sim.step(command, [0.0, 0.0], 0.2)
+    sim.step(command, [0.0, 0.0], 0.1)
+    states = [sim.step(command, [0.0, 0.0], 0.004) for _ in range(25)]
+    thrust, torque, inflow = (np.mean([getattr(s, name) for s in states], axis=0)
+                              for name in ("rotor_thrust_n", "rotor_torque_nm", "rotor_inflow_m_s"))
     k_l, k_d = vehicle.rotor.lift_coefficient_n_s2, vehicle.rotor.drag_coefficient_nm_s2
-    np.testing.assert_allclose(state.rotor_thrust_n, k_l * hover**2, rtol=5e-3)
-    np.testing.assert_allclose(state.rotor_torque_nm, k_d * hover**2, rtol=5e-3)
-    assert abs(state.position_ned_m[2] + 50.0) < 0.02  # 2 cm in 0.2 s: no net vertical force
+    np.testing.assert_allclose(thrust, k_l * hover**2, rtol=5e-3)
+    np.testing.assert_allclose(torque, k_d * hover**2, rtol=5e-3)
+    assert abs(states[-1].position_ned_m[2] + 50.0) < 0.02  # 2 cm in 0.2 s: no net vertical force
     v_h = math.sqrt(k_l * hover**2 / (2.0 * RHO * math.pi * 0.11**2))  # momentum theory, R = 0.11 m
-    np.testing.assert_allclose(state.rotor_inflow_m_s, v_h, rtol=5e-3)
+    np.testing.assert_allclose(inflow, v_h, rtol=5e-3)
 
 
 # ---------------------------------------------------------------- climb and descent against BEMT
@@ -180,7 +185,10 @@ def test_forward_flight_h_force_and_thrust(model, vehicle_name):
     hover, where the root's inflow angle is 0.8 rad), the exact angles' change with V and the flapping.  Balanced
     rotors: the 40 ms average holds a non-integer number of revolutions, so the imbalance's 1/rev force (0.1 N per
     rotor at G6.3, the size of the H-force at mu 0.05) would not average out."""
-    vehicle = load_vehicle(find_vehicle(vehicle_name)).with_balanced_rotors()
+    # Arms rigid in torsion, as the closed form's mount: the carbon arms' twist (139 Hz) answers the two-blade
+    # rotor's 2/rev hub moment in edgewise flight with +-0.42 deg at mu 0.05 and raises the mean H-force by 12 %, a
+    # coupling of the flexible mount (docs/model.md, "Arm torsion in flight").
+    vehicle = load_vehicle(find_vehicle(vehicle_name)).with_balanced_rotors().with_changes(arm={"torsion_modes": 0})
     hover = vehicle.rotor.hover_speed_rad_s
     tip_speed = hover * (vehicle.blade.hub_radius_m + vehicle.blade.length_m)
     base = stand(vehicle, model, hover)
@@ -262,8 +270,8 @@ def strip_theory_flap_damping(sim: Simulation, omega: float) -> float:
 
 def material_flap_damping(sim: Simulation, omega: float) -> float:
     """The blade's structural damping in its first rotating flap mode: phi^T C phi / (2 w), phi mass-normalised.
-    C is the classical modal damping of the non-rotating modes (1 % at 28 Hz): at the 114 Hz of hover it is
-    0.25 %."""
+    C is the classical modal damping of the blade's modes at the hover speed (``structure.blade_stiffness_damping``):
+    1 % at the 114 Hz of hover."""
     freqs, vecs = rotating_flap_modes(sim, omega)
     n = sim.layout.blade_modes
     c = sim.system.tables.blade_c[1][:n, :n]
@@ -274,7 +282,7 @@ def flap_decay(vehicle) -> tuple[Simulation, float, float, float]:
     """A free decay of blade 1a's first rotating flap mode at hover on the test stand, arms rigid (so that only the
     blade rings): (the simulation, damping ratio from the peaks' logarithmic decrement, damped frequency rad/s,
     the mode's frequency)."""
-    vehicle = vehicle.with_changes(arm={"modes": 0, "damping_ratio": ()})
+    vehicle = vehicle.with_changes(arm={"modes": 0, "damping_ratio": (), "torsion_modes": 0})
     hover = vehicle.rotor.hover_speed_rad_s
     sim = stand(vehicle, "flexible", hover)
     command = list(sim.context.command[:4])
@@ -303,7 +311,7 @@ def test_first_flap_mode_damping_at_hover(paper):
     """The paper blade's first flap mode at hover (``flap_decay``): damping ratio against strip theory (about
     0.045) plus the blade's material damping in that mode.  Tolerance 10 %: the strip theory leaves out the inflow's
     response to the blade's thrust (the model's dynamic inflow lowers the damping by a few %) and the drag and
-    inflow-angle terms of the section derivative.  Measured 0.0436 against 0.0462."""
+    inflow-angle terms of the section derivative.  Measured 0.0517 against 0.0537."""
     sim, zeta, damped, natural = flap_decay(paper)
     hover = paper.rotor.hover_speed_rad_s
     expected = strip_theory_flap_damping(sim, hover) + material_flap_damping(sim, hover)
@@ -315,9 +323,8 @@ def test_first_flap_mode_damping_at_hover(paper):
 def test_modes_damping_ratio_matches_free_decay(paper):
     """``xsf-sitl modes``' damping ratio of the first flap mode at hover against the simulated free decay.
     Tolerance 10 %, as above: the decay of blade 1a alone rings in both of its rotor's first flap modes, the
-    collective one (whose thrust the rotor's inflow state feeds back on, zeta 0.0424 linearised) and the
-    differential one (no net thrust, 0.0447), where the component alone with its rotor's inflow has 0.0436;
-    measured 2.9 % apart."""
+    collective one (whose thrust the rotor's inflow state feeds back on) and the differential one (no net thrust),
+    which is what the component alone, its rotor's inflow held, has: 0.0522 against the decay's 0.0517."""
     from xsf_sitl.dynamics.modes import modes_report
 
     hover = paper.rotor.hover_speed_rad_s
@@ -327,8 +334,12 @@ def test_modes_damping_ratio_matches_free_decay(paper):
     flap1 = next(m for m in at_hover["modes"] if m["direction"] == "flap" and m["index"] == 1)
     _, zeta, _, _ = flap_decay(paper)
     assert flap1["damping_ratio"] == pytest.approx(zeta, rel=0.10)
+    # at rest the blades' damping, defined at hover, is the file's ratio times the hover/rest frequency ratio (the
+    # same damping coefficient on a slower mode; 5 %: the mode shapes differ between rest and hover)
     at_rest = next(f for f in blade["frequencies"] if f["rotor_speed_rad_s"] == 0.0)
-    assert [m["damping_ratio"] for m in at_rest["modes"]] == pytest.approx(paper.blade.damping_ratio[:1] * 3)
+    ratios = [paper.blade.damping_ratio[m["index"] - 1] * h["hz"] / m["hz"]
+              for m, h in zip(at_rest["modes"], at_hover["modes"])]
+    assert [m["damping_ratio"] for m in at_rest["modes"]] == pytest.approx(ratios, rel=0.05)
 
 
 # ---------------------------------------------------------------- robustness to legal actuator streams

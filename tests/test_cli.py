@@ -86,13 +86,13 @@ def test_modes_json_has_the_documented_shape(modes_json, vehicle):
     assert len(bodies) == 12
     assert {b["name"] for b in bodies} == BODY_NAMES
     for body in bodies:
-        assert set(body) == BODY_KEYS, body["name"]
         arm = body["name"].startswith("arm")
+        assert set(body) == BODY_KEYS | ({"GJ_Nm2"} if arm else set()), body["name"]
         assert body["kind"] == ("arm" if arm else "blade")
-        directions = ARM_DIRECTIONS if arm else BLADE_DIRECTIONS
-        counts = ({d: vehicle.arm.modes for d in ARM_DIRECTIONS} if arm
+        directions = (*ARM_DIRECTIONS, "torsion") if arm else BLADE_DIRECTIONS
+        counts = ({**{d: vehicle.arm.modes for d in ARM_DIRECTIONS}, "torsion": vehicle.arm.torsion_modes} if arm
                   else {"lag": vehicle.blade.lag_modes, "flap": vehicle.blade.modes})
-        assert set(body["EI_Nm2"]) == set(directions)
+        assert set(body["EI_Nm2"]) == (set(ARM_DIRECTIONS) if arm else set(directions))
         for key in ("length_m", "hub_radius_m", "mass_per_length_kg_m", "tip_mass_kg", "tip_rotary_inertia_kg_m2"):
             assert isinstance(body[key], float) and math.isfinite(body[key]), (body["name"], key)
         if arm:
@@ -120,6 +120,7 @@ def test_modes_json_properties_match_the_vehicle_file(modes_json, vehicle):
             assert body["tip_mass_kg"] == vehicle.mass_at_arm_tip_kg  # stator + hub + two blades
             assert body["tip_rotary_inertia_kg_m2"] >= arm.tip_rotary_inertia_kg_m2
             assert body["EI_Nm2"] == {d: arm.bending_stiffness_nm2 for d in ARM_DIRECTIONS}
+            assert body["GJ_Nm2"] == arm.torsion_stiffness_nm2
         else:
             assert body["length_m"] == blade.length_m
             assert body["hub_radius_m"] == blade.hub_radius_m
@@ -180,17 +181,26 @@ def test_modes_table_lists_the_frequencies(modes_json):
 def test_modes_damping_at_rest_is_the_vehicle_files(modes_json, vehicle):
     # Rotors stopped, nothing but structural damping: each clamped component's first modes (whose frequency in the
     # linearised stand is the component's own: the blades are free-standing, the arm's lateral bending sees the
-    # tip inertia it was built with) have the file's damping ratio.  1 % relative: the stand's arm carries its real
-    # two-blade rotor, not the azimuth-averaged tip inertia its modal damping was built with.
+    # tip inertia it was built with) have the file's damping ratio where it is defined: the arms' at rest, the
+    # blades' at the hover speed, so at rest theirs is the file's times the hover/rest frequency ratio (the same
+    # damping coefficient on a slower mode).  1 % relative for the arms: the stand's arm carries its real two-blade
+    # rotor, not the azimuth-averaged tip inertia its modal damping was built with; 2 % for the blades, whose mode
+    # shapes at rest and at hover differ a little (measured 1.1 %).
+    hover = vehicle.rotor.hover_speed_rad_s
+    report = json.loads(run(MODULE_CMD, "modes", "--json", "--rotor-speed", "0", "--rotor-speed", str(hover)).stdout)
+    blade = next(b for b in report["bodies"] if b["kind"] == "blade")
+    rest_hz, hover_hz = ({(m["direction"], m["index"]): m["hz"] for m in f["modes"]} for f in blade["frequencies"])
     for body in modes_json["bodies"]:
         rest = next(f for f in body["frequencies"] if f["rotor_speed_rad_s"] == 0.0)
         if body["kind"] == "blade":
-            expected = {("flap", 1): vehicle.blade.damping_ratio[0], ("lag", 1): vehicle.blade.damping_ratio[0]}
+            expected = {key: vehicle.blade.damping_ratio[0] * hover_hz[key] / rest_hz[key]
+                        for key in (("flap", 1), ("lag", 1))}
         else:
             expected = {("lateral", 1): vehicle.arm.damping_ratio[0]}
         for m in rest["modes"]:
             if (m["direction"], m["index"]) in expected:
-                assert rel(m["damping_ratio"], expected[(m["direction"], m["index"])]) < 1e-2, (body["name"], m)
+                bound = 2e-2 if body["kind"] == "blade" else 1e-2
+                assert rel(m["damping_ratio"], expected[(m["direction"], m["index"])]) < bound, (body["name"], m)
 
 
 def test_modes_coupled_json_adds_the_vehicle_modes(vehicle):
@@ -201,7 +211,7 @@ def test_modes_coupled_json_adds_the_vehicle_modes(vehicle):
     assert proc.returncode == 0, proc.stderr
     report = json.loads(proc.stdout)
     assert set(report) == {"vehicle", "bodies", "vehicle_modes"}
-    assert all(set(b) == BODY_KEYS for b in report["bodies"])
+    assert all(set(b) - {"GJ_Nm2"} == BODY_KEYS for b in report["bodies"])
     (entry,) = report["vehicle_modes"]
     assert entry["rotor_speed_rad_s"] == hover
     assert entry["modes"] and all({"hz", "damping_ratio", "dominant"} <= set(m) for m in entry["modes"])
@@ -226,7 +236,8 @@ def test_modes_of_the_carbon_build_keep_one_mode_per_direction():
     for body in report["bodies"]:
         # default speeds: at rest and at hover
         assert [f["rotor_speed_rad_s"] for f in body["frequencies"]] == [0.0, hover]
-        assert all(len(f["modes"]) == 2 for f in body["frequencies"])
+        per_body = 3 if body["kind"] == "arm" else 2  # arm: lateral, vertical, torsion; blade: lag, flap
+        assert all(len(f["modes"]) == per_body for f in body["frequencies"])
 
 
 # ----------------------------------------------------------------------------------------------------------------

@@ -31,7 +31,7 @@ STEP = 4e-3 / 74  # test-stand step: 10 steps per period of the blade's second l
 
 def undamped(vehicle, **changes):
     """No structural damping (free vibration), plus any section changes."""
-    arm = {"damping_ratio": (0.0,) * vehicle.arm.modes}
+    arm = {"damping_ratio": (0.0,) * vehicle.arm.modes, "torsion_damping_ratio": 0.0}
     blade = {"damping_ratio": (0.0,) * vehicle.blade.modes}
     arm.update(changes.pop("arm", {}))
     blade.update(changes.pop("blade", {}))
@@ -52,6 +52,18 @@ def blade_coordinate(sim, direction, mode, j=0, b=0):
     """Index in modal_coords of blade (j, b)'s mode ``mode`` in ``direction`` ("lag" or "flap")."""
     offset = 0 if direction == "lag" else sim.layout.blade_lag_modes
     return sim.layout.blade(j, b) - 6 + offset + mode
+
+
+@pytest.mark.parametrize("model", ["flexible", "rigid"])
+def test_a_start_in_the_air_is_clear_of_the_ground(xsf, model):
+    # ``on_ground=False``: at rest, undeformed, the lowest foot 1 m above the ground, so the first acceleration is
+    # gravity's alone (no contact force; the rotors are stopped, the air still): g down within 1e-9 m/s^2, no rate.
+    sim = Simulation(xsf, model, on_ground=False)
+    state = sim.state
+    lowest = max(f[2] for f in xsf.landing_gear.feet_m)
+    assert state.position_ned_m[2] + lowest == pytest.approx(-1.0, abs=1e-12)
+    np.testing.assert_allclose(state.acceleration_ned_m_s2, [0.0, 0.0, GRAVITY_M_S2], atol=1e-9)
+    np.testing.assert_allclose(state.angular_acceleration_frd_rad_s2, 0.0, atol=1e-9)
 
 
 def test_default_step(xsf):
@@ -121,7 +133,7 @@ def test_arm_with_tip_mass_frequency(xsf, tip_inertia):
     # Tolerance 0.5 %: Newmark period error < 1e-5 at 9 Hz; the stator's 6-point cloud has exactly J.
     vehicle = undamped(
         xsf,
-        arm={"tip_rotary_inertia_kg_m2": tip_inertia},
+        arm={"tip_rotary_inertia_kg_m2": tip_inertia, "torsion_modes": 0},  # bending alone
         blade={"density_kg_m3": 1e-6, "youngs_modulus_pa": 1.15e13},
         rotor={"hub_mass_kg": 0.0, "hub_radius_of_gyration_m": 0.0, "mast_height_m": 0.0},
     )
@@ -226,19 +238,67 @@ def _free_floating(vehicle, stiffening, corrections=1):
 def test_free_floating_conservation(xsf):
     # References: conservation of energy and of linear and angular momentum (no external force or moment), at the
     # default step (154 us).  Without the centrifugal-stiffening term the equations are exactly Lagrangian: solved
-    # to convergence (two Newton corrections per step) the energy error stays bounded at 9e-6 of the elastic energy
-    # (Newmark average acceleration, beam-references.md) and the momenta change by 3e-8; tolerances 5e-5 and 1e-6.
-    # The integrator's one linearised correction per step leaves a residual: measured energy 7.5e-4 and momenta
-    # 2.7e-6 here (1.2e-5 and 5e-8 at 54 us: it falls as h^4); tolerances 2e-3 and 1e-5.
-    # With stiffening (K_g w_perp^2, a standard but not potential-derived term: docs/model.md) the energy error
-    # stays bounded at the 1e-3 level of the elastic energy; tolerance 1e-2.
+    # to convergence (two Newton corrections per step) the energy error stays bounded at 1.1e-5 of the elastic energy
+    # (Newmark average acceleration, beam-references.md) and the momenta change by 1.4e-8; tolerances 5e-5 and 1e-6.
+    # The integrator's one linearised correction per step leaves a residual: measured energy 2.3e-3 and momenta
+    # 2.7e-5 and 1.6e-5 here (the arms' torsion, a light coordinate whose equation the velocity-product terms
+    # outside the iteration matrix dominate, brings most of it: 7.5e-4 and 2.7e-6 without); tolerances 5e-3 and
+    # 5e-5.  With stiffening (K_g w_perp^2, a standard but not potential-derived term: docs/model.md) the energy
+    # error stays bounded at the 1e-3 level of the elastic energy (2.9e-3); tolerance 1e-2.
     vehicle = undamped(xsf)
     energy, linear, angular = _free_floating(vehicle, stiffening=False, corrections=2)
     assert energy < 5e-5 and linear < 1e-6 and angular < 1e-6, (energy, linear, angular)
     energy, linear, angular = _free_floating(vehicle, stiffening=False)
-    assert energy < 2e-3 and linear < 1e-5 and angular < 1e-5, (energy, linear, angular)
+    assert energy < 5e-3 and linear < 5e-5 and angular < 5e-5, (energy, linear, angular)
     energy, linear, angular = _free_floating(vehicle, stiffening=True)
-    assert energy < 1e-2 and linear < 1e-5 and angular < 1e-5, (energy, linear, angular)
+    assert energy < 1e-2 and linear < 5e-5 and angular < 5e-5, (energy, linear, angular)
+
+
+def _spinning_momentum_drift(vehicle, step_s: float | None, seconds: float) -> tuple[float, float]:
+    """The free vehicle (no gravity, aerodynamics or ground; the structural damping is internal) with its rotors at
+    hover speed, arms deformed and the body moving at the start: the largest change of linear momentum (kg m/s)
+    and of angular momentum about the start point (N m s) over ``seconds``, read every 40 ms."""
+    sim = Simulation(vehicle, step_s=step_s, gravity=False, aerodynamics=False, on_ground=False)
+    rng = np.random.default_rng(7)
+    q0 = np.zeros(sim.layout.flexible_dofs)
+    for j in range(4):
+        a = sim.layout.arm(j) - 6
+        q0[a] = 2e-3 * rng.uniform(-1, 1)
+        q0[a + sim.layout.arm_modes] = 5e-3 * rng.uniform(-1, 1)
+    hover = vehicle.rotor.hover_speed_rad_s
+    start = np.array([0.0, 0.0, -100.0])
+    sim.set_state(position_ned_m=start, velocity_ned_m_s=[1.0, 0.5, -0.2],
+                  angular_velocity_frd_rad_s=[0.3, -0.2, 0.5], modal_coords=q0, rotor_speed_rad_s=[hover] * 4)
+
+    def momenta():
+        p, h = sim.momentum()
+        return p, h - np.cross(start, p)
+
+    p0, h0 = momenta()
+    linear = angular = 0.0
+    for _ in range(round(seconds / 0.04)):
+        sim.step([hover / vehicle.rotor.max_speed_rad_s] * 4, [0.0, 0.0], 0.04)
+        p, h = momenta()
+        linear, angular = max(linear, np.linalg.norm(p - p0)), max(angular, np.linalg.norm(h - h0))
+    return linear, angular
+
+
+def test_momentum_is_kept_with_the_rotors_spinning(xsf):
+    # Reference: conservation of linear and angular momentum of the free vehicle with its rotors spinning at hover
+    # (the motors' torque is internal; ``Simulation.momentum`` counts the rotors' spin), 3 s from a deformed start.
+    # At the default step and its one Newton correction, measured 2.6e-5 kg m/s and 1.9e-4 N m s (|h| = 0.027):
+    # a mean spurious force of 1e-5 N (5e-7 of the weight) and torque of 6e-5 N m (0.07 % of one rotor's 0.086 N m
+    # hover drag torque), which no flight feels; bounds 1e-4 and 5e-4.  Two corrections give 6.4e-6 and 3.3e-5 for
+    # 30 % more time per step, so one is the default.  At a quarter of the step the drift falls at least tenfold
+    # (second order: 16x; measured 65x and 126x), which shows it is the integration's.
+    vehicle = xsf.with_balanced_rotors()
+    linear, angular = _spinning_momentum_drift(vehicle, None, 3.0)
+    print(f"spinning rotors, default step: {linear:.2e} kg m/s, {angular:.2e} N m s")
+    assert linear < 1e-4 and angular < 5e-4
+    default_step = Simulation(vehicle).step_s
+    fine = _spinning_momentum_drift(vehicle, default_step / 4.0, 3.0)
+    print(f"a quarter of the step: {fine[0]:.2e} kg m/s, {fine[1]:.2e} N m s")
+    assert fine[0] < 0.1 * linear and fine[1] < 0.1 * angular
 
 
 @pytest.mark.parametrize("model", ["flexible", "rigid"])
@@ -312,14 +372,16 @@ def test_rigid_limit(xsf):
 def test_step_size_convergence(xsf):
     # Second order: halving the step divides the change in the end point of a 1 s ascent by about 4.  The ratio
     # of successive differences must lie in [3, 5.5] (pure O(h^2) gives 4; the first-order motor lag is exact).
-    # Started in the air at hover so no ground contact event enters; the blades and arms are resolved at all
-    # three steps (half the default and below).  Measured ratios: 6.0 from 2x the default (12 deg of azimuth per
-    # step: not yet asymptotic), 5.3 from the default, 4.35 from half of it (used here).
+    # Started in the air at hover so no ground contact event enters.  Solved to convergence (two Newton corrections
+    # per step) from the default step: measured 3.94 and 4.81.  With the default single correction the linearised
+    # correction's residual, which falls as h^4, shows above the h^2 error (ratios 9.8 and 10.7: the arms' light
+    # torsion coordinate, whose equation the velocity-product terms outside the iteration matrix dominate), and the
+    # end point moves by 0.7 mm from the converged one at the default step.
     hover = xsf.rotor.hover_speed_rad_s
-    base = Simulation(xsf).step_s / 2
+    base = Simulation(xsf).step_s
     ends = []
     for div in (1, 2, 4):
-        sim = Simulation(xsf, step_s=base / div, on_ground=False)
+        sim = Simulation(xsf, step_s=base / div, on_ground=False, corrections=2)
         sim.set_state(position_ned_m=[0.0, 0.0, -10.0], rotor_speed_rad_s=[hover] * 4)
         command = 1.1 * hover / xsf.rotor.max_speed_rad_s
         ends.append(sim.step([command] * 4, [0.0, 0.0], 1.0).position_ned_m)

@@ -164,9 +164,11 @@ def test_hover_flaps_in_coning_only_and_keeps_k_l_and_k_d(vehicle_name):
 def one_way_stand(name: str) -> object:
     """The vehicle with rigid arms and all four rotors clockwise: on the test stand the four rotors then see the
     same air in their own axes, so the body's load is four times one rotor's (plus the body drag), and the arms do
-    not tilt the discs (what is left of the flexible model is its blades); balanced rotors (no 1/rev hub force)."""
+    not tilt the discs, in bending or twist (what is left of the flexible model is its blades); balanced rotors (no
+    1/rev hub force)."""
     v = load_vehicle(find_vehicle(name)).with_balanced_rotors()
-    return v.with_changes(rotors=tuple(replace(r, spin="cw") for r in v.rotors), arm={"modes": 0, "damping_ratio": ()})
+    return v.with_changes(rotors=tuple(replace(r, spin="cw") for r in v.rotors),
+                         arm={"modes": 0, "damping_ratio": (), "torsion_modes": 0})
 
 
 def first_harmonics(psi, values) -> np.ndarray:
@@ -283,9 +285,10 @@ def test_gyroscopic_flapping_of_a_swivelling_rotor_matches_the_flexible_blades()
     The rotor centre, 3 cm above the swivel axis, swings at 5 cm/s: an edgewise flow that flaps the blade by 1 %
     of this (both models have it).  Tolerance 0.5 % of the 1/rev amplitude and of the coning (the flexible
     blade's lag mode, the two-blade rotor's 2/rev, the swivel turning by 4 deg over the fit); measured 0.13 % and
-    0.01 % (no gravity: no blade weight).  xsf_carbon with rigid arms (their bending would turn the disc too)."""
+    0.01 % (no gravity: no blade weight).  xsf_carbon with rigid arms (their bending and twist would turn the disc
+    too)."""
     v = load_vehicle(find_vehicle("xsf_carbon")).with_balanced_rotors()
-    vehicle = v.with_changes(arm={"modes": 0, "damping_ratio": ()},
+    vehicle = v.with_changes(arm={"modes": 0, "damping_ratio": (), "torsion_modes": 0},
                              rotor={"swivel_max_deg": 60.0, "swivel_rate_max_deg_s": 100.0})
     w = vehicle.rotor.hover_speed_rad_s
     results = {}

@@ -249,7 +249,11 @@ def test_carbon_arm_1rev_on_the_stand_against_the_resonance_estimate(carbon):
     moment F e, static tip deflection F e L^2 / (2 EI) = 1.5 e / L of the lateral one, through the vertical mode
     (91.81 Hz, zeta 2.82 %): 4.8 um.  That mode carries the blades' flap (13 % of its energy), which the SDOF
     leaves out: tolerance 15 % (measured +7 % and +1 %).  The 2/rev line is far below (the periodic coupling's
-    sideband: 0.2 nm, under 1e-3 of the 1/rev)."""
+    sideband: 0.2 nm, under 1e-3 of the 1/rev).
+
+    The arms are rigid in torsion here, as the SDOF's beam: their twist turns the rotor, a mast height above the arm's
+    axis, sideways too (docs/model.md, "Arm torsion in flight")."""
+    carbon = carbon.with_changes(arm={"torsion_modes": 0})
     omega = carbon.rotor.hover_speed_rad_s
     lin = linearise_hover(FlexibleModel(carbon, fixed_base=True), omega)
     on_arm = np.array([b == "arm1" for b in lin.bodies])

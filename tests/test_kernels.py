@@ -82,7 +82,10 @@ def assert_same_system(ref, fast, tol=ASSEMBLY_TOL):
     assert np.max(np.abs(f - f_ref) / w) < tol * np.max(np.abs(f_ref) / w)
     assert np.max(np.abs(k - k_ref)) <= tol * max(np.max(np.abs(k_ref)), 1e-300)
     assert np.max(np.abs(c - c_ref)) <= DAMPING_TOL * max(np.max(np.abs(c_ref)), 1e-300)
-    assert np.allclose(np.linalg.solve(m, f), np.linalg.solve(m_ref, f_ref), rtol=1e-10, atol=1e-10)
+    # the accelerations, in the metric of M again: their raw components span the torsion coordinate's 7.5e-5 kg m^2
+    # to the body's 2.2 kg, so a raw comparison would measure M's conditioning (1e4-1e7), not the assembly
+    acc, acc_ref = np.linalg.solve(m, f), np.linalg.solve(m_ref, f_ref)
+    assert np.max(np.abs(w * (acc - acc_ref))) < 1e-10 * np.max(np.abs(w * acc_ref))
 
 
 @pytest.mark.parametrize("modes, lag_modes", [(1, 1), (2, 2), (3, 3), (4, 4), (2, 1), (3, 1), (2, 0)])
@@ -90,6 +93,19 @@ def test_fast_assembly_matches_reference(xsf, modes, lag_modes):
     ref, fast = models(xsf.with_modes(modes, lag_modes))
     rng = np.random.default_rng(10 * modes + lag_modes)
     for on_ground in (False, False, False, False, True):
+        state = random_state(rng, fast.layout.flexible_dofs, on_ground)
+        assert_same_system(assemble(ref, state), assemble(fast, state))
+
+
+@pytest.mark.parametrize("arm_modes, torsion_modes", [(0, 1), (2, 0)])
+def test_fast_assembly_matches_reference_with_and_without_torsion(xsf, arm_modes, torsion_modes):
+    """The arm's torsion coordinate alone (arms rigid in bending) and bending without torsion."""
+    vehicle = xsf.with_changes(arm={"modes": arm_modes, "damping_ratio": (0.02,) * arm_modes,
+                                    "torsion_modes": torsion_modes})
+    ref, fast = models(vehicle)
+    assert fast.layout.arm_dofs == 2 * arm_modes + torsion_modes
+    rng = np.random.default_rng(7 + arm_modes)
+    for on_ground in (False, False, True):
         state = random_state(rng, fast.layout.flexible_dofs, on_ground)
         assert_same_system(assemble(ref, state), assemble(fast, state))
 

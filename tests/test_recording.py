@@ -418,7 +418,8 @@ def test_geometry_of_undeformed_rotors(vehicle):
 
 
 def test_geometry_of_deflected_blades_and_arm_slope(flexible_run, vehicle):
-    """Blade deflections on an undeflected arm at zero azimuth, and the mast leaning with the arm's tip slope."""
+    """Blade deflections on an undeflected arm at zero azimuth, and the mast leaning with the arm's tip slopes and
+    twist."""
     sim, state, k = flexible_run.sim, flexible_run.states[-1], 5.0
     layout, strips = sim.layout, scene_strips(sim, exaggeration=k)
     tables, _, _ = build_tables(vehicle)
@@ -440,9 +441,13 @@ def test_geometry_of_deflected_blades_and_arm_slope(flexible_run, vehicle):
         slope = k * dphi @ q[o + n : o + 2 * n]  # w'(L), exaggerated
         assert slope < 0.0  # hovering: the arm bends up, its tip section tilts the mast inwards
         local = tables.arm_frame[j].T @ (arms[0, j, -1] - arms[0, j, -2])  # mast, arm axes
-        lateral_slope = k * dphi @ q[o : o + n]
-        lean = mast * math.sin(slope)
-        expected = [lean * math.cos(lateral_slope), lean * math.sin(lateral_slope), -mast * math.cos(slope)]
+        lateral_slope, twist = k * dphi @ q[o : o + n], k * q[o + 2 * n]
+        c, s = math.cos(twist), math.sin(twist)  # the arm's twist turns the mast about the arm's axis first
+        mast_x, mast_y, mast_z = 0.0, mast * s, -mast * c
+        lean = mast_x * math.cos(slope) - mast_z * math.sin(slope)  # then R_y(-slope), then R_z(lateral_slope)
+        expected = [lean * math.cos(lateral_slope) - mast_y * math.sin(lateral_slope),
+                    lean * math.sin(lateral_slope) + mast_y * math.cos(lateral_slope),
+                    mast_x * math.sin(slope) + mast_z * math.cos(slope)]
         np.testing.assert_allclose(local, expected, atol=1e-12)
 
 

@@ -259,11 +259,12 @@ def test_shipped_lift_coefficient_balances_the_weight_at_hover(shipped):
 
 
 def test_carbon_build_differs_from_the_paper_vehicle_in_stiffness_and_modes_only():
-    # xsf_carbon.toml is "the same geometry and masses" as xsf.toml: what differs is the name, E and the modes kept.
+    # xsf_carbon.toml is "the same geometry and masses" as xsf.toml: what differs is the name, E and G and the modes
+    # kept.
     xsf, carbon = _leaves(asdict(load_vehicle(XSF))), _leaves(asdict(load_vehicle(CARBON)))
     differing = {k.split("[")[0] for k in xsf.keys() | carbon.keys() if xsf.get(k) != carbon.get(k)}
     assert differing == {
-        "name", "source", "arm.youngs_modulus_pa", "arm.modes", "arm.damping_ratio",
+        "name", "source", "arm.youngs_modulus_pa", "arm.shear_modulus_pa", "arm.modes", "arm.damping_ratio",
         "blade.youngs_modulus_pa", "blade.modes", "blade.damping_ratio",
     }
 
@@ -315,6 +316,19 @@ def test_carbon_on_its_base_equals_its_full_file():
     # The carbon build written on xsf.toml loads to the same Vehicle as its earlier file of every value.
     carbon = load_vehicle(CARBON)
     assert carbon == replace(load_vehicle(CARBON_FULL), source=str(CARBON))
+
+
+def test_a_file_without_the_torsion_fields_gets_an_isotropic_tube_with_one_torsion_mode(tmp_path):
+    # The torsion fields are optional (vehicle files written before them load): G = E / 2 (1 + 0.3), one torsion
+    # mode damped like the first bending mode.
+    text = XSF.read_text(encoding="utf-8")
+    kept = [line for line in text.splitlines()
+            if not line.startswith(("shear_modulus_pa", "torsion_modes", "torsion_damping_ratio"))]
+    old = load_vehicle(write(tmp_path / "old.toml", "\n".join(kept) + "\n"))
+    shipped = load_vehicle(XSF)
+    assert old.arm.shear_modulus_pa == pytest.approx(shipped.arm.youngs_modulus_pa / 2.6, rel=1e-12)
+    assert old.arm.torsion_modes == 1
+    assert old.arm.torsion_damping_ratio == shipped.arm.damping_ratio[0]
 
 
 def write(path: Path, text: str) -> Path:
@@ -516,6 +530,12 @@ BAD_FILES = [
     pytest.param(set_key("[[rotors]]", "number", "0", 3), "rotors[3].number must be at least 1", id="rotor-number-0"),
     pytest.param(drop_table("[[rotors]]", 3), "rotors must be a list of exactly four", id="three-rotors"),
     pytest.param(duplicate_table("[[rotors]]", 3), "rotors must be a list of exactly four", id="five-rotors"),
+    # the arm's torsion
+    pytest.param(set_key("arm", "torsion_modes", "2"), "arm.torsion_modes must be 0 or 1", id="two-torsion-modes"),
+    pytest.param(set_key("arm", "shear_modulus_pa", "-4e8"), "arm.shear_modulus_pa must be positive",
+                 id="negative-shear-modulus"),
+    pytest.param(set_key("arm", "torsion_damping_ratio", "1.5"), "arm.torsion_damping_ratio must be a damping ratio",
+                 id="torsion-damping-over-1"),
     # the rotors' balance ([rotor.balance])
     pytest.param(drop_table("rotor.balance"), "rotor.balance is missing", id="missing-balance"),
     pytest.param(set_key("rotor.balance", "grade_mm_s", "-6.3"), "rotor.balance.grade_mm_s must not be negative",

@@ -67,6 +67,9 @@ class Arm:
     tip_rotary_inertia_kg_m2: float
     modes: int
     damping_ratio: tuple[float, ...]
+    shear_modulus_pa: float
+    torsion_modes: int  # 0 (torsionally rigid) or 1: the first torsion mode, tip inertia on a light shaft
+    torsion_damping_ratio: float
 
     @property
     def area_m2(self) -> float:
@@ -88,6 +91,11 @@ class Arm:
     def bending_stiffness_nm2(self) -> float:
         """EI, the same in both bending directions for a round tube."""
         return self.youngs_modulus_pa * self.second_moment_m4
+
+    @property
+    def torsion_stiffness_nm2(self) -> float:
+        """GJ with J = 2 I, the polar second moment of the round tube."""
+        return self.shear_modulus_pa * 2.0 * self.second_moment_m4
 
 
 @dataclass(frozen=True)
@@ -199,6 +207,8 @@ class RotorPlacement:
         return 1.0 if self.spin == "cw" else -1.0
 
 
+ISOTROPIC_POISSON = 0.3  # the arm's shear modulus when a file gives none: G = E / 2 (1 + nu)
+DEFAULT_ARM_DAMPING = 0.02  # the torsion damping ratio of a file that gives none and has no arm bending modes
 RIM_CONTACTS_PER_ROTOR = 6  # default contact points on each rotor disc's rim
 BODY_TOP_CONTACTS = 4  # default contact points on the rim of the central body's top face
 
@@ -307,6 +317,18 @@ class Vehicle:
         return self.arm.tip_mass_kg + self.rotor.hub_mass_kg + 2.0 * self.blade.mass_kg
 
     @property
+    def inertia_at_arm_tip_kg_m2(self) -> float:
+        """Rotary inertia of everything at the arm tip (stator, hub, blades) about a bending axis or the arm's axis
+        through the tip: the stator's, the spinning parts' mean transverse inertia (half their polar inertia: a disc;
+        a two-blade rotor's varies at 2/rev about it) and their mass times the mast height squared (the rotor plane
+        sits above the arm's axis)."""
+        b, r = self.blade, self.rotor
+        blade_polar = 2.0 * b.mass_per_length_kg_m * ((b.hub_radius_m + b.length_m) ** 3 - b.hub_radius_m**3) / 3.0
+        hub_polar = r.hub_mass_kg * r.hub_radius_of_gyration_m**2
+        return (self.arm.tip_rotary_inertia_kg_m2 + 0.5 * (blade_polar + hub_polar)
+                + self.rotor_mass_kg * r.mast_height_m**2)
+
+    @property
     def rotor_mass_kg(self) -> float:
         """The spinning mass of one rotor: hub (motor bell) and both blades."""
         return self.rotor.hub_mass_kg + 2.0 * self.blade.mass_kg
@@ -370,9 +392,10 @@ class Vehicle:
 
     def with_modes(self, modes: int, lag_modes: int | None = None) -> "Vehicle":
         """A copy with ``modes`` per bending direction on the arms and in flap, ``lag_modes`` (default: the same) in
-        lag, each damped like this vehicle's first mode."""
+        lag, each damped like this vehicle's first mode, and the arms' torsion mode if ``modes`` > 0."""
         return self.with_changes(
-            arm={"modes": modes, "damping_ratio": tuple(self.arm.damping_ratio[:1]) * modes},
+            arm={"modes": modes, "damping_ratio": tuple(self.arm.damping_ratio[:1]) * modes,
+                 "torsion_modes": min(modes, 1)},
             blade={"modes": modes, "damping_ratio": tuple(self.blade.damping_ratio[:1]) * modes,
                    "lag_modes": modes if lag_modes is None else lag_modes},
         )
@@ -637,6 +660,23 @@ class _Section:
             raise VehicleError(f"unknown key(s) in {where}: {', '.join(unknown)}", self._path(unknown[0]))
 
 
+def _arm_torsion(s: "_Section", arm_modes: int) -> dict[str, Any]:
+    """The arm's torsion fields, each optional: an isotropic tube (G = E / 2 (1 + ISOTROPIC_POISSON)), one torsion
+    mode, damped like the first bending mode (``DEFAULT_ARM_DAMPING`` without bending modes)."""
+    shear = (s.number("shear_modulus_pa", positive=True) if "shear_modulus_pa" in s.data
+             else s.number("youngs_modulus_pa", positive=True) / (2.0 * (1.0 + ISOTROPIC_POISSON)))
+    modes = s.integer("torsion_modes", minimum=0) if "torsion_modes" in s.data else 1
+    if modes > 1:
+        raise s._error("torsion_modes", f"must be 0 or 1 (the first torsion mode), got {modes}")
+    if "torsion_damping_ratio" in s.data:
+        ratio = s.number("torsion_damping_ratio", non_negative=True)
+        if ratio >= 1.0:
+            raise s._error("torsion_damping_ratio", f"must be a damping ratio in [0, 1), got {ratio!r}")
+    else:
+        ratio = (s.ratios("damping_ratio", arm_modes) or (DEFAULT_ARM_DAMPING,))[0]
+    return {"shear_modulus_pa": shear, "torsion_modes": modes, "torsion_damping_ratio": ratio}
+
+
 def _vehicle_from_dict(data: dict[str, Any], source: str) -> Vehicle:
     top = _Section(data, "")
     top.used.add("notes")
@@ -660,6 +700,7 @@ def _vehicle_from_dict(data: dict[str, Any], source: str) -> Vehicle:
         tip_rotary_inertia_kg_m2=s.number("tip_rotary_inertia_kg_m2", non_negative=True),
         modes=arm_modes,
         damping_ratio=s.ratios("damping_ratio", arm_modes),
+        **_arm_torsion(s, arm_modes),
     )
     s.finish()
 
@@ -870,6 +911,10 @@ def _check_vehicle(v: Vehicle) -> None:
         raise VehicleError("blade geometry is empty")
     if v.blade.thickness_m > v.blade.chord_m:
         raise VehicleError("blade.thickness_m exceeds blade.chord_m (flap must be the soft direction)")
+    if v.arm.torsion_modes and v.inertia_at_arm_tip_kg_m2 <= 0.0:
+        raise VehicleError("arm.torsion_modes = 1 needs an inertia about the arm's axis at its tip (the model leaves "
+                           "out the tube's own): give arm.tip_rotary_inertia_kg_m2 or the rotor some, or set "
+                           "arm.torsion_modes = 0", "arm.torsion_modes")
     if v.blade.lag_modes > v.blade.modes:
         raise VehicleError(
             f"blade.lag_modes ({v.blade.lag_modes}) must not exceed blade.modes ({v.blade.modes}): lag is the stiff "

@@ -6,8 +6,9 @@ reads the same tables (``structure.build_tables``) but shares no kinematics code
 their time derivatives are taken by the chain rule on the angles (dR/dt = R'(theta) thetadot), not by angular
 velocities.  For rotor j, in arm axes, a point carried by the arm tip is
 
-    p = t(q) + R_u(q) w,   R_u = R_z(theta_z) R_y(theta_y),  theta_z = sum phi_k'(L) q_lat,k,
-                                                              theta_y = -sum phi_k'(L) q_vert,k
+    p = t(q) + R_u(q) w,   R_u = R_z(theta_z) R_y(theta_y) R_x(theta_x),  theta_z = sum phi_k'(L) q_lat,k,
+                                                                          theta_y = -sum phi_k'(L) q_vert,k,
+                                                                          theta_x = q_t (the torsion coordinate)
     w = R_x(beta) (m0 + R_z(psi) rho)   (hub ring and blade points; stator points: w constant)
 
 so pdot = tdot + Rdot_u w + R_u wdot and the acceleration at qddot = 0 is Rddot_u w + 2 Rdot_u wdot + R_u wddot
@@ -163,12 +164,14 @@ def assemble_reference(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass,
         psi, beta, betad, betadd = rotor[j, 2], rotor[j, 3], rotor[j, 4], rotor[j, 5]
         sgn = T.spin_sign[j]
         psid, psidd = sgn * speed, sgn * speed_dot
-        arm_idx = np.arange(oa, oa + 2 * nam)
+        ntor = R.torsion_modes
+        narm = 2 * nam + ntor
+        arm_idx = np.arange(oa, oa + narm)
         # ---- arm points
         for i in range(T.arm_x.shape[0]):
             p = np.array([T.arm_x[i], 0.0, 0.0])
             pd = np.zeros(3)
-            jac = np.zeros((3, 2 * nam))
+            jac = np.zeros((3, narm))  # torsion: the arm's points stay on its axis
             for k in range(nam):
                 ph = T.arm_phi[k, i]
                 p += ph * (q[oa - 6 + k] * ey + q[oa - 6 + nam + k] * ez)
@@ -189,12 +192,18 @@ def assemble_reference(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass,
             thzd += b * qd[oa - 6 + k]
             thy -= b * q[oa - 6 + nam + k]
             thyd -= b * qd[oa - 6 + nam + k]
+        thx = q[oa - 6 + 2 * nam] if ntor else 0.0
+        thxd = qd[oa - 6 + 2 * nam] if ntor else 0.0
         rz0, rz1, rz2 = _rot(2, thz, 0), _rot(2, thz, 1), _rot(2, thz, 2)
         ry0, ry1, ry2 = _rot(1, thy, 0), _rot(1, thy, 1), _rot(1, thy, 2)
-        ru = rz0 @ ry0
-        ru_z, ru_y = rz1 @ ry0, rz0 @ ry1  # dR_u/dtheta_z, dR_u/dtheta_y
-        rud = ru_z * thzd + ru_y * thyd
-        rudd = (rz2 @ ry0) * thzd * thzd + 2.0 * (rz1 @ ry1) * thzd * thyd + (rz0 @ ry2) * thyd * thyd
+        rt0, rt1, rt2 = _rot(0, thx, 0), _rot(0, thx, 1), _rot(0, thx, 2)
+        ru = rz0 @ ry0 @ rt0
+        # dR_u/dtheta_z, dR_u/dtheta_y, dR_u/dtheta_x
+        ru_z, ru_y, ru_x = rz1 @ ry0 @ rt0, rz0 @ ry1 @ rt0, rz0 @ ry0 @ rt1
+        rud = ru_z * thzd + ru_y * thyd + ru_x * thxd
+        rudd = ((rz2 @ ry0 @ rt0) * thzd * thzd + (rz0 @ ry2 @ rt0) * thyd * thyd + (rz0 @ ry0 @ rt2) * thxd * thxd
+                + 2.0 * (rz1 @ ry1 @ rt0) * thzd * thyd + 2.0 * (rz1 @ ry0 @ rt1) * thzd * thxd
+                + 2.0 * (rz0 @ ry1 @ rt1) * thyd * thxd)
         rx0, rx1, rx2 = _rot(0, beta, 0), _rot(0, beta, 1), _rot(0, beta, 2)
         m0 = np.array([0.0, 0.0, -mast])
 
@@ -203,13 +212,15 @@ def assemble_reference(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass,
             p = t + ru @ w
             pd = td + rud @ w + ru @ wd
             pb = rudd @ w + 2.0 * rud @ wd + ru @ wb
-            jac = np.zeros((3, 2 * nam + jw.shape[1]))
+            jac = np.zeros((3, narm + jw.shape[1]))
             for k in range(nam):
                 b = T.arm_dphi_tip[k]
                 a = T.arm_phi_tip[k]
                 jac[:, k] = a * ey + b * (ru_z @ w)
                 jac[:, nam + k] = a * ez - b * (ru_y @ w)
-            jac[:, 2 * nam:] = ru @ jw
+            if ntor:
+                jac[:, 2 * nam] = ru_x @ w
+            jac[:, narm:] = ru @ jw
             _add_point(mi, root + c @ p, c @ pd, c @ pb, force, c @ jac, idx, om, mass, rhs)
 
         none = np.zeros((3, 0))
@@ -306,6 +317,11 @@ def assemble_reference(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass,
         rate2 = om @ om - (om @ axis) ** 2
         for d in range(2):
             _elastic(oa + d * nam, nam, T.arm_k, T.arm_kg, T.arm_c[d], rate2, q, qd, kt, ct, rhs)
+        if ntor:
+            g = oa + 2 * nam
+            kt[g, g] += T.arm_torsion_k
+            ct[g, g] += T.arm_torsion_c
+            rhs[g] -= T.arm_torsion_k * q[g - 6] + T.arm_torsion_c * qd[g - 6]
     if T.fixed_base > 0.0:
         for i in range(6):
             rhs[i] = 0.0

@@ -33,6 +33,7 @@ class SceneGeometry:
         self.mast_m = vehicle.rotor.mast_height_m
         self.exaggeration = float(exaggeration)
         self.arm_modes, self.per_rotor = layout.arm_modes, layout.per_rotor
+        self.torsion_modes = layout.torsion_modes
         self.blade_lag_modes, self.blade_modes = layout.blade_lag_modes, layout.blade_modes
         arm, blade = vehicle.arm, vehicle.blade
         if disc.arm_table is not None:
@@ -68,10 +69,12 @@ class SceneGeometry:
         vertical = q[..., nam : 2 * nam] @ self.arm_phi
         arm = np.stack([np.broadcast_to(self.arm_x, lateral.shape), lateral, vertical], axis=-1)
         tip = arm[..., -1, :]  # (F, 4, 3), arm axes
-        section = _rot_z(q[..., :nam] @ self.arm_dphi_tip) @ _rot_y(-(q[..., nam : 2 * nam] @ self.arm_dphi_tip))
+        twist = q[..., 2 * nam] if self.torsion_modes else np.zeros(q.shape[:2])
+        section = (_rot_z(q[..., :nam] @ self.arm_dphi_tip) @ _rot_y(-(q[..., nam : 2 * nam] @ self.arm_dphi_tip))
+                   @ _rot_x(twist))
         carrier = section @ _rot_x(swivel_rad)  # rotor frame (before the azimuth) -> arm axes: R_u R_x(beta)
         centre = tip - self.mast_m * carrier[..., :, 2]
-        start = 2 * nam + (nbl + nbm) * np.arange(2)
+        start = 2 * nam + self.torsion_modes + (nbl + nbm) * np.arange(2)
         lag = np.stack([q[..., s : s + nbl] @ self.blade_phi[:nbl] for s in start], axis=2)  # (F, 4, 2, Nb)
         flap = np.stack([q[..., s + nbl : s + nbl + nbm] @ self.blade_phi for s in start], axis=2)
         psi = azimuth_rad[..., None, None] + np.array([0.0, math.pi])[:, None]  # (F, 4, 2, 1)

@@ -26,7 +26,8 @@ parasitic drag acts at O_c.
 
 Kinematic chain of a point carried by rotor j (arm axes, then rotated to body axes by the constant C_j):
 
-    p = t(q_f) + R_u(q_f) w,   R_u = R_z(v'(L)) R_y(-w'(L))      (paper eq. 4, 8: tip section rotation)
+    p = t(q_f) + R_u(q_f) w,   R_u = R_z(v'(L)) R_y(-w'(L)) R_x(q_t)   (paper eq. 4, 8: tip section rotation;
+                                                                      q_t the arm's torsion, structure.py)
     w = R_x(beta_j) (m0 + R_z(psi_j) rho),  rho = (r, phi q_lag, phi q_flap)   (paper eq. 5-7, 10)
 
 with t, theta the arm tip's deflection and rotation, beta_j the swivel, psi_j the blade azimuth, m0 the mast.
@@ -155,17 +156,22 @@ def _rotor_motion(rotor, j, spin_sign):
 
 
 @generic_kernel
-def _arm_tip(phi_tip, dphi_tip, q, qd, o, nam, arm_length):
-    """Arm tip deflection t, its rate, section rotation R_u (rows), the axis ey1, omega_u and its bias (arm axes).
+def _arm_tip(phi_tip, dphi_tip, q, qd, o, nam, ntor, arm_length):
+    """Arm tip deflection t, its rate, section rotation R_u (rows), the axes ey1 and ex2, omega_u and its bias (arm
+    axes).
 
-    R_u = R_z(theta_z) R_y(theta_y), an exact rotation (lateral slope v'(L) = theta_z, vertical slope
-    w'(L) = -theta_y).  The paper's R_u = I - [eps]x (eq. 8) is not orthogonal: on a spinning rotor its
-    O(theta^2) error is a negative stiffness I_R w^2 larger than the arm's own, so the linearised rotation is not
-    used (docs/model.md).  omega_u = thzd e_z + thyd ey1 with ey1 = R_z e_y, the axis of the second rotation; the
-    bias of its rate (qddot = 0) is thyd thzd e_z x ey1.
+    R_u = R_z(theta_z) R_y(theta_y) R_x(theta_x), an exact rotation (lateral slope v'(L) = theta_z, vertical slope
+    w'(L) = -theta_y, the twist theta_x = q_t, the arm's torsion coordinate after its 2 nam bending ones when
+    ``ntor`` = 1).  The paper's R_u = I - [eps]x (eq. 8) is not orthogonal: on a spinning rotor its O(theta^2) error
+    is a negative stiffness I_R w^2 larger than the arm's own, so the linearised rotation is not used
+    (docs/model.md).  omega_u = thzd e_z + thyd ey1 + thxd ex2 with ey1 = R_z e_y and ex2 = R_z R_y e_x, the axes
+    of the second and third rotations; the bias of its rate (qddot = 0) is
+    thyd thzd e_z x ey1 + thxd (thzd e_z + thyd ey1) x ex2.
     """
     ty = tz = tyd = tzd = 0.0
     thz = thy = thzd = thyd = 0.0
+    thx = q[o + 2 * nam] if ntor else 0.0
+    thxd = qd[o + 2 * nam] if ntor else 0.0
     for k in range(nam):
         a, b = phi_tip[k], dphi_tip[k]
         ql, qv = q[o + k], q[o + nam + k]
@@ -180,11 +186,16 @@ def _arm_tip(phi_tip, dphi_tip, q, qd, o, nam, arm_length):
         thyd -= b * qdv
     cz, sz = math.cos(thz), math.sin(thz)
     cy, sy = math.cos(thy), math.sin(thy)
-    ru = ((cz * cy, -sz, cz * sy), (sz * cy, cz, sz * sy), (-sy, 0.0, cy))
+    cx, sx = math.cos(thx), math.sin(thx)
+    ru = ((cz * cy, -sz * cx + cz * sy * sx, sz * sx + cz * sy * cx),
+          (sz * cy, cz * cx + sz * sy * sx, -cz * sx + sz * sy * cx),
+          (-sy, cy * sx, cy * cx))
     ey1 = (-sz, cz, 0.0)
-    omu = (thyd * ey1[0], thyd * ey1[1], thzd)
-    omub = (-thyd * thzd * cz, -thyd * thzd * sz, 0.0)
-    return (arm_length, ty, tz), (0.0, tyd, tzd), ru, ey1, omu, omub
+    ex2 = (cz * cy, sz * cy, -sy)
+    omu = (thyd * ey1[0] + thxd * ex2[0], thyd * ey1[1] + thxd * ex2[1], thzd + thxd * ex2[2])
+    turn = _cross((thyd * ey1[0], thyd * ey1[1], thzd), ex2)  # (thzd e_z + thyd ey1) x ex2
+    omub = (-thyd * thzd * cz + thxd * turn[0], -thyd * thzd * sz + thxd * turn[1], thxd * turn[2])
+    return (arm_length, ty, tz), (0.0, tyd, tzd), ru, ey1, ex2, omu, omub
 
 
 @generic_kernel
@@ -596,31 +607,34 @@ def imbalance_load(static, couple, psid, psidd):
 
 
 @generic_kernel
-def _arm_column(c, nam, phi_tip, dphi_tip, ey1):
-    """Arm-mode column c of a rotor block: (mode k, direction d, tip shape a_k, B_c).
+def _arm_column(c, nam, phi_tip, dphi_tip, ey1, ex2):
+    """Arm column c of a rotor block: (mode k, direction d, tip shape a_k, B_c).
 
     A point on the arm has J_c = phi_k(x) d (d = e_y lateral, e_z vertical); a point carried by the tip at W = R_u w
-    has J_c = a_k d + B_c x W with B_c = phi_k'(L) e_z (lateral) or -phi_k'(L) ey1 (vertical), arm axes.
+    has J_c = a_k d + B_c x W with B_c = phi_k'(L) e_z (lateral) or -phi_k'(L) ey1 (vertical), arm axes.  The
+    torsion column (c = 2 nam) twists the tip section only: d = 0, a = 0, B = ex2 (the arm's points lie on its
+    axis, which torsion does not move; k = 0 is not used).
     """
     if c < nam:
         b = dphi_tip[c]
         return c, (0.0, 1.0, 0.0), phi_tip[c], (0.0, 0.0, b)
+    if c >= 2 * nam:
+        return 0, ZERO3, 0.0, ex2
     k = c - nam
     b = dphi_tip[k]
     return k, (0.0, 0.0, 1.0), phi_tip[k], (-b * ey1[0], -b * ey1[1], -b * ey1[2])
 
 
 @generic_kernel
-def _blade_columns(nam, nbm, blade_mphi, blade_mphiphi, arm_phi_tip, arm_dphi_tip, frame, base, bo, rb, nbl, nj,
-                   rot, c0, ey1, mom, mass, rhs):
+def _blade_columns(nam, narm, nbm, blade_mphi, blade_mphiphi, arm_phi_tip, arm_dphi_tip, frame, base, bo, rb, nbl,
+                   nj, rot, c0, ey1, ex2, mom, mass, rhs):
     """One blade's mode columns of its rotor block: J = phi_k(r) u, u the blade's lag axis R e_y for its first
     ``nbl`` coordinates (from local index ``bo``), the rotor axis R e_z for the flap ones.  From its moments
     (``mom[rb + k]`` = F_k = sum m phi_k W, ``mom[rb + nbm + k]`` = L_k = sum phi_k e): M_t,k = (sum m phi_k) u,
     M_theta,k = (sum m phi_k c0 + F_k) x u, M_arm c,k = (sum m phi_k) a_c u.d_c + u.(B_c x F_k), f_k = u.L_k and
     the constant modal mass sum m phi_k phi_l within one direction (lag and flap are orthogonal), body axes for the
-    rigid rows.  ``nam``, ``nbm``: arm modes per direction and blade flap modes; the arrays are the tables' own
-    (``structure.FLEXIBLE_FIELDS``)."""
-    na = 2 * nam
+    rigid rows.  ``nam``, ``narm``, ``nbm``: arm modes per bending direction, arm coordinates (with the torsion one)
+    and blade flap modes; the arrays are the tables' own (``structure.FLEXIBLE_FIELDS``)."""
     for dd in range(2):
         u = (rot[0][1], rot[1][1], rot[2][1]) if dd == 0 else (rot[0][2], rot[1][2], rot[2][2])
         nd = nbl if dd == 0 else nbm
@@ -636,11 +650,11 @@ def _blade_columns(nam, nbm, blade_mphi, blade_mphiphi, arm_phi_tip, arm_dphi_ti
                 mass[i, g] = mass[g, i] = tvb[i]
                 mass[3 + i, g] = mass[g, 3 + i] = rvb[i]
             rhs[g] = _dot(u, l_k)
-            for ca in range(na):
-                _, d, a, bc = _arm_column(ca, nam, arm_phi_tip, arm_dphi_tip, ey1)
+            for ca in range(narm):
+                _, d, a, bc = _arm_column(ca, nam, arm_phi_tip, arm_dphi_tip, ey1, ex2)
                 val = mb * a * _dot(u, d) + _dot(u, _cross(bc, f_k))
                 mass[g, base + ca] = mass[base + ca, g] = val
-            for c2 in range(na, nj):
+            for c2 in range(narm, nj):
                 mass[g, base + c2] = 0.0
             for k2 in range(nd):
                 mass[g, base + first + k2] = blade_mphiphi[k, k2]
@@ -659,7 +673,8 @@ def _rotor_blocks(q, qd, rotor, T, omega, g_body, v_air, down, height, aero, mas
     nam = lay.arm_modes
     nbm = lay.flap_modes
     nbl = lay.lag_modes  # at most nbm
-    na = 2 * nam
+    na = 2 * nam  # the arm's bending coordinates, and its rows of ``mom``
+    narm = na + lay.torsion_modes  # all its coordinates
     nj = lay.per_rotor
     for j in range(ROTORS):
         base = lay.arm_first[j]
@@ -671,7 +686,8 @@ def _rotor_blocks(q, qd, rotor, T, omega, g_body, v_air, down, height, aero, mas
         sgn = T.spin_sign[j]
         speed, psid, psidd, psi, beta, betad, betadd, cb, sbeta = _rotor_motion(rotor, j, sgn)
         mast = T.mast
-        tip, tipd, ru, ey1, omu, omub = _arm_tip(T.arm_phi_tip, T.arm_dphi_tip, q, qd, o, nam, T.arm_length)
+        tip, tipd, ru, ey1, ex2, omu, omub = _arm_tip(T.arm_phi_tip, T.arm_dphi_tip, q, qd, o, nam, lay.torsion_modes,
+                                                      T.arm_length)
         c0 = (ra[0] + tip[0], ra[1] + tip[1], ra[2] + tip[2])
         # ---- the arm's points in closed form (``_beam_add``): beam axes = arm axes, origin the root (fixed in the
         # body)
@@ -742,8 +758,8 @@ def _rotor_blocks(q, qd, rotor, T, omega, g_body, v_air, down, height, aero, mas
                 thrust += tb
                 torque += qb
                 slope += sb
-            _blade_columns(nam, nbm, T.blade_mphi, T.blade_mphiphi, T.arm_phi_tip, T.arm_dphi_tip, frame, base, bo, rb,
-                           nbl, nj, rot, c0, ey1, mom, mass, rhs)
+            _blade_columns(nam, narm, nbm, T.blade_mphi, T.blade_mphiphi, T.arm_phi_tip, T.arm_dphi_tip, frame, base, bo,
+                           rb, nbl, nj, rot, c0, ey1, ex2, mom, mass, rhs)
             ax = om_h[0] * rot[0][0] + om_h[1] * rot[1][0] + om_h[2] * rot[2][0]  # along the span axis R e_x
             wperp2 = _dot(om_h, om_h) - ax * ax
             _elastic_block(base + bo, nbl, T.blade_k[0], T.blade_kg, T.blade_c[0], wperp2, q, qd, kt, ct, rhs)
@@ -800,14 +816,15 @@ def _rotor_blocks(q, qd, rotor, T, omega, g_body, v_air, down, height, aero, mas
         mass[3, 2] += stb[1]
         mass[4, 2] -= stb[0]
 
-        # ---- arm-mode columns
+        # ---- arm columns (bending modes, then the torsion coordinate, which moves no arm point: no arm moments)
         trs2 = s2[0] + s2[1] + s2[2]
-        for c in range(na):
-            k, d, a, bc = _arm_column(c, nam, T.arm_phi_tip, T.arm_dphi_tip, ey1)
+        for c in range(narm):
+            k, d, a, bc = _arm_column(c, nam, T.arm_phi_tip, T.arm_dphi_tip, ey1, ex2)
+            bending = c < na
             g = base + c
             bxs1 = _cross(bc, s1)
-            tv = _axpy(T.arm_mphi[k] + mc * a, d, bxs1)
-            p_k = (mom[k, 0], mom[k, 1], mom[k, 2])
+            tv = _axpy((T.arm_mphi[k] if bending else 0.0) + mc * a, d, bxs1)
+            p_k = (mom[k, 0], mom[k, 1], mom[k, 2]) if bending else ZERO3
             s2b = _sym_matvec(s2, bc)
             r1 = _cross(p_k, d)
             r2 = _cross(sc_, d)
@@ -822,13 +839,13 @@ def _rotor_blocks(q, qd, rotor, T, omega, g_body, v_air, down, height, aero, mas
             for i in range(3):
                 mass[i, g] = mass[g, i] = tvb[i]
                 mass[3 + i, g] = mass[g, 3 + i] = rvb[i]
-            h_k = (mom[nam + k, 0], mom[nam + k, 1], mom[nam + k, 2])
+            h_k = (mom[nam + k, 0], mom[nam + k, 1], mom[nam + k, 2]) if bending else ZERO3
             rhs[g] = _dot(d, h_k) + a * _dot(d, ec) + _dot(bc, tc)
-            for c2 in range(c, na):
-                k2, d2, a2, bc2 = _arm_column(c2, nam, T.arm_phi_tip, T.arm_dphi_tip, ey1)
+            for c2 in range(c, narm):
+                k2, d2, a2, bc2 = _arm_column(c2, nam, T.arm_phi_tip, T.arm_dphi_tip, ey1, ex2)
                 val = _dot(bc, _axpy(trs2, bc2, _axpy(-1.0, _sym_matvec(s2, bc2), ZERO3)))
                 val += a * _dot(d, _cross(bc2, s1)) + a2 * _dot(d2, bxs1)
-                if (c < nam) == (c2 < nam):
+                if c2 < na and (c < nam) == (c2 < nam):
                     val += T.arm_mphiphi[k, k2] + mc * a * a2
                 mass[g, base + c2] = mass[base + c2, g] = val
 
@@ -836,6 +853,11 @@ def _rotor_blocks(q, qd, rotor, T, omega, g_body, v_air, down, height, aero, mas
         wperp2 = _arm_perp_rate2(frame, omega)
         for d in range(2):
             _elastic_block(base + d * nam, nam, T.arm_k, T.arm_kg, T.arm_c[d], wperp2, q, qd, kt, ct, rhs)
+        if narm > na:  # torsion: GJ / L and its damping (``structure.torsion_tables``), no stiffening
+            g = base + na
+            kt[g, g] = T.arm_torsion_k
+            ct[g, g] = T.arm_torsion_c
+            rhs[g] -= T.arm_torsion_k * q[g - 6] + T.arm_torsion_c * qd[g - 6]
 
 
 @generic_kernel
@@ -848,6 +870,7 @@ def assemble_flexible(pos, quat, vel, omega, q, qd, rotor, wind, aero, T, mass, 
 
         arm point i, arm mode k:          J = phi_k(x_i) d            d = e_y (lateral), e_z (vertical)
         point carried by the tip, arm k:  J = a_k d + B_k x W          W = s - c0 = R_u w, c0 the tip point
+        the same, the arm's torsion:      J = ex2 x W                  (arm points: J = 0)
         blade point i, blade mode k:      J = phi_k(r_i) u            u = the blade's lag or the rotor's flap axis
 
     (a_k = phi_k(L), B_k = phi_k'(L) e_z or -phi_k'(L) ey1: ``_arm_column``).  Sum m P^T P and P^T e are then sums of
@@ -949,7 +972,8 @@ def deformed_points(T, q, azimuth, swivel, arm_x, arm_phi, blade_r, blade_phi, a
             p = _to_body(frame, (arm_x[i], lat, ver))
             for r in range(3):
                 arms[j, i, r] = root[r] + p[r]
-        tip, tipd, ru, ey1, omu, omub = _arm_tip(T.arm_phi_tip, T.arm_dphi_tip, q, rates, o, nam, T.arm_length)
+        tip, tipd, ru, ey1, ex2, omu, omub = _arm_tip(T.arm_phi_tip, T.arm_dphi_tip, q, rates, o, nam,
+                                                      lay.torsion_modes, T.arm_length)
         beta = swivel[j]
         cb, sbeta = math.cos(beta), math.sin(beta)
         w, _, _ = _rotor_offset(ZERO3, ZERO3, 1.0, 0.0, 0.0, 0.0, cb, sbeta, 0.0, 0.0, mast)

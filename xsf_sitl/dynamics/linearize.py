@@ -66,6 +66,7 @@ from .aero import AIR_INFLOW, AIR_TARGET, AIR_TAU
 from .context import Context
 from .flexible import R_AZIMUTH, R_SPEED
 from .models import FlexibleModel, Model
+from .structure import body_directions
 from .rotation import quat_mul_exp, quat_to_matrix
 from ..vehicle import Vehicle
 
@@ -113,7 +114,8 @@ class Linearisation:
 
     ``coordinates``: indices of the free generalised coordinates (all 6 + modal free, modal only on the stand);
     ``bodies``: their owner, "body" or the flexible body's name (``structure.body_names``), one per coordinate;
-    ``directions``: the body's direction ("rigid", "lateral", "vertical", "lag", "flap"), one per coordinate;
+    ``directions``: the body's direction ("rigid", "lateral", "vertical", "torsion", "lag", "flap"), one per
+    coordinate;
     ``rotors``: the rotor (0-3) whose arm or blade the coordinate belongs to, -1 for the body's.
     """
 
@@ -266,7 +268,7 @@ def linearise_hover(model: Model, rotor_speed_rad_s: float, azimuth_samples: int
     directions = ["rigid"] * 6
     owners = [-1] * 6
     for name, kind, first, counts in model.flexible_bodies:
-        names = ("lateral", "vertical") if kind == "arm" else ("lag", "flap")
+        names = body_directions(kind)
         rotor = int(name[len(kind)]) - 1  # "arm<j+1>", "blade<j+1><a|b>" (``structure.body_names``)
         for d, count in zip(names, counts):
             bodies += [name] * count
@@ -407,11 +409,14 @@ def component_damping(lin: Linearisation, body: str, slots: Sequence[tuple[str, 
     """Damping ratios of one flexible body's modes in the linearised vehicle, one per slot (direction, Hz of the
     clamped component mode, ``modes.modes_report``).
 
-    The body alone in the averaged linearisation with its own rotor's inflow state (every other coordinate and
-    inflow held at its trim: an arm carries its rotor's inertia, gyroscopic coupling and loads, a blade its
-    centrifugal stiffening and loads, and the inflow follows both); its structural modes are
-    matched to the slots by the kinetic energy share in the slot's direction, then by the nearest frequency
-    (an assignment problem, so that modes mixed by the rotor's gyroscopic coupling are still each used once)."""
+    The body alone in the averaged linearisation, every other coordinate held at its trim: an arm carries its
+    rotor's inertia, gyroscopic coupling and loads, with its rotor's inflow state following; a blade its
+    centrifugal stiffening and loads with its rotor's inflow held.  A blade's mode is so its motion against its
+    partner's (the two-blade rotor's differential flap and lag, whose thrust changes cancel and leave the inflow
+    alone); the collective motion, which moves the inflow, is a mode of the vehicle (``vehicle_modes``).  The
+    body's structural modes are matched to the slots by the kinetic energy share in the slot's direction, then by
+    the nearest frequency (an assignment problem, so that modes mixed by the rotor's gyroscopic coupling are still
+    each used once)."""
     from scipy.optimize import linear_sum_assignment
 
     idx = [i for i, b in enumerate(lin.bodies) if b == body]
@@ -419,7 +424,8 @@ def component_damping(lin: Linearisation, body: str, slots: Sequence[tuple[str, 
         raise ValueError(f"{body}: {len(slots)} component modes for {len(idx)} coordinates")
     sub = np.ix_(idx, idx)
     owners = [lin.directions[i] for i in idx]
-    inflow = lin.inflow.select(idx, sorted({lin.rotors[i] for i in idx}))
+    blade = body.startswith("blade")
+    inflow = lin.inflow.select(idx, [] if blade else sorted({lin.rotors[i] for i in idx}))
     modes = damped_modes(lin.mass[sub], lin.damping[sub], lin.stiffness[sub], owners, min_hz=0.0, inflow=inflow)
     if len(modes) != len(slots):
         raise ValueError(f"{body}: {len(modes)} oscillatory modes for {len(slots)} component modes")

@@ -19,7 +19,7 @@ import numpy as np
 
 from .actuators import actuator_parameters
 from .context import Context
-from .flexible import R_AZIMUTH, R_SWIVEL, assemble_flexible, workspace
+from .flexible import R_AZIMUTH, R_SPEED, R_SWIVEL, assemble_flexible, workspace
 from .integrator import block_arrow_iteration, newmark_steps
 from .jit import kernel
 from .kinematics import DeformedShapes, deformed_shapes
@@ -166,9 +166,32 @@ class _Model:
                                np.linspace(0.0, vehicle.arm.length_m, stations_per_beam),
                                np.linspace(hub, hub + vehicle.blade.length_m, stations_per_beam))
 
+    def spin_momentum(self, context: Context) -> tuple[np.ndarray, np.ndarray]:
+        """The share of the rotors' spin in the momenta, body axes: (sum m V, sum m s x V about O_c) over the
+        spinning masses, V = psid n x (s - H) (each rotor's hub ring and blade quadrature points turning at its signed
+        speed psid about its axis n through its centre H, deformed: ``deformed_shapes``).  The hub ring, centred on
+        the axis, adds psid m_h rho^2 n to the angular momentum only.  The generalised momenta are M u plus these
+        (the spin is prescribed, not a coordinate)."""
+        T = self.flexible_tables
+        q = context.x[7:] if self.layout.flexible_dofs else np.zeros(self.flexible_layout.flexible_dofs)
+        shapes = deformed_shapes(T, self.flexible_layout, self.discretisation, q, context.rotor[:, R_AZIMUTH],
+                                 context.rotor[:, R_SWIVEL], np.zeros(1), T.blade_r)
+        psid = np.asarray(T.spin_sign) * context.rotor[:, R_SPEED]
+        ring = float(np.sum(T.hub_m)) * self.vehicle.rotor.hub_radius_of_gyration_m**2
+        linear, angular = np.zeros(3), np.zeros(3)
+        for j in range(ROTORS):
+            n, centre = shapes.rotor_axes[j], shapes.rotor_centres[j]
+            points = shapes.blades[j].reshape(-1, 3)
+            velocity = psid[j] * np.cross(n, points - centre)
+            masses = np.tile(T.blade_m, shapes.blades.shape[1])
+            linear += masses @ velocity
+            angular += masses @ np.cross(points, velocity) + psid[j] * ring * n
+        return linear, angular
+
     @property
-    def flexible_bodies(self) -> list[tuple[str, str, int, tuple[int, int]]]:
-        """(name, kind, first coordinate index, modes in each of its two directions) of every flexible body."""
+    def flexible_bodies(self) -> list[tuple[str, str, int, tuple[int, ...]]]:
+        """(name, kind, first coordinate index, modes in each of its directions: ``structure.body_directions``) of every
+        flexible body."""
         return body_names(self.layout)
 
     def body_velocity(self, context: Context) -> np.ndarray:

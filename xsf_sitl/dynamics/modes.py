@@ -15,7 +15,7 @@ from typing import Any, Sequence
 
 from .linearize import AVERAGE_SAMPLES, component_damping, linearise_hover
 from .models import FlexibleModel
-from .structure import ARM_DIRECTIONS, BLADE_DIRECTIONS, discretise, retained_frequencies_hz
+from .structure import ARM_DIRECTIONS, BLADE_DIRECTIONS, body_directions, discretise, retained_frequencies_hz
 from ..vehicle import Vehicle
 
 
@@ -26,7 +26,7 @@ def modes_report(vehicle: Vehicle, rotor_speeds: Sequence[float]) -> dict[str, A
     arm, blade = vehicle.arm, vehicle.blade
     bodies: list[dict[str, Any]] = []
     for j in range(1, 5):
-        if arm.modes:
+        if arm.modes or arm.torsion_modes:
             bodies.append(
                 {
                     "name": f"arm{j}",
@@ -37,7 +37,8 @@ def modes_report(vehicle: Vehicle, rotor_speeds: Sequence[float]) -> dict[str, A
                     "tip_mass_kg": disc.arm_tip_mass_kg,
                     "tip_rotary_inertia_kg_m2": disc.arm_tip_inertia_kg_m2,
                     "EI_Nm2": {d: arm.bending_stiffness_nm2 for d in ARM_DIRECTIONS},
-                    "frequencies": _frequencies(by_speed, "arm", ARM_DIRECTIONS),
+                    "GJ_Nm2": arm.torsion_stiffness_nm2,
+                    "frequencies": _frequencies(by_speed, "arm", body_directions("arm")),
                 }
             )
         if blade.modes:

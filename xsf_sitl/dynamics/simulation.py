@@ -28,6 +28,7 @@ from ..vehicle import GRAVITY_M_S2, Vehicle
 from ..wire.hil import EXCHANGE_PERIOD_S
 
 LINEAR_BEAM_LIMIT = 0.25  # tip deflection / length beyond which the linear beam model is only qualitative
+AIR_START_CLEARANCE_M = 1.0  # ``on_ground=False``: the lowest foot this far above the ground
 
 
 class SimulationError(RuntimeError):
@@ -119,8 +120,9 @@ class Simulation:
     ``model``: "flexible" (floating-frame flexible multibody model), "rigid" (Newton-Euler), or a model object
     built by the caller.  ``step_s``: the integration step (default: the model's own step for
     ``exchange_period_s``, ``model.step_s``).  ``fixed_base`` clamps the central body in place (a test stand).
-    ``on_ground``: start resting on the landing gear with the arms sagging under their weight (else at the origin,
-    undeformed, in free fall).  ``gravity``, ``aerodynamics`` and ``centrifugal_stiffening`` switch those terms off
+    ``on_ground``: start resting on the landing gear with the arms sagging under their weight (else in the air,
+    undeformed, at rest in free fall with its lowest foot ``AIR_START_CLEARANCE_M`` above the ground, north and east
+    at the origin).  ``gravity``, ``aerodynamics`` and ``centrifugal_stiffening`` switch those terms off
     for validation runs (with a model name only); ``corrections`` is the number of Newton corrections per step
     (docs/model.md, "Time integration").  ``wind``: the air's velocity (``wind.WindModel``; None: still air, nothing
     computed), sampled at the centre body when the simulation is built and at the end of every ``step`` call, so
@@ -182,6 +184,8 @@ class Simulation:
         self._workspace = system.workspace()
         if on_ground and not system.fixed_base:
             self._rest_on_ground()
+        else:
+            self.context.x[2] = -(max(f[2] for f in vehicle.landing_gear.feet_m) + AIR_START_CLEARANCE_M)
         if wind is not None:
             self._sample_wind()
         self._initial_acceleration()
@@ -375,8 +379,8 @@ class Simulation:
         )
 
     @property
-    def flexible_bodies(self) -> list[tuple[str, str, int, tuple[int, int]]]:
-        """(name, kind, first coordinate index, modes in each of its two directions) of every flexible body."""
+    def flexible_bodies(self) -> list[tuple[str, str, int, tuple[int, ...]]]:
+        """(name, kind, first coordinate index, modes in each of its directions) of every flexible body."""
         return self.system.flexible_bodies
 
     def deformed_shapes(self, stations_per_beam: int = 8) -> DeformedShapes:
@@ -393,14 +397,16 @@ class Simulation:
         return {"kinetic": 0.5 * float(u @ mass @ u), "elastic": 0.5 * float(q @ self.system.stiffness @ q)}
 
     def momentum(self) -> tuple[np.ndarray, np.ndarray]:
-        """Linear momentum and angular momentum about the inertial origin, NED (rotors stopped: M's points)."""
+        """Linear momentum and angular momentum about the inertial origin, NED: M u and the rotors' spin
+        (``Model.spin_momentum``; the swivels' rates are left out: a test of conservation holds them still)."""
         mass = self.system.assemble(self.context).mass
         u = self.system.body_velocity(self.context)
         att = np.empty((3, 3))
         quat_to_matrix(self.context.x[3:7], att)
         g = mass @ u  # generalised momenta in body components: [p_body, h_Oc_body, ...]
-        p_ned = att @ g[0:3]
-        h_ned = att @ g[3:6] + np.cross(self.context.x[0:3], p_ned)
+        spin_p, spin_h = self.system.spin_momentum(self.context)
+        p_ned = att @ (g[0:3] + spin_p)
+        h_ned = att @ (g[3:6] + spin_h) + np.cross(self.context.x[0:3], p_ned)
         return p_ned, h_ned
 
 

@@ -10,9 +10,11 @@ The kernels then sum Kane's terms over these points (docs/model.md, "Mass matrix
 Generalised coordinates, in this order (``DofLayout``):
   [0:3]  translation of O_c, inertial NED   (the kernel solves for A_c^T d/dt v_NED, body components)
   [3:6]  rotation of the central body        (body angular velocity omega_c, FRD)
-  then for rotor j = 1..4: arm j [lateral modes, vertical modes], blade ja [lag, flap], blade jb [lag, flap].
+  then for rotor j = 1..4: arm j [lateral modes, vertical modes, torsion], blade ja [lag, flap], blade jb [lag, flap].
 The blade may retain fewer lag than flap modes (``Blade.lag_modes``): the lag coordinates are then the first of the
-same clamped-free shapes, and every blade table below is sized for the flap count.
+same clamped-free shapes, and every blade table below is sized for the flap count.  The arm's torsion coordinate
+(``Arm.torsion_modes`` = 1) is the twist of its tip section about the arm axis, theta_x(x) = (x / L) q_t: the first
+torsion mode of a light tube carrying the tip's inertia (``torsion_tables``).
 """
 
 from __future__ import annotations
@@ -34,7 +36,8 @@ from .beam import (
 )
 from ..vehicle import GRAVITY_M_S2, Vehicle
 
-ARM_DIRECTIONS = ("lateral", "vertical")
+ARM_DIRECTIONS = ("lateral", "vertical")  # bending
+ARM_TORSION = "torsion"
 BLADE_DIRECTIONS = ("lag", "flap")
 ROTORS = 4  # arms, each with one rotor
 BLADES_PER_ROTOR = 2
@@ -129,6 +132,8 @@ FLEXIBLE_FIELDS = (
     Field("arm_k", "(nam, nam)", "N/m", "modal stiffness, same both directions (round tube)"),
     Field("arm_kg", "(nam, nam)", "kg", "centrifugal stiffening per (rad/s)^2"),
     Field("arm_c", "(2, nam, nam)", "N s/m", "modal damping [lateral, vertical]"),
+    Field("arm_torsion_k", "", "N m/rad", "torsion stiffness GJ / L of the tip twist (``torsion_tables``)"),
+    Field("arm_torsion_c", "", "N m s/rad", "its damping 2 zeta sqrt(GJ / L I_t)"),
     Field("arm_mphi", "(nam,)", "kg", "sum_i m_i phi_k(x_i) over the arm quadrature points (not the tip)"),
     Field("arm_mphiphi", "(nam, nam)", "kg", "sum_i m_i phi_k phi_l over the arm quadrature points"),
     Field("arm_mxphi", "(nam,)", "kg m", "sum_i m_i x_i phi_k(x_i)"),
@@ -173,7 +178,8 @@ LAYOUT_FIELDS = (
     Field("arm_first", "(4,)", "-", "generalised index of arm j's first coordinate"),
     Field("blade_first", "(4, 2)", "-", "generalised index of blade (j, b)'s first coordinate (its lag modes)"),
     Field("per_rotor", "int", "-", "coordinates per rotor block: its arm's, then each blade's"),
-    Field("arm_modes", "int", "-", "arm modes per direction"),
+    Field("arm_modes", "int", "-", "arm modes per bending direction"),
+    Field("torsion_modes", "int", "-", "arm torsion modes (0 or 1), after the bending ones"),
     Field("lag_modes", "int", "-", "blade lag modes"),
     Field("flap_modes", "int", "-", "blade flap modes"),
 )
@@ -186,10 +192,11 @@ class DofLayout:
     arm_modes: int  # per direction (lateral, vertical)
     blade_modes: int  # flap
     blade_lag_modes: int  # lag, at most blade_modes
+    torsion_modes: int = 0  # arm torsion (0 or 1), after its bending coordinates
 
     @property
     def arm_dofs(self) -> int:
-        return 2 * self.arm_modes
+        return 2 * self.arm_modes + self.torsion_modes
 
     @property
     def blade_dofs(self) -> int:
@@ -222,6 +229,7 @@ class DofLayout:
                                  dtype=np.int64),
             per_rotor=self.per_rotor,
             arm_modes=self.arm_modes,
+            torsion_modes=self.torsion_modes,
             lag_modes=self.blade_lag_modes,
             flap_modes=self.blade_modes,
         )
@@ -230,13 +238,20 @@ class DofLayout:
 LayoutData = table_type("LayoutData", LAYOUT_FIELDS, "Offsets and sizes of the generalised coordinates.")
 
 
-def body_names(layout: DofLayout) -> list[tuple[str, str, int, tuple[int, int]]]:
-    """(name, kind, first index, modes in its two directions) of every flexible body, in coordinate order; the
-    directions are ``ARM_DIRECTIONS`` or ``BLADE_DIRECTIONS``."""
+def body_directions(kind: str) -> tuple[str, ...]:
+    """The directions of a flexible body's coordinates, in their order: ``ARM_DIRECTIONS`` and ``ARM_TORSION``, or
+    ``BLADE_DIRECTIONS``."""
+    return (*ARM_DIRECTIONS, ARM_TORSION) if kind == "arm" else BLADE_DIRECTIONS
+
+
+def body_names(layout: DofLayout) -> list[tuple[str, str, int, tuple[int, ...]]]:
+    """(name, kind, first index, modes in each of its directions) of every flexible body, in coordinate order; the
+    directions are ``body_directions(kind)``."""
     out = []
     for j in range(ROTORS):
-        if layout.arm_modes:
-            out.append((f"arm{j + 1}", "arm", layout.arm(j), (layout.arm_modes, layout.arm_modes)))
+        if layout.arm_dofs:
+            out.append((f"arm{j + 1}", "arm", layout.arm(j),
+                        (layout.arm_modes, layout.arm_modes, layout.torsion_modes)))
         if layout.blade_modes:
             for b, tag in enumerate("ab"):
                 out.append((f"blade{j + 1}{tag}", "blade", layout.blade(j, b), (layout.blade_lag_modes, layout.blade_modes)))
@@ -260,23 +275,6 @@ class Discretisation:
     blade_hub_radius_m: float  # the blade root's distance from the rotor axis
 
 
-def tip_rotary_inertia(vehicle: Vehicle) -> float:
-    """Rotary inertia about a bending axis of everything at the arm tip (stator, hub, blades), about the tip.
-
-    The spinning parts' transverse inertia is about half their polar inertia (a disc), plus their mass times the
-    mast height squared (the rotor plane sits above the arm's neutral axis).
-    """
-    b, r = vehicle.blade, vehicle.rotor
-    blade_polar = 2.0 * b.mass_per_length_kg_m * ((b.hub_radius_m + b.length_m) ** 3 - b.hub_radius_m**3) / 3.0
-    hub_polar = r.hub_mass_kg * r.hub_radius_of_gyration_m**2
-    spinning_mass = r.hub_mass_kg + 2.0 * b.mass_kg
-    return (
-        vehicle.arm.tip_rotary_inertia_kg_m2
-        + 0.5 * (blade_polar + hub_polar)
-        + spinning_mass * r.mast_height_m**2
-    )
-
-
 def rotor_polar_inertia(vehicle: Vehicle) -> float:
     """Polar moment of inertia of one spinning rotor (hub + two undeformed blades) about its axis."""
     b, r = vehicle.blade, vehicle.rotor
@@ -289,7 +287,7 @@ def discretise(vehicle: Vehicle) -> Discretisation:
     arm, blade = vehicle.arm, vehicle.blade
     n_points = vehicle.numerics.quadrature_points
     tip_mass = vehicle.mass_at_arm_tip_kg
-    tip_inertia = tip_rotary_inertia(vehicle)
+    tip_inertia = vehicle.inertia_at_arm_tip_kg_m2
     empty = np.zeros((0, 0))
     arm_table = blade_table = None
     arm_mass = arm_k = arm_kg1 = empty
@@ -332,7 +330,8 @@ def discretise(vehicle: Vehicle) -> Discretisation:
 
 
 def _modal_damping(mass: np.ndarray, stiffness: np.ndarray, ratios: tuple[float, ...]) -> np.ndarray:
-    """Damping C = M Phi diag(2 zeta_n w_n) Phi^T M from the component modes (classical modal damping)."""
+    """Damping C = M Phi diag(2 zeta_n w_n) Phi^T M from the modes (w_n, Phi, mass-normalised) of ``stiffness`` and
+    ``mass`` (classical modal damping): mode n of that pair decays with the ratio zeta_n."""
     if mass.size == 0:
         return mass.copy()
     from scipy.linalg import eigh
@@ -393,7 +392,7 @@ def build_tables(vehicle: Vehicle, fixed_base: bool = False) -> tuple[FlexibleTa
     """Tables of the flexible model.  ``fixed_base`` clamps the central body (a test stand, for validation)."""
     disc = discretise(vehicle)
     arm, blade, rotor = vehicle.arm, vehicle.blade, vehicle.rotor
-    layout = DofLayout(arm.modes, blade.modes, blade.lag_modes)
+    layout = DofLayout(arm.modes, blade.modes, blade.lag_modes, arm.torsion_modes)
     order = sorted(vehicle.rotors, key=lambda r: r.number)
     frames = np.zeros((4, 3, 3))
     roots = np.zeros((4, 3))
@@ -428,13 +427,8 @@ def build_tables(vehicle: Vehicle, fixed_base: bool = False) -> tuple[FlexibleTa
     arm_c = np.zeros((2, nam, nam))
     if nam:
         arm_c[:] = _modal_damping(disc.arm_mass, disc.arm_stiffness, arm.damping_ratio)
-    blade_k = np.zeros((2, nbm, nbm))
-    blade_c = np.zeros((2, nbm, nbm))
-    for d, name in enumerate(BLADE_DIRECTIONS):
-        if nbm:
-            blade_k[d] = disc.blade_stiffness[name]
-            n = blade.lag_modes if name == "lag" else nbm  # lag: the leading block of the same shapes
-            blade_c[d, :n, :n] = _modal_damping(disc.blade_mass[:n, :n], blade_k[d, :n, :n], blade.damping_ratio[:n])
+    blade_k, blade_c = blade_stiffness_damping(vehicle, disc)
+    torsion_k, torsion_c = torsion_tables(vehicle)
 
     gear = vehicle.landing_gear
     static_imbalance, couple_imbalance, pitch_offset = rotor_imbalance(vehicle)
@@ -450,6 +444,8 @@ def build_tables(vehicle: Vehicle, fixed_base: bool = False) -> tuple[FlexibleTa
         arm_k=np.ascontiguousarray(disc.arm_stiffness if nam else np.zeros((0, 0))),
         arm_kg=np.ascontiguousarray(disc.arm_kg1 if nam else np.zeros((0, 0))),
         arm_c=arm_c,
+        arm_torsion_k=torsion_k,
+        arm_torsion_c=torsion_c,
         arm_mphi=np.ascontiguousarray(arm_phi @ arm_m, dtype=float),
         arm_mphiphi=_symmetric((arm_phi * arm_m) @ arm_phi.T),
         arm_mxphi=np.ascontiguousarray(arm_phi @ (arm_m * arm_x), dtype=float),
@@ -493,6 +489,49 @@ def build_tables(vehicle: Vehicle, fixed_base: bool = False) -> tuple[FlexibleTa
     return tables, layout, disc
 
 
+def blade_stiffness_damping(vehicle: Vehicle, disc: Discretisation) -> tuple[np.ndarray, np.ndarray]:
+    """The blade's modal stiffness and damping [lag, flap], each (2, nbm, nbm) (lag: its leading ``lag_modes`` block
+    of the same shapes).
+
+    The file's damping ratios hold where the blade works: at the rotor's hover speed W_h, for the modes of
+    (K + W_h^2 K_g1, M) in flap and (K + W_h^2 (K_g1 - M), M) in lag (``beam.component_frequencies``), whose
+    frequencies centrifugal stiffening raises 4x above the blade's at rest.  C is constant, so at another rotor
+    speed a mode's ratio is about zeta w_h / w (lower when the blade is stiffer)."""
+    blade, nbm = vehicle.blade, vehicle.blade.modes
+    k = np.zeros((2, nbm, nbm))
+    c = np.zeros((2, nbm, nbm))
+    if not nbm:
+        return k, c
+    hover2 = vehicle.rotor.hover_speed_rad_s**2
+    for d, name in enumerate(BLADE_DIRECTIONS):
+        k[d] = disc.blade_stiffness[name]
+        n = blade.lag_modes if name == "lag" else nbm
+        mass = disc.blade_mass[:n, :n]
+        at_hover = k[d, :n, :n] + hover2 * (disc.blade_kg1[:n, :n] - (mass if name == "lag" else 0.0))
+        c[d, :n, :n] = _modal_damping(mass, at_hover, blade.damping_ratio[:n])
+    return k, c
+
+
+def torsion_tables(vehicle: Vehicle) -> tuple[float, float]:
+    """Stiffness GJ / L (N m/rad) and damping (N m s/rad) of the arm's torsion coordinate q_t, the twist of the tip
+    section about the arm axis, with theta_x(x) = (x / L) q_t along the tube (0, 0 with ``torsion_modes`` = 0).
+
+    The strain energy 1/2 GJ int theta_x'^2 dx gives k_t = GJ / L.  The inertia is that of everything the tip
+    carries, which the kinematics turns with R_x(q_t) (``flexible._arm_tip``): about the arm axis I_t =
+    ``Vehicle.inertia_at_arm_tip_kg_m2`` (the stator, the spinning parts' mean transverse inertia, their mass at the
+    mast height; a two-blade rotor's varies at 2/rev about this mean).  The tube's own polar inertia rho J L / 3 is left out as
+    Euler-Bernoulli bending leaves out the sections' rotary inertia (3.3e-7 kg m^2 against I_t = 7.5e-5 on xsf.toml:
+    0.2 % on the frequency).  So the mode is that of a light shaft with a tip inertia, w_t = sqrt(GJ / (L I_t)) (the
+    limit rho J L / I_t -> 0 of beta L tan(beta L) = rho J L / I_t), and c_t = 2 zeta_t w_t I_t damps it with the
+    file's ratio."""
+    arm = vehicle.arm
+    if not arm.torsion_modes:
+        return 0.0, 0.0
+    k_t = arm.torsion_stiffness_nm2 / arm.length_m
+    inertia = vehicle.inertia_at_arm_tip_kg_m2
+    return k_t, 2.0 * arm.torsion_damping_ratio * math.sqrt(k_t * inertia)
+
+
 def aero_tables(vehicle: Vehicle, station_r: np.ndarray, station_dr: np.ndarray) -> AeroTables:
     """The aerodynamic tables of ``vehicle`` at the blade-element stations (r, dr), collective pitch and profile drag
     calibrated to its k_L and k_D at hover (``aero.calibrate``)."""
@@ -532,7 +571,8 @@ def retained_frequencies_hz(
     """Component-mode frequencies of the model as simulated, by body kind and direction, at a rotor speed.
 
     Blades carry the centrifugal stiffening of ``rotor_speed_rad_s`` (and the in-plane softening for lag); arms are
-    not spinning (their stiffening comes from the body's rate, zero here).  ``disc``: this vehicle's
+    not spinning (their stiffening comes from the body's rate, zero here); the torsion mode is the tip's mean inertia
+    on the tube (``torsion_tables``).  ``disc``: this vehicle's
     discretisation, if the caller already has it.
     """
     disc = disc or discretise(vehicle)
@@ -541,6 +581,9 @@ def retained_frequencies_hz(
         f = component_frequencies(disc.arm_mass, disc.arm_stiffness)
         for d in ARM_DIRECTIONS:
             out[f"arm/{d}"] = [float(v) for v in f]
+    if vehicle.arm.torsion_modes:
+        k_t, _ = torsion_tables(vehicle)
+        out[f"arm/{ARM_TORSION}"] = [math.sqrt(k_t / disc.arm_tip_inertia_kg_m2) / (2.0 * math.pi)]
     for d in BLADE_DIRECTIONS:
         n = blade_direction_modes(vehicle)[d]
         if n:
@@ -568,6 +611,9 @@ def structural_stiffness(tables: FlexibleTables, layout: DofLayout) -> np.ndarra
         for d in range(2):
             o = layout.arm(j) - 6 + d * nam
             k[o : o + nam, o : o + nam] = tables.arm_k
+        if layout.torsion_modes:
+            o = layout.arm(j) - 6 + 2 * nam
+            k[o, o] = tables.arm_torsion_k
         for b in range(BLADES_PER_ROTOR):
             for d, (first, n) in enumerate(((0, nbl), (nbl, nbf))):
                 o = layout.blade(j, b) - 6 + first

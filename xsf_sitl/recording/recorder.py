@@ -37,7 +37,7 @@ import numpy as np
 import rerun as rr
 
 from ..dynamics.simulation import Simulation, State
-from ..dynamics.structure import ARM_DIRECTIONS, BLADE_DIRECTIONS
+from ..dynamics.structure import body_directions
 from .blueprint import TIMELINE, build_blueprint
 from .events import Event, FlightEvents
 from .footer import NO_FOOTER_WARNING, add_footer, dropping_stderr_lines
@@ -681,10 +681,10 @@ def _state_series(sim: Simulation) -> list[Series]:
             series.append(Series(f"blade_tip_deflection_mm/{blade}", [f"{blade} lag", f"{blade} flap"],
                                  np.stack([lighter(color), color]), _columns(slice(o, o + 2), 1e3), minmax=True))
     for name, kind, first, modes in sim.flexible_bodies:
-        directions = ARM_DIRECTIONS if kind == "arm" else BLADE_DIRECTIONS
+        directions = body_directions(kind)
         rotor = int(name[len(kind)]) - 1
         color = ROTOR_COLORS[rotor] if kind == "arm" else _blade_color(rotor, "ab".index(name[-1]))
-        shades = [lighter(color), color]  # lateral / lag first, then vertical / flap
+        shades = [lighter(color), color, darker(color)]  # lateral / lag, vertical / flap, torsion
         names = [f"{name} {d}{n + 1}" for d, count in zip(directions, modes) for n in range(count)]
         colors = np.stack([shades[i] for i, count in enumerate(modes) for _ in range(count)])
         o = _MODAL + first - 6
