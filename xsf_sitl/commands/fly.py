@@ -19,7 +19,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -44,6 +44,7 @@ START_AT_S = 5.0  # simulated time at which the simulation holds while the missi
 WATCHER_STOP_S = 1.5  # wall time given to the mission thread to end once the flight is over (it polls every 0.5 s)
 FLY_GCS_OUTPUTS = ("127.0.0.1:14550",)  # fly streams to ground stations only (QGroundControl's shared port)
 AIRBORNE_M = 0.2  # height above the start from which the vehicle counts as in the air
+TRACKED_ABOVE_M = 1.0  # height above the start from which the path tracking error is taken
 
 
 def instance_system_id(instance: int) -> int:
@@ -108,7 +109,7 @@ class FlightLog:
             self.landing_s = self.landing_s or s.time_s
         elif airborne:
             self.landing_s = None
-        if airborne and self._distance is not None and altitude > 1.0:
+        if airborne and self._distance is not None and altitude > TRACKED_ABOVE_M:
             self.errors.append(self._distance(rel))
 
 
@@ -127,10 +128,21 @@ class PathDistance:
     def __call__(self, p: np.ndarray) -> float:
         if not len(self.start):
             return math.inf
+        off = self._offsets(p)
+        return math.sqrt(float(np.einsum("ij,ij->i", off, off).min()))
+
+    def offset(self, p: np.ndarray) -> np.ndarray:
+        """p minus its nearest point on the polyline (3,); NaN for fewer than two points."""
+        if not len(self.start):
+            return np.full(3, math.nan)
+        off = self._offsets(p)
+        return off[int(np.argmin(np.einsum("ij,ij->i", off, off)))]
+
+    def _offsets(self, p: np.ndarray) -> np.ndarray:
+        """p minus its nearest point on each segment (segments x 3)."""
         ap = p - self.start
         t = np.minimum(np.maximum(np.einsum("ij,ij->i", ap, self.direction) / self._divisor, 0.0), 1.0)
-        off = ap - t[:, None] * self.direction
-        return math.sqrt(float(np.einsum("ij,ij->i", off, off).min()))
+        return ap - t[:, None] * self.direction
 
 
 def distance_to_path(p: np.ndarray, path: np.ndarray) -> float:
@@ -237,7 +249,7 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
                 ground_truth: bool = False, log: Callable[[str], None] | None = None,
                 trajectory_observers: Sequence[Callable[[State], None]] = (),
                 gcs_outputs: Sequence[str] = (), instance: int = 0, wind: WindSpec | None = None,
-                stop_outside_linear_range: bool = False) -> FlySummary:
+                stop_outside_linear_range: bool = False, params: Mapping[str, float] | None = None) -> FlySummary:
     """Fly one mission file end to end; see the module docstring.
 
     ``trajectory_observers`` are called with the same true states as the CSV rows (every exchange, up to 0.5 s
@@ -247,7 +259,9 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
     another vehicle's business).  ``instance`` N (PX4's ``-i N``): the vehicle is MAVLink system N + 1 (MAV_SYS_ID);
     the HIL and ground-station ports are any free ones, bound by their owners and reported, so runs never collide.
     ``wind``: the air's motion (``dynamics.wind``), its turbulence seeded by ``seed`` too.
-    ``stop_outside_linear_range``: a tip beyond the linear-beam range stops the simulation (``Simulation``)."""
+    ``stop_outside_linear_range``: a tip beyond the linear-beam range stops the simulation (``Simulation``).
+    ``params``: firmware parameters NAME: value (``firmware_bridge.params``), set at its start (``--param``);
+    fly's own (link-loss failsafe off, the system id) come after them and win."""
     log = log or (lambda line: print(line, file=sys.stderr, flush=True))
     mission = load_mission(mission_path_file)
     sim = Simulation(vehicle, model, wind=wind_model(wind, seed), stop_outside_linear_range=stop_outside_linear_range)
@@ -284,7 +298,8 @@ def fly_mission(vehicle: Vehicle, mission_path_file: str | Path, model: str = "f
     # fly is its own ground station and never goes away: the link-loss failsafe (a wall-clock timer in the
     # firmware) is off, so a stalled heartbeat on a loaded machine cannot turn the flight into a return to launch
     system_id = instance_system_id(instance)
-    firmware_args = ["--param", "NAV_DLL_ACT=0", "--param", f"MAV_SYS_ID={system_id}"] + [
+    firmware_args = [a for name, value in (params or {}).items() for a in ("--param", f"{name}={value!r}")]
+    firmware_args += ["--param", "NAV_DLL_ACT=0", "--param", f"MAV_SYS_ID={system_id}"] + [
         a for address in (gcs_outputs or FLY_GCS_OUTPUTS) for a in ("--gcs-output", address)]
     if ground_truth:
         firmware_args += ["--param", "EST_GROUND_TRUTH=1"]
