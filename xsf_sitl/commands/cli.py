@@ -353,6 +353,12 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return exit_code(first_failure([s.outcome for s in result.summaries.values()]))
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import sweep_main
+
+    return sweep_main(args.spec, args.out, args.address, args.workers, args.resume, args.quiet, args.record_flights)
+
+
 def _cmd_upload(args: argparse.Namespace) -> int:
     from .upload import main as upload_main
 
@@ -444,6 +450,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--record", metavar="FILE.rrd", help="record both runs into this Rerun file")
     p.add_argument("--png", metavar="FILE.png", help="draw the three comparisons (needs matplotlib); data in FILE.npz")
     p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser("sweep", help="fly the product of a spec's axes (seeds, models, vehicle fields, firmware "
+                                     "parameters, wind) in parallel on Ray; a table of every flight (README, Sweeps)")
+    p.add_argument("spec", metavar="SPEC.toml", help="sweep spec file, or the name of a shipped one, e.g. stiffness")
+    p.add_argument("--address", metavar="auto|ray://HOST:PORT",
+                   help="run on this Ray cluster (default: an embedded local Ray)")
+    p.add_argument("--workers", type=int, help="processes of the embedded Ray (default: the cores)")
+    p.add_argument("--out", metavar="DIR", help="results folder: flights.parquet, summary.png (default sweep-SPEC)")
+    p.add_argument("--resume", action="store_true", help="keep the rows already in DIR/flights.parquet, fly the rest")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--record", action="store_true", dest="record_flights",  # not a file: --record of the others is
+                   help="write each flight's Rerun recording, DIR/recordings/FLIGHT_ID.rrd")
+    p.set_defaults(func=_cmd_sweep)
 
     # every argument goes to the upload command's own parser (commands/upload.py): no prefix character here, so
     # "--help" or an option before the mission file is passed on, not taken for an option of this parser

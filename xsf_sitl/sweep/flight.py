@@ -77,8 +77,7 @@ def run_flight(flight: Flight, record_dir: str | None = None) -> dict[str, Any]:
     """Fly ``flight`` as ``fly`` does and return its row; never raises for a failing flight (a row with its
     ``outcome`` and ``reason``).  ``record_dir``: write the flight's Rerun recording there, ``FLIGHT_ID.rrd``."""
     wall0 = time.monotonic()
-    row: dict[str, Any] = {"flight_id": flight.flight_id, **flight.columns(), "outcome": ERROR, "reason": "",
-                           "run_id": uuid.uuid4().hex, "host": socket.gethostname(), "pid": os.getpid()}
+    row = failed_row(flight, "")
     try:
         with tempfile.TemporaryDirectory(prefix="xsf-sweep-") as folder:
             vehicle = vehicle_with_overrides(flight.vehicle, flight.overrides, folder)
@@ -121,3 +120,9 @@ def run_flight(flight: Flight, record_dir: str | None = None) -> dict[str, Any]:
         })
     row["wall_time_s"] = time.monotonic() - wall0
     return row
+
+
+def failed_row(flight: Flight, reason: str) -> dict[str, Any]:
+    """The row of a flight that was not flown (outcome ``error``): its key, id and values, who ran it, why."""
+    return {"flight_id": flight.flight_id, **flight.columns(), "outcome": ERROR, "reason": reason,
+            "run_id": uuid.uuid4().hex, "host": socket.gethostname(), "pid": os.getpid(), "key": flight.key}
