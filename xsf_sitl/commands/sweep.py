@@ -3,8 +3,10 @@ code path (``sweep.flight.run_flight``), on an embedded local Ray of ``--workers
 (``--address``); one row per flight in ``DIR/flights.parquet`` as each ends, then the summary table and
 ``DIR/summary.png`` (``sweep.results``).  README, "Sweeps".
 
-Ray is imported here only when a sweep runs (the ``sweep`` extra); the embedded Ray binds 127.0.0.1, has no
-dashboard, keeps its workers' output to itself and is shut down at the end.
+Ray is imported here only when a sweep runs (the ``sweep`` extra).  The embedded Ray has no dashboard, keeps its
+workers' output to itself and is shut down at the end; its own servers listen where Ray puts them (Ray 2.61 turns a
+node address of 127.0.0.1 into the machine's address, ``services.resolve_ip_for_localhost``, so there is no
+choosing it here), behind Ray's token authentication (on by default, ``RAY_AUTH_MODE``).
 """
 
 from __future__ import annotations
@@ -154,8 +156,8 @@ def _fly(todo: list, table: FlightTable, progress: SweepProgress, address: str |
         from ..dynamics.precompile import ensure_compiled
 
         ensure_compiled(sorted({f.model for f in todo}))  # once here, not in every worker at once
-        ray.init(address="local", num_cpus=workers, include_dashboard=False, _node_ip_address="127.0.0.1",
-                 object_store_memory=OBJECT_STORE_BYTES, **quiet_ray)
+        ray.init(address="local", num_cpus=workers, include_dashboard=False, object_store_memory=OBJECT_STORE_BYTES,
+                 **quiet_ray)
     else:
         ray.init(address=address, **quiet_ray)
     try:
