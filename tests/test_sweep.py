@@ -14,6 +14,7 @@ import hashlib
 import math
 import re
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -25,6 +26,8 @@ from xsf_sitl.commands.fly import mission_path
 from xsf_sitl.commands.outcome import EXIT_CODES, Outcome
 from xsf_sitl.wire.geodesy import DEFAULT_HOME
 from xsf_sitl.wire.mission_file import find_mission, load_mission
+
+from .helpers import until
 
 MODULE_CMD = [sys.executable, "-m", "xsf_sitl"]
 TIMEOUT_S = 300
@@ -193,6 +196,54 @@ def test_resume_flies_nothing_twice(four: Path, tmp_path: Path) -> None:
     assert again.returncode == 0, again.stderr
     assert "0 flown now, 4 kept" in again.stdout
     assert by_flight(rows_of(tmp_path / "out")) == after
+
+
+def descendants(pid: int) -> dict[int, str]:
+    """The processes under ``pid`` (children, theirs, ...) and their command lines, from /proc."""
+    children: dict[int, list[int]] = {}
+    commands: dict[int, str] = {}
+    for entry in Path("/proc").iterdir():
+        try:
+            stat = (entry / "stat").read_text()
+            commands[int(entry.name)] = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except (ValueError, OSError):
+            continue
+        children.setdefault(int(stat.rpartition(")")[2].split()[1]), []).append(int(entry.name))
+    found, todo = {}, [pid]
+    while todo:
+        for child in children.get(todo.pop(), []):
+            found[child] = commands.get(child, "")
+            todo.append(child)
+    return found
+
+
+def alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_sigterm_keeps_the_ended_flights(tmp_path: Path) -> None:
+    """SIGTERM with a flight in the air after the first one's row is written: exit 130, that row kept, the flight
+    in the air not, its firmware process gone."""
+    (tmp_path / "three.toml").write_text('mission = "hover"\nmodel = "rigid"\nseeds = "0..2"\n')
+    process = subprocess.Popen([*MODULE_CMD, "sweep", "three.toml", "--workers", "1", "--out", "out", "--quiet"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    table = tmp_path / "out" / "flights.parquet"
+
+    def firmware() -> list[int]:
+        return [pid for pid, cmd in descendants(process.pid).items() if "firmware_bridge.firmware" in cmd]
+
+    assert until(lambda: table.exists() and firmware() or process.poll() is not None, TIMEOUT_S)
+    flying = firmware()
+    process.send_signal(signal.SIGTERM)
+    stdout, stderr = process.communicate(timeout=TIMEOUT_S)
+    assert process.returncode == EXIT_CODES[Outcome.INTERRUPTED], stderr
+    assert flying and "interrupted" in stderr.splitlines()[-1]
+    rows = rows_of(tmp_path / "out")
+    assert 1 <= len(rows) < 3 and all(r["outcome"] == "done" for r in rows)
+    assert until(lambda: not any(alive(pid) for pid in flying), 10.0)
 
 
 def test_existing_results_are_not_overwritten(four: Path) -> None:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
 import sys
 import time
 from dataclasses import dataclass, field
@@ -160,6 +161,8 @@ def _fly(todo: list, table: FlightTable, progress: SweepProgress, address: str |
                  **quiet_ray)
     else:
         ray.init(address=address, **quiet_ray)
+    # Ray's driver takes SIGTERM for itself (a stack dump, exit 1): it ends the sweep as Ctrl-C does again
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
         task = ray.remote(num_cpus=1, max_retries=1)(run_flight)
         folder = None if record_dir is None else str(record_dir.resolve())
@@ -197,8 +200,6 @@ def _clock(seconds: float) -> str:
 def sweep_main(spec_path: str, out: str | None, address: str | None, workers: int | None, resume: bool,
                quiet: bool, record: bool) -> int:
     """The command: load the spec (a bad one: SpecError, exit 2), run it, print the table; the exit status."""
-    import signal
-
     from ..sweep.spec import find_spec, load_spec
 
     require_sweep_extra()
