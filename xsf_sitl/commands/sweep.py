@@ -22,7 +22,7 @@ from typing import Any, Callable
 
 from ..sweep.flight import failed_row, run_flight
 from ..sweep.results import FLIGHTS_FILE, SUMMARY_FILE, FlightTable, summary_figure, summary_table
-from ..sweep.spec import SweepSpec
+from ..sweep.spec import Flight, SweepSpec
 from .outcome import Outcome, exit_code
 
 EXTRA_HINT = "pip install 'xsf-sitl[sweep]'"
@@ -127,8 +127,8 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike[str], address: str | None 
         record_dir.mkdir(exist_ok=True)
     workers = workers or os.cpu_count() or 1
     where = f"Ray at {address}" if address else f"an embedded Ray of {workers} worker{'s' * (workers > 1)}"
-    say(f"sweep {spec.source}: {len(flights)} flights, {len(flights) - len(todo)} done already, "
-        f"{len(todo)} to fly on {where}; results in {table_path}")
+    say(f"sweep {spec.source}: {len(flights)} flight{'s' * (len(flights) != 1)}, {len(flights) - len(todo)} done "
+        f"already, {len(todo)} to fly on {where}; results in {table_path}")
     progress = SweepProgress(len(flights), len(flights) - len(todo), quiet)
     interrupted = False
     if todo:
@@ -146,7 +146,7 @@ def run_sweep(spec: SweepSpec, out: str | os.PathLike[str], address: str | None 
     return run
 
 
-def _fly(todo: list, table: FlightTable, progress: SweepProgress, address: str | None, workers: int,
+def _fly(todo: list[Flight], table: FlightTable, progress: SweepProgress, address: str | None, workers: int,
          record_dir: Path | None) -> bool:
     """Run the flights as Ray tasks, each row into the table as it ends; True if interrupted (Ctrl-C, SIGTERM)."""
     import ray
@@ -160,7 +160,10 @@ def _fly(todo: list, table: FlightTable, progress: SweepProgress, address: str |
         ray.init(address="local", num_cpus=workers, include_dashboard=False, object_store_memory=OBJECT_STORE_BYTES,
                  **quiet_ray)
     else:
-        ray.init(address=address, **quiet_ray)
+        try:
+            ray.init(address=address, **quiet_ray)
+        except Exception as exc:  # Ray's: ConnectionError, RuntimeError, ... (no cluster there, a missing package)
+            raise RuntimeError(f"--address {address}: {str(exc).splitlines()[0]}") from None
     # Ray's driver takes SIGTERM for itself (a stack dump, exit 1): it ends the sweep as Ctrl-C does again
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:

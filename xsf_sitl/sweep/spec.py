@@ -35,7 +35,7 @@ import tempfile
 import tomllib
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from firmware_bridge.params import ParamError, Params
 
@@ -49,7 +49,7 @@ SETTINGS = ("mission", "vehicle", "model", "wind", "turbulence", "gust", "seeds"
 OPTIONS = ("stop_outside_linear_range",)  # top-level keys of one value
 TABLES = ("overrides", "params")
 RESERVED_PARAMS = ("NAV_DLL_ACT", "MAV_SYS_ID")  # fly sets them (its link-loss failsafe off, the system id)
-FIELD_PATH = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)+$")
+FIELD_PATH = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
 SEED_RANGE = re.compile(r"\s*(\d+)\s*\.\.\s*(\d+)\s*$")
 SPEC_SUFFIXES = (".toml",)
 
@@ -230,8 +230,8 @@ class _Reader:
     def error(self, key: str, text: str) -> SpecError:
         return SpecError(f"{self.path}: {key}: {text}")
 
-    def values(self, data: dict[str, Any], key: str, default: Any, single=lambda v: not isinstance(v, list)
-               ) -> list[Any]:
+    def values(self, data: dict[str, Any], key: str, default: Any,
+               single: Callable[[Any], bool] = lambda v: not isinstance(v, list)) -> list[Any]:
         """The key's value as a list of values: one value (``single(v)``) or a non-empty list without repeats."""
         raw = data.get(key, default)
         values = [raw] if single(raw) else raw
@@ -242,7 +242,8 @@ class _Reader:
             raise self.error(key, f"{repeated[0]!r} is listed twice")
         return values
 
-    def file(self, data: dict[str, Any], key: str, find, load, default: str | None = None) -> list[str]:
+    def file(self, data: dict[str, Any], key: str, find: Callable[[str], Path], load: Callable[[Path], Any],
+             default: str | None = None) -> list[str]:
         """Shipped names or files (relative to the spec), each loaded; their absolute paths."""
         paths = []
         for value in self.values(data, key, default):
