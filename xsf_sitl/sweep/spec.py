@@ -130,10 +130,10 @@ class SweepSpec:
         for mission, vehicle, model, wind, turbulence, gust, *rest in itertools.product(
                 self.missions, self.vehicles, self.models, self.winds, self.turbulences, self.gusts,
                 *(values for _, values in self.overrides), *(values for _, values in self.params), self.seeds):
-            *overrides, seed = rest
+            *values, seed = rest  # the overrides' values, then the parameters'
             flights.append(Flight(mission, vehicle, model, seed,
-                                  tuple(zip(override_names, overrides[:len(override_names)])),
-                                  tuple(zip(param_names, overrides[len(override_names):])),
+                                  tuple(zip(override_names, values[:len(override_names)])),
+                                  tuple(zip(param_names, values[len(override_names):])),
                                   wind, turbulence, gust, self.stop_outside_linear_range))
         return flights
 
