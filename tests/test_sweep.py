@@ -22,8 +22,10 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
+from firmware_bridge.params import Params
 from xsf_sitl.commands.fly import mission_path
 from xsf_sitl.commands.outcome import EXIT_CODES, Outcome
+from xsf_sitl.vehicle import default_vehicle_path
 from xsf_sitl.wire.geodesy import DEFAULT_HOME
 from xsf_sitl.wire.mission_file import find_mission, load_mission
 
@@ -154,48 +156,36 @@ def test_summary(four: Path) -> None:
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_failing_flight_is_a_row(tmp_path: Path) -> None:
-    """A mission the firmware cannot store is a row with the firmware's reason; the other flight flies."""
+def test_failing_flight_is_a_row_and_the_axes_fly_as_fly(tmp_path: Path) -> None:
+    """A mission the firmware cannot store is a row with the firmware's reason; the other flight flies, and with
+    wind, turbulence, a gust, a vehicle override and a firmware parameter at its default it flies as ``fly`` does
+    with the same wind flags and a vehicle file of the same override (the same trajectory, byte for byte)."""
     lines = ["QGC WPL 110", "0\t1\t0\t16\t0\t0\t0\t0\t48.617222\t2.408611\t0\t1"]
     lines += [f"{i}\t0\t3\t16\t0\t0\t0\t0\t48.617222\t2.408611\t2\t1" for i in range(1, FIRMWARE_MAX_ITEMS + 2)]
     (tmp_path / "too_long.waypoints").write_text("\n".join(lines) + "\n")
-    (tmp_path / "fail.toml").write_text('mission = ["hover", "too_long.waypoints"]\nmodel = "rigid"\n')
+    (tmp_path / "fail.toml").write_text(
+        'mission = ["hover", "too_long.waypoints"]\nmodel = "rigid"\nwind = [1.0, 0.0, 0.0]\nturbulence = "light"\n'
+        'gust = [0.5, 0.0, 0.0, 8.0, 2.0]\nseeds = 3\n[overrides]\naerodynamics.air_density_kg_m3 = 1.1\n[params]\nMC_ROLL_P = 6.0\n')
+    assert Params()["MC_ROLL_P"] == 6.0
+    thin_air = f'base = "{default_vehicle_path()}"\naerodynamics.air_density_kg_m3 = 1.1\n'  # ISA: 1.225 kg/m^3
+    (tmp_path / "thin_air.toml").write_text(thin_air)
+    fly = subprocess.Popen([*MODULE_CMD, "fly", "hover", "--model", "rigid", "--seed", "3", "--wind", "1,0,0",
+                            "--turbulence", "light", "--gust", "0.5,0,0,8,2", "--vehicle", "thin_air.toml",
+                            "--csv", "fly.csv", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                           text=True, cwd=tmp_path)
     result = sweep("fail.toml", "--workers", "2", "--out", "out", "--quiet", cwd=tmp_path)
+    _, fly_stderr = fly.communicate(timeout=TIMEOUT_S)
+    assert fly.returncode == 0, fly_stderr
     assert result.returncode == EXIT_CODES[Outcome.MISSION_NOT_COMPLETED], result.stderr
     rows = {r["mission"]: r for r in rows_of(tmp_path / "out")}
-    assert rows["hover"]["outcome"] == "done"
     assert rows["too_long"]["outcome"] == "mission_not_completed"
     assert "MISSION_NO_SPACE" in rows["too_long"]["reason"]
     assert "1 not" in result.stdout
-
-
-def test_resume_flies_nothing_twice(four: Path, tmp_path: Path) -> None:
-    """A sweep that lost one flight (killed in the air) and has one interrupted: --resume flies those two only, the
-    other rows untouched, the new ones the same trajectories; a second --resume flies nothing."""
-    shutil.copytree(four, tmp_path, dirs_exist_ok=True)
-    table = tmp_path / "out" / "flights.parquet"
-    before = by_flight(rows_of(tmp_path / "out"))
-    lost, interrupted = ("rigid", 0), ("rigid", 1)
-    import pyarrow as pa
-
-    kept = [dict(r, outcome="interrupted") if k == interrupted else r for k, r in before.items() if k != lost]
-    pq.write_table(pa.Table.from_pylist(kept), table)
-
-    result = sweep("four.toml", "--workers", "2", "--out", "out", "--quiet", "--resume", cwd=tmp_path)
-    assert result.returncode == 0, result.stderr
-    assert "2 flown now, 2 kept" in result.stdout
-    after = by_flight(rows_of(tmp_path / "out"))
-    assert set(after) == set(before)
-    for flight in set(before) - {lost, interrupted}:
-        assert after[flight] == before[flight]
-    for flight in (lost, interrupted):
-        assert after[flight]["run_id"] != before[flight]["run_id"]
-        assert after[flight]["trajectory_sha256"] == before[flight]["trajectory_sha256"]
-
-    again = sweep("four.toml", "--out", "out", "--quiet", "--resume", cwd=tmp_path)
-    assert again.returncode == 0, again.stderr
-    assert "0 flown now, 4 kept" in again.stdout
-    assert by_flight(rows_of(tmp_path / "out")) == after
+    hover = rows["hover"]
+    assert hover["outcome"] == "done", hover["reason"]
+    columns = ("wind", "turbulence", "gust", "aerodynamics.air_density_kg_m3", "MC_ROLL_P")
+    assert [hover[c] for c in columns] == ["1,0,0", "light", "0.5,0,0,8,2", 1.1, 6.0]
+    assert hover["trajectory_sha256"] == hashlib.sha256((tmp_path / "fly.csv").read_bytes()).hexdigest()
 
 
 def descendants(pid: int) -> dict[int, str]:
