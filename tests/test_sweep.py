@@ -165,7 +165,8 @@ def test_failing_flight_is_a_row_and_the_axes_fly_as_fly(tmp_path: Path) -> None
     (tmp_path / "too_long.waypoints").write_text("\n".join(lines) + "\n")
     (tmp_path / "fail.toml").write_text(
         'mission = ["hover", "too_long.waypoints"]\nmodel = "rigid"\nwind = [1.0, 0.0, 0.0]\nturbulence = "light"\n'
-        'gust = [0.5, 0.0, 0.0, 8.0, 2.0]\nseeds = 3\n[overrides]\naerodynamics.air_density_kg_m3 = 1.1\n[params]\nMC_ROLL_P = 6.0\n')
+        'gust = [0.5, 0.0, 0.0, 8.0, 2.0]\nseeds = 3\n'
+        '[overrides]\naerodynamics.air_density_kg_m3 = 1.1\n[params]\nMC_ROLL_P = 6.0\n')
     assert Params()["MC_ROLL_P"] == 6.0
     thin_air = f'base = "{default_vehicle_path()}"\naerodynamics.air_density_kg_m3 = 1.1\n'  # ISA: 1.225 kg/m^3
     (tmp_path / "thin_air.toml").write_text(thin_air)
