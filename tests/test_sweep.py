@@ -189,6 +189,35 @@ def test_failing_flight_is_a_row_and_the_axes_fly_as_fly(tmp_path: Path) -> None
     assert hover["trajectory_sha256"] == hashlib.sha256((tmp_path / "fly.csv").read_bytes()).hexdigest()
 
 
+def test_resume_flies_nothing_twice(four: Path, tmp_path: Path) -> None:
+    """A sweep that lost one flight (killed in the air) and has one interrupted: --resume flies those two only, the
+    other rows untouched, the new ones the same trajectories; a second --resume flies nothing."""
+    shutil.copytree(four, tmp_path, dirs_exist_ok=True)
+    table = tmp_path / "out" / "flights.parquet"
+    before = by_flight(rows_of(tmp_path / "out"))
+    lost, interrupted = ("rigid", 0), ("rigid", 1)
+    import pyarrow as pa
+
+    kept = [dict(r, outcome="interrupted") if k == interrupted else r for k, r in before.items() if k != lost]
+    pq.write_table(pa.Table.from_pylist(kept), table)
+
+    result = sweep("four.toml", "--workers", "2", "--out", "out", "--quiet", "--resume", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert "2 flown now, 2 kept" in result.stdout
+    after = by_flight(rows_of(tmp_path / "out"))
+    assert set(after) == set(before)
+    for flight in set(before) - {lost, interrupted}:
+        assert after[flight] == before[flight]
+    for flight in (lost, interrupted):
+        assert after[flight]["run_id"] != before[flight]["run_id"]
+        assert after[flight]["trajectory_sha256"] == before[flight]["trajectory_sha256"]
+
+    again = sweep("four.toml", "--out", "out", "--quiet", "--resume", cwd=tmp_path)
+    assert again.returncode == 0, again.stderr
+    assert "0 flown now, 4 kept" in again.stdout
+    assert by_flight(rows_of(tmp_path / "out")) == after
+
+
 def descendants(pid: int) -> dict[int, str]:
     """The processes under ``pid`` (children, theirs, ...) and their command lines, from /proc."""
     children: dict[int, list[int]] = {}
