@@ -15,6 +15,7 @@ import logging
 import os
 import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -164,8 +165,9 @@ def _fly(todo: list[Flight], table: FlightTable, progress: SweepProgress, addres
             ray.init(address=address, **quiet_ray)
         except Exception as exc:  # Ray's: ConnectionError, RuntimeError, ... (no cluster there, a missing package)
             raise RuntimeError(f"--address {address}: {str(exc).splitlines()[0]}") from None
-    # Ray's driver takes SIGTERM for itself (a stack dump, exit 1): it ends the sweep as Ctrl-C does again
-    signal.signal(signal.SIGTERM, signal.default_int_handler)
+    if threading.current_thread() is threading.main_thread():  # where Python's signal handlers run
+        # Ray's driver takes SIGTERM for itself (a stack dump, exit 1): it ends the sweep as Ctrl-C does again
+        signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
         task = ray.remote(num_cpus=1, max_retries=1)(run_flight)
         folder = None if record_dir is None else str(record_dir.resolve())
