@@ -105,7 +105,7 @@ def grouping_axes(axes: dict[str, Sequence[Any]]) -> list[str | None]:
     return [name for name, values in axes.items() if len(values) > 1 and name not in GROUPED_APART] or [None]
 
 
-def groups(rows: Sequence[dict[str, Any]], axis: str | None, value: Any, model: str) -> Group:
+def group_of(rows: Sequence[dict[str, Any]], axis: str | None, value: Any, model: str) -> Group:
     chosen = [r for r in rows if r.get("model") == model and (axis is None or r.get(axis) == value)]
     done = [r for r in chosen if r.get("outcome") == DONE]
     return Group({m.column: [r[m.column] for r in done if r.get(m.column) is not None] for m in METRICS},
@@ -127,7 +127,7 @@ def summary_table(rows: Sequence[dict[str, Any]], axes: dict[str, Sequence[Any]]
             for value in values:
                 cells = [f"  {'all' if axis is None else _value_text(value)}"]
                 for model in models:
-                    group = groups(rows, axis, value, model)
+                    group = group_of(rows, axis, value, model)
                     stats = group.stats(metric)
                     cell = "-" if stats is None else f"{_number(stats[0])} ± {_number(stats[1])}"
                     cells.append(f"{cell} ({group.done}/{group.flights})")
@@ -165,7 +165,7 @@ def summary_figure(rows: Sequence[dict[str, Any]], axes: dict[str, Sequence[Any]
         for i, metric in enumerate(METRICS):
             ax = panels[b * block_rows + i // columns][i % columns]
             for k, model in enumerate(models):
-                stats = [groups(rows, axis, v, model).stats(metric) for v in values]
+                stats = [group_of(rows, axis, v, model).stats(metric) for v in values]
                 shift = 0.08 * (k - (len(models) - 1) / 2)
                 points = [(xi + shift, s[0], s[1]) for xi, s in zip(x, stats) if s is not None]
                 if points:
