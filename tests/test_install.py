@@ -31,9 +31,10 @@ FLIGHT_TIMEOUT_S = 900.0  # a fresh install compiles its kernels (a few minutes 
 
 # ------------------------------------------------------------------------------------------------ the checkout
 def test_the_checkout_folders_are_the_shipped_files() -> None:
-    # The README's paths (vehicles/xsf.toml, missions/urban_square.plan) and the package data are the same files.
+    # The README's paths (vehicles/xsf.toml, missions/urban_square.plan, sweeps/stiffness.toml) and the package data
+    # are the same files.
     assert MISSION_NAMES == ["hover", "urban_square", "vertical_ascent"] and VEHICLE_NAMES == ["xsf", "xsf_carbon"]
-    for kind in ("vehicles", "missions"):
+    for kind in ("vehicles", "missions", "sweeps"):
         checkout = sorted(p.name for p in (ROOT / kind).iterdir())
         assert checkout == sorted(p.name for p in shipped_folder(kind).iterdir()), kind
         for name in checkout:
@@ -158,7 +159,7 @@ def test_a_wheel_in_a_fresh_venv_flies_a_shipped_mission_by_name(tmp_path: Path)
     (wheel,) = (tmp_path / "wheel").glob("xsf_sitl-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
     assert {str(Path(n).parent) for n in names if n.endswith("/__init__.py")} == _packages(ROOT)  # every subpackage
-    for kind in ("vehicles", "missions"):
+    for kind in ("vehicles", "missions", "sweeps"):
         assert {f"xsf_sitl/data/{kind}/{p.name}" for p in (ROOT / kind).iterdir()} <= names, kind
 
     python = _venv(tmp_path / "venv")
