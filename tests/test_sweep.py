@@ -341,3 +341,24 @@ def test_shipped_stiffness_sweep() -> None:
     moduli = sorted({dict(f.overrides)["arm.youngs_modulus_pa"] for f in flights})
     assert moduli == pytest.approx([1.15e9, 1.15e10, 1.15e11])
     assert {f.model for f in flights} == {"flexible", "rigid"} and {f.seed for f in flights} == set(range(8))
+
+
+def test_a_sweep_on_a_ray_cluster_by_address(tmp_path, four):
+    # The README's cluster recipe on this one machine: `ray start --head`, then `--address auto` finds it (the rows
+    # are the embedded Ray's for the same flights: the rigid hovers of the four-flight sweep, compared by
+    # trajectory), and `ray stop` ends it.
+    ray = shutil.which("ray", path=str(Path(sys.executable).parent)) or shutil.which("ray")
+    assert ray, "the sweep extra installs Ray's command line"
+    (tmp_path / "two.toml").write_text('mission = "hover"\nmodel = "rigid"\nseeds = "0..1"\n')
+    started = subprocess.run([ray, "start", "--head", "--port=0", "--num-cpus=2", "--include-dashboard=false"],
+                             capture_output=True, text=True, timeout=120)
+    try:
+        assert started.returncode == 0, started.stderr[-2000:]
+        cluster = sweep("two.toml", "--address", "auto", "--out", "cluster", "--quiet", cwd=tmp_path)
+    finally:
+        subprocess.run([ray, "stop", "--force"], capture_output=True, timeout=120)
+    assert cluster.returncode == EXIT_CODES[Outcome.DONE], cluster.stderr[-2000:]
+    assert "on Ray at auto" in cluster.stdout
+    on_cluster = {r["seed"]: r["trajectory_sha256"] for r in rows_of(tmp_path / "cluster")}
+    embedded = {r["seed"]: r["trajectory_sha256"] for r in rows_of(four / "out") if r["model"] == "rigid"}
+    assert on_cluster == embedded and len(on_cluster) == 2
