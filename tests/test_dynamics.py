@@ -200,6 +200,24 @@ def test_rotating_blade_frequency(xsf, direction, t_flap, reference):
     assert measured == pytest.approx(expected, rel=0.02), (measured, expected)
 
 
+def _deformed_moving_start(sim, blades: bool, **state) -> np.ndarray:
+    """Put ``sim`` 100 m up, moving and turning, its arms (and with ``blades`` its blades) deflected by seeded random
+    amounts; ``state``: more of ``set_state``'s fields.  Returns the position."""
+    rng = np.random.default_rng(7)
+    q0 = np.zeros(sim.layout.flexible_dofs)
+    for j in range(4):
+        a = sim.layout.arm(j) - 6
+        q0[a] = 2e-3 * rng.uniform(-1, 1)
+        q0[a + sim.layout.arm_modes] = 5e-3 * rng.uniform(-1, 1)
+        for b in range(2 if blades else 0):
+            q0[blade_coordinate(sim, "flap", 0, j, b)] = 2e-3 * rng.uniform(-1, 1)
+            q0[blade_coordinate(sim, "lag", 0, j, b)] = 2e-4 * rng.uniform(-1, 1)
+    position = np.array([0.0, 0.0, -100.0])
+    sim.set_state(position_ned_m=position, velocity_ned_m_s=[1.0, 0.5, -0.2],
+                  angular_velocity_frd_rad_s=[0.3, -0.2, 0.5], modal_coords=q0, **state)
+    return position
+
+
 def _free_floating(vehicle, stiffening, corrections=1):
     """10 s of the free-floating vehicle (no gravity, aerodynamics, damping, ground), rotors stopped, deformed and
     moving; returns the worst energy error over the run relative to the initial elastic energy, and the relative
@@ -208,21 +226,7 @@ def _free_floating(vehicle, stiffening, corrections=1):
         vehicle, gravity=False, aerodynamics=False, on_ground=False, centrifugal_stiffening=stiffening,
         corrections=corrections,
     )
-    rng = np.random.default_rng(7)
-    q0 = np.zeros(sim.layout.flexible_dofs)
-    for j in range(4):
-        a = sim.layout.arm(j) - 6
-        q0[a] = 2e-3 * rng.uniform(-1, 1)
-        q0[a + sim.layout.arm_modes] = 5e-3 * rng.uniform(-1, 1)
-        for b in range(2):
-            q0[blade_coordinate(sim, "flap", 0, j, b)] = 2e-3 * rng.uniform(-1, 1)
-            q0[blade_coordinate(sim, "lag", 0, j, b)] = 2e-4 * rng.uniform(-1, 1)
-    sim.set_state(
-        position_ned_m=[0.0, 0.0, -100.0],
-        velocity_ned_m_s=[1.0, 0.5, -0.2],
-        angular_velocity_frd_rad_s=[0.3, -0.2, 0.5],
-        modal_coords=q0,
-    )
+    _deformed_moving_start(sim, blades=True)
     e0 = sim.energy()
     total0 = e0["kinetic"] + e0["elastic"]
     p0, h0 = sim.momentum()
@@ -259,16 +263,8 @@ def _spinning_momentum_drift(vehicle, step_s: float | None, seconds: float) -> t
     hover speed, arms deformed and the body moving at the start: the largest change of linear momentum (kg m/s)
     and of angular momentum about the start point (N m s) over ``seconds``, read every 40 ms."""
     sim = Simulation(vehicle, step_s=step_s, gravity=False, aerodynamics=False, on_ground=False)
-    rng = np.random.default_rng(7)
-    q0 = np.zeros(sim.layout.flexible_dofs)
-    for j in range(4):
-        a = sim.layout.arm(j) - 6
-        q0[a] = 2e-3 * rng.uniform(-1, 1)
-        q0[a + sim.layout.arm_modes] = 5e-3 * rng.uniform(-1, 1)
     hover = vehicle.rotor.hover_speed_rad_s
-    start = np.array([0.0, 0.0, -100.0])
-    sim.set_state(position_ned_m=start, velocity_ned_m_s=[1.0, 0.5, -0.2],
-                  angular_velocity_frd_rad_s=[0.3, -0.2, 0.5], modal_coords=q0, rotor_speed_rad_s=[hover] * 4)
+    start = _deformed_moving_start(sim, blades=False, rotor_speed_rad_s=[hover] * 4)
 
     def momenta():
         p, h = sim.momentum()
