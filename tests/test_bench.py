@@ -34,10 +34,11 @@ def test_bench_json_shape():
     assert set(report) == {"machine", "vehicle", "results", "lockstep", "recording", "peak_rss_mb"}
     rows = report["results"]
     assert all(set(r) == RESULT_KEYS for r in rows), [set(r) ^ RESULT_KEYS for r in rows]
-    # the vehicle file as given (rigid; flexible 2 arm and flap modes, 1 lag mode), then 1-4 modes everywhere
+    # the vehicle file as given (rigid; flexible 2 arm and flap modes, 1 lag mode), then 1-4 modes everywhere; each
+    # arm also twists (one torsion coordinate)
     got = [(r["model"], r["modes_per_body"], r["lag_modes"], r["default_vehicle"], r["dofs"]) for r in rows]
-    assert got == [("rigid", 0, 0, True, 6), ("flexible", 2, 1, True, 46), ("flexible", 1, 1, False, 30),
-                   ("flexible", 2, 2, False, 54), ("flexible", 3, 3, False, 78), ("flexible", 4, 4, False, 102)]
+    assert got == [("rigid", 0, 0, True, 6), ("flexible", 2, 1, True, 50), ("flexible", 1, 1, False, 34),
+                   ("flexible", 2, 2, False, 58), ("flexible", 3, 3, False, 82), ("flexible", 4, 4, False, 106)]
     for r in rows:
         for key in ("step_s", "realtime_factor", "steps_per_s", "us_per_step", "assembly_us", "solve_us"):
             assert isinstance(r[key], float) and math.isfinite(r[key]) and r[key] > 0.0, (r["dofs"], key)
