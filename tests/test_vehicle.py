@@ -230,12 +230,14 @@ def test_every_number_of_the_file_reaches_its_own_field(tmp_path):
     # The loader's wiring: change one number of the file at a time (by 0.1 %, a zero to 1e-6: small enough for every
     # cross-field check) and exactly the field of that name changes, to that value.  A field
     # read from the wrong key (two keys swapped, even with equal values), a key ignored or a field that is not in
-    # the file at all fails.
+    # the file at all fails.  The one field the file leaves to its default, the arm's shear modulus (an isotropic
+    # tube), follows Young's modulus.
+    defaulted = {"arm.shear_modulus_pa": "arm.youngs_modulus_pa"}
     original = tomllib.loads(XSF.read_text(encoding="utf-8"))
     reference = _leaves(asdict(load_vehicle(XSF)))
     del reference["source"]
     numbers = _float_leaves(original)
-    assert set(numbers) == {k for k, v in reference.items() if isinstance(v, float)}
+    assert set(numbers) == {k for k, v in reference.items() if isinstance(v, float)} - set(defaulted)
     path = tmp_path / "vehicle.toml"
     for field, value in numbers.items():
         data = tomllib.loads(XSF.read_text(encoding="utf-8"))
@@ -245,7 +247,7 @@ def test_every_number_of_the_file_reaches_its_own_field(tmp_path):
         loaded = _leaves(asdict(load_vehicle(path)))
         del loaded["source"]
         differing = {k for k in reference if loaded[k] != reference[k]}
-        assert differing == {field}, field
+        assert differing == {field} | {d for d, source in defaulted.items() if source == field}, field
         assert loaded[field] == changed
 
 
@@ -532,7 +534,7 @@ BAD_FILES = [
     pytest.param(duplicate_table("[[rotors]]", 3), "rotors must be a list of exactly four", id="five-rotors"),
     # the arm's torsion
     pytest.param(set_key("arm", "torsion_modes", "2"), "arm.torsion_modes must be 0 or 1", id="two-torsion-modes"),
-    pytest.param(set_key("arm", "shear_modulus_pa", "-4e8"), "arm.shear_modulus_pa must be positive",
+    pytest.param(add_key("arm", "shear_modulus_pa = -4e8"), "arm.shear_modulus_pa must be positive",
                  id="negative-shear-modulus"),
     pytest.param(set_key("arm", "torsion_damping_ratio", "1.5"), "arm.torsion_damping_ratio must be a damping ratio",
                  id="torsion-damping-over-1"),
