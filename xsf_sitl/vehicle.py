@@ -283,6 +283,22 @@ class Actuators:
     swivel_channels: tuple[int, int]
 
 
+ARDUPILOT_CHANNELS = 32  # servo outputs of ArduPilot's JSON servo packet with SERVO_32_ENABLE (16 without)
+
+
+@dataclass(frozen=True)
+class ArduPilotOutputs:
+    """Which ArduPilot servo output drives which XSF actuator: the optional ``[ardupilot]`` table.
+
+    Channel c is SERVO(c+1), index c of the JSON servo packet's ``pwm`` (0..31).  ``motor_channels[j]``: rotor
+    j+1's motor; ``swivel_channels``: the swivels of rotors 1 and 3, -1 for none.  Defaults: motors on SERVO1..4,
+    no swivels (stock ArduCopter frames have no tilt servos, and an output ArduPilot does not drive reads 0 us).
+    """
+
+    motor_channels: tuple[int, int, int, int] = (0, 1, 2, 3)
+    swivel_channels: tuple[int, int] = (-1, -1)
+
+
 @dataclass(frozen=True)
 class Numerics:
     """How the model is discretised: quadrature points per beam, step-size rules."""
@@ -309,6 +325,7 @@ class Vehicle:
     numerics: Numerics
     sensors: Sensors
     actuators: Actuators
+    ardupilot: ArduPilotOutputs = ArduPilotOutputs()
     notes: dict[str, str] = field(default_factory=dict, compare=False)
 
     @property
@@ -638,16 +655,16 @@ class _Section:
                 raise self._error(key, f"[{i}] must be a damping ratio in [0, 1), got {ratio!r}")
         return value
 
-    def channels(self, key: str, length: int, allow_none: bool) -> tuple[int, ...]:
-        """A list of output-channel indices 0..15 (-1 = not driven, where allowed)."""
+    def channels(self, key: str, length: int, allow_none: bool, count: int = 16) -> tuple[int, ...]:
+        """A list of output-channel indices 0..count-1 (-1 = not driven, where allowed)."""
         value = self._raw(key)
-        low = -1 if allow_none else 0
+        low, high = (-1 if allow_none else 0), count - 1
         if (
             not isinstance(value, list)
             or len(value) != length
-            or not all(isinstance(v, int) and not isinstance(v, bool) and low <= v <= 15 for v in value)
+            or not all(isinstance(v, int) and not isinstance(v, bool) and low <= v <= high for v in value)
         ):
-            raise self._error(key, f"must be a list of {length} channel numbers {low}..15, got {value!r}")
+            raise self._error(key, f"must be a list of {length} channel numbers {low}..{high}, got {value!r}")
         return tuple(value)
 
     def table(self, key: str) -> "_Section":
@@ -801,6 +818,17 @@ def _vehicle_from_dict(data: dict[str, Any], source: str) -> Vehicle:
     )
     s.finish()
 
+    ardupilot = ArduPilotOutputs()
+    if "ardupilot" in top.data:  # optional, and each of its keys
+        s = top.table("ardupilot")
+        ardupilot = ArduPilotOutputs(
+            motor_channels=s.channels("motor_channels", 4, allow_none=False, count=ARDUPILOT_CHANNELS)  # type: ignore[arg-type]
+            if "motor_channels" in s.data else ardupilot.motor_channels,
+            swivel_channels=s.channels("swivel_channels", 2, allow_none=True, count=ARDUPILOT_CHANNELS)  # type: ignore[arg-type]
+            if "swivel_channels" in s.data else ardupilot.swivel_channels,
+        )
+        s.finish()
+
     s = top.table("sensors")
     sensors = Sensors(
         accel_noise_density_m_s2_rthz=s.number("accel_noise_density_m_s2_rthz", non_negative=True),
@@ -847,6 +875,7 @@ def _vehicle_from_dict(data: dict[str, Any], source: str) -> Vehicle:
         numerics=numerics,
         sensors=sensors,
         actuators=actuators,
+        ardupilot=ardupilot,
         notes={str(k): str(v) for k, v in notes.items()},
     )
 
@@ -929,6 +958,9 @@ def _check_vehicle(v: Vehicle) -> None:
     used = [c for c in (*v.actuators.motor_channels, *v.actuators.swivel_channels) if c >= 0]
     if len(used) != len(set(used)):
         raise VehicleError(f"actuators: a channel drives two actuators ({used})")
+    used = [c for c in (*v.ardupilot.motor_channels, *v.ardupilot.swivel_channels) if c >= 0]
+    if len(used) != len(set(used)):
+        raise VehicleError(f"ardupilot: a channel drives two actuators ({used})", "ardupilot")
     azimuths = sorted(round(r.arm_azimuth_deg % 360.0, 6) for r in v.rotors)
     if len(set(azimuths)) != len(azimuths):
         raise VehicleError(f"rotors[].arm_azimuth_deg: two arms at the same azimuth ({azimuths})")

@@ -237,6 +237,7 @@ def _say(line: str) -> None:
 def _cmd_serve(args: argparse.Namespace) -> int:
     import signal
 
+    from ..sitl.ardupilot import ARDUPILOT_RATE_HZ, ArduPilotConfig
     from ..sitl.endpoint import SitlConfig
     from ..dynamics.simulation import Simulation
     from ..sitl.rig import FirmwareOptions, build_rig
@@ -252,29 +253,41 @@ def _cmd_serve(args: argparse.Namespace) -> int:
         from firmware_bridge.firmware import load_signing_key
 
         load_signing_key(args.signing_key)  # a bad file: one error line here, before anything starts
+    ardupilot = args.autopilot == "ardupilot"
+    if ardupilot:
+        for given, flag, why in ((args.no_lockstep, "--no-lockstep", "its JSON backend is always in lockstep"),
+                                 (args.home is not None, "--home", "ArduPilot sets its own (arducopter --home)")):
+            if given:
+                raise ValueError(f"{flag} is not for --autopilot ardupilot: {why}")
     vehicle = load_vehicle(find_vehicle(args.vehicle))
     _compile_kernels_first(args.model)
-    if not args.rate > 0:
-        raise ValueError(f"--rate must be positive, got {args.rate}")
+    rate = args.rate if args.rate is not None else ARDUPILOT_RATE_HZ if ardupilot else 1.0 / EXCHANGE_PERIOD_S
+    if not rate > 0:
+        raise ValueError(f"--rate must be positive, got {rate}")
     if args.transport == "udp" and args.port == 0 and args.autopilot == "px4":
         raise ValueError("--port 0 over UDP: PX4 binds the port, so name it (or use --autopilot builtin)")
     _check_speed(args.speed)
     wind = _wind_spec(args)
-    sim = Simulation(vehicle, args.model, exchange_period_s=1.0 / args.rate, wind=wind_model(wind, args.seed),
+    sim = Simulation(vehicle, args.model, exchange_period_s=1.0 / rate, wind=wind_model(wind, args.seed),
                      stop_outside_linear_range=args.stop_outside_linear_range)
     home = args.home or DEFAULT_HOME
-    config = SitlConfig(
-        transport=args.transport,
-        bind=args.bind,
-        port=args.port,
-        instance=args.instance,
-        exchange_hz=args.rate,
-        speed=args.speed,
-        lockstep=not args.no_lockstep,
-        reconnect=args.reconnect,
-        autopilot_timeout_s=args.autopilot_timeout,
-        duration_s=args.duration,
-    )
+    config: SitlConfig | ArduPilotConfig
+    if ardupilot:
+        config = ArduPilotConfig(bind=args.bind, port=args.port, instance=args.instance, exchange_hz=rate,
+                                 autopilot_timeout_s=args.autopilot_timeout, duration_s=args.duration)
+    else:
+        config = SitlConfig(
+            transport=args.transport,
+            bind=args.bind,
+            port=args.port,
+            instance=args.instance,
+            exchange_hz=rate,
+            speed=args.speed,
+            lockstep=not args.no_lockstep,
+            reconnect=args.reconnect,
+            autopilot_timeout_s=args.autopilot_timeout,
+            duration_s=args.duration,
+        )
     firmware = None
     if args.autopilot == "builtin":  # its lines go to our stdout, its errors to our stderr
         outputs = args.gcs_output or serve_gcs_outputs(args.instance)
@@ -293,9 +306,10 @@ def _cmd_serve(args: argparse.Namespace) -> int:
     try:
         observers = () if recorder is None else (lambda s: recorder.log_state(  # the commands answering s, its IMU
             s, actuators=[*rig.endpoint.motors, *rig.endpoint.swivels], imu=rig.endpoint.imu_sample),)
-        _say(f"xsf-sitl: {vehicle.name} ({args.model}), step {sim.step_s * 1e6:.2f} us, exchange {args.rate:g} Hz, "
-             f"seed {args.seed}, home {home.latitude_deg:.6f}, {home.longitude_deg:.6f}, {home.altitude_m:.1f} m"
-             + ("" if wind is None else f", {wind.text()}"))
+        where = ("ArduPilot's home" if ardupilot else
+                 f"home {home.latitude_deg:.6f}, {home.longitude_deg:.6f}, {home.altitude_m:.1f} m")
+        _say(f"xsf-sitl: {vehicle.name} ({args.model}), step {sim.step_s * 1e6:.2f} us, exchange {rate:g} Hz, "
+             f"seed {args.seed}, {where}" + ("" if wind is None else f", {wind.text()}"))
         with build_rig(vehicle, args.model, config, seed=args.seed, noise=not args.no_noise, home=home, sim=sim,
                        firmware=firmware, log=_say, observers=observers) as rig:
             for sig in (signal.SIGINT, signal.SIGTERM):  # the endpoint ends at its next exchange, with a summary
@@ -408,13 +422,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", choices=("flexible", "rigid"), default="flexible")
     p.add_argument("--transport", choices=("tcp", "udp"), default="tcp",
                    help="tcp: listen, PX4 connects (default); udp: send to PX4's -u port")
-    p.add_argument("--port", type=int, help="port (default 4560 + instance for tcp, 14560 + instance for udp)")
+    p.add_argument("--port", type=int, help="port (default 4560 + instance for tcp, 14560 + instance for udp; "
+                                            "ardupilot: UDP 9002 + 10 x instance, as arducopter -I N)")
     _add_instance(p)
     p.add_argument("--bind", default="127.0.0.1", help="address to listen on / send from (default %(default)s)")
     p.add_argument("--speed", type=float, default=1.0,
                    help="0: as fast as both sides allow; X: X times real time (default %(default)s)")
-    p.add_argument("--rate", type=float, default=1.0 / EXCHANGE_PERIOD_S,
-                   help="sensor/actuator exchange rate in Hz (default %(default)g)")
+    p.add_argument("--rate", type=float,
+                   help=f"sensor/actuator exchange rate in Hz, the model's step divides its period (default "
+                        f"{1.0 / EXCHANGE_PERIOD_S:g}; ardupilot: 1200, ArduCopter's SIM_RATE_HZ)")
     p.add_argument("--seed", type=int, default=0, help="sensor noise and turbulence seed (default %(default)s)")
     p.add_argument("--home", type=_home, help="LAT,LON,ALT of the home point (default: Universite d'Evry)")
     p.add_argument("--no-noise", action="store_true", help="perfect sensors")
@@ -423,8 +439,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--autopilot-timeout", type=float, default=0.0,
                    help="end if the autopilot is silent this long in lockstep (0: wait, default)")
     p.add_argument("--duration", type=float, default=0.0, help="end after this much simulated time (0: never)")
-    p.add_argument("--autopilot", choices=("px4", "builtin"), default="px4",
-                   help="px4: wait for a PX4 SITL (default); builtin: start the built-in firmware")
+    p.add_argument("--autopilot", choices=("px4", "builtin", "ardupilot"), default="px4",
+                   help="px4: wait for a PX4 SITL (default); builtin: start the built-in firmware; ardupilot: answer "
+                        "an ArduPilot SITL's servo packets (arducopter --model JSON:127.0.0.1) in lockstep, paced "
+                        "by ArduPilot (--speed, --transport unused)")
     p.add_argument("--gcs-port", type=int,
                    help="builtin: the firmware's ground-station UDP port (default 18570 + instance, as PX4's)")
     p.add_argument("--signing-key", metavar="FILE",

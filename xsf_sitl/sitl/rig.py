@@ -24,6 +24,7 @@ from typing import Callable, Sequence
 from ..dynamics.simulation import Simulation, State
 from ..vehicle import Vehicle
 from ..wire.geodesy import DEFAULT_HOME, Home
+from .ardupilot import ArduPilotConfig, ArduPilotVehicle
 from .endpoint import SitlConfig, SitlSummary, SitlVehicle
 from .sensors import SensorSuite
 
@@ -131,7 +132,7 @@ class Rig:
 
     sim: Simulation
     sensors: SensorSuite
-    endpoint: SitlVehicle
+    endpoint: SitlVehicle | ArduPilotVehicle
     firmware: FirmwareProcess | None = None
     ready: FirmwareReady | None = field(default=None)
 
@@ -154,8 +155,8 @@ class Rig:
         self.close()
 
 
-def build_rig(vehicle: Vehicle, model: str = "flexible", config: SitlConfig | None = None, *, seed: int = 0,
-              noise: bool = True, home: Home = DEFAULT_HOME, sim: Simulation | None = None,
+def build_rig(vehicle: Vehicle, model: str = "flexible", config: SitlConfig | ArduPilotConfig | None = None, *,
+              seed: int = 0, noise: bool = True, home: Home = DEFAULT_HOME, sim: Simulation | None = None,
               firmware: FirmwareOptions | None = None, log: Callable[[str], None] = print,
               observers: Sequence[Callable[[State], None]] = (),
               waiting_observers: Sequence[Callable[[State], None]] = ()) -> Rig:
@@ -164,7 +165,16 @@ def build_rig(vehicle: Vehicle, model: str = "flexible", config: SitlConfig | No
     binds ``config.port``, 0 or None for any, and the endpoint sends to the port it reports; TCP: the endpoint
     listens on ``config.port``, 0 or None for any, and the firmware connects there).  With the built-in firmware a
     lockstep step waits for its answer however long it takes (``SitlConfig.lockstep_timeout_s`` None), so the flight
-    does not depend on the machine's load.  ``observers`` and ``waiting_observers``: see :class:`SitlVehicle`."""
+    does not depend on the machine's load.  ``observers`` and ``waiting_observers``: see :class:`SitlVehicle`.
+    An :class:`ArduPilotConfig` serves an ArduPilot SITL instead (``sitl/ardupilot.py``): no firmware, noise-free
+    sensors (ArduPilot adds its own errors; ``noise`` unused)."""
+    if isinstance(config, ArduPilotConfig):
+        if firmware is not None:
+            raise ValueError("an ArduPilot rig has no built-in firmware: ArduPilot is the autopilot")
+        sim = sim or Simulation(vehicle, model, exchange_period_s=1.0 / config.exchange_hz)
+        sensors = SensorSuite(vehicle, home, seed=seed, noise=False)
+        return Rig(sim, sensors, ArduPilotVehicle(sim, sensors, config, log=log, observers=tuple(observers),
+                                                  waiting_observers=tuple(waiting_observers)))
     config = config or SitlConfig()
     if firmware is not None:
         config.lockstep_timeout_s = None
