@@ -1,0 +1,407 @@
+"""ArduPilot's JSON SITL backend (``xsf-sitl serve --autopilot ardupilot``) against ArduPilot's protocol.
+
+References: ArduPilot's ``libraries/SITL/SIM_JSON.{h,cpp}`` and ``libraries/SITL/examples/JSON/readme.md``: the
+servo packet (little-endian uint16 magic 18458 with 16 PWM channels or 29569 with 32, uint16 frame_rate, uint32
+frame_count, uint16 pwm[] in us), the sensor line SIM_JSON parses (each value found at a fixed offset after
+``key":``, read with ``sscanf("[%f, %f, %f]")``, the line taken between two newlines), its fields and frames
+(timestamp s; imu.gyro rad/s and imu.accel_body m/s^2, body; position m and velocity m/s, NED; quaternion w, x, y,
+z body to NED); the first-order motor of ``dynamics/actuators.py`` (w(t) = u w_max (1 - exp(-t / tau)) from rest);
+standard gravity 9.80665 m/s^2.
+
+The protocol tests are a small scripted client speaking that packet format over real UDP on loopback to the
+endpoint of ``sitl/rig.py`` (rigid model: the protocol does not depend on the model, and it builds in a quarter
+second).  The last test runs a real ArduCopter SITL when ``XSF_ARDUPILOT_BUILD`` names its build (the folder
+holding ``bin/arducopter``; README "ArduPilot SITL (JSON backend)"), and is skipped otherwise.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import re
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from xsf_sitl.sitl.ardupilot import ArduPilotConfig, ArduPilotSummary
+from xsf_sitl.sitl.rig import build_rig
+from xsf_sitl.vehicle import GRAVITY_M_S2, default_vehicle_path, load_vehicle
+
+MODULE_CMD = [sys.executable, "-m", "xsf_sitl"]
+MAGIC_16, MAGIC_32 = 18458, 29569  # SIM_JSON.h's servo_packet_16 / servo_packet_32
+RATE_HZ = 1200  # ArduCopter's default SIM_RATE_HZ
+REPLY_TIMEOUT_S = 10.0  # wall clock for one answer: microseconds normally, a loaded machine may stall seconds
+SILENCE_S = 0.3  # how long a dropped packet must stay unanswered (answers come within a millisecond on loopback)
+
+
+# ------------------------------------------------------------------------------------------------ the client
+def servo_packet(frame_count: int, pwm: list[int], frame_rate: int = RATE_HZ, channels: int = 16,
+                 magic: int | None = None) -> bytes:
+    """SIM_JSON's servo packet: <HHI then ``channels`` uint16 PWM values (unlisted channels 0 us, as ArduPilot
+    sends an output it does not drive)."""
+    magic = (MAGIC_16 if channels == 16 else MAGIC_32) if magic is None else magic
+    values = list(pwm) + [0] * (channels - len(pwm))
+    return struct.pack(f"<HHI{channels}H", magic, frame_rate, frame_count, *values)
+
+
+_NUMBER = r"[-+]?(?:\d+\.?\d*(?:[eE][-+]?\d+)?|\.\d+(?:[eE][-+]?\d+)?)"
+
+
+def sim_json_value(line: str, section: str, key: str, size: int) -> list[float]:
+    """A value as SIM_JSON's ``parse_sensors`` reads it: strstr(section), skip it and one character, strstr(key),
+    skip the key and 2 characters (the quote and the colon), then sscanf "[%f, %f, ...]" (a space in the format
+    matches any white space, none too; the bracket must follow the colon at once) or a bare number."""
+    p = line.find(section)
+    assert p >= 0, (section, line)
+    p = line.find(key, p + len(section) + 1)
+    assert p >= 0, (key, line)
+    rest = line[p + len(key) + 2:]
+    if size == 1:
+        found = re.match(_NUMBER, rest)
+        assert found, (key, rest[:40])
+        return [float(found.group())]
+    found = re.match(r"\[" + r"\s*,\s*".join([f"({_NUMBER})"] * size) + r"\]", rest)
+    assert found, (key, rest[:60])
+    return [float(v) for v in found.groups()]
+
+
+class Client:
+    """ArduPilot's side of the link: sends servo packets from its own UDP port, reads the sensor lines."""
+
+    def __init__(self, port: int) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.target = ("127.0.0.1", port)
+
+    def send(self, data: bytes) -> None:
+        self.sock.sendto(data, self.target)
+
+    def receive(self, timeout_s: float = REPLY_TIMEOUT_S) -> bytes | None:
+        self.sock.settimeout(timeout_s)
+        try:
+            return self.sock.recv(65536)
+        except socket.timeout:
+            return None
+
+    def exchange(self, data: bytes) -> dict:
+        """One packet, one line back (parsed)."""
+        self.send(data)
+        line = self.receive()
+        assert line is not None, "no answer"
+        return json.loads(line)
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class Served:
+    """An ArduPilot rig running in a thread, a client, and the states it sent lines for (``waiting_observers``)."""
+
+    def __init__(self, vehicle_path: Path | None = None, **config) -> None:
+        self.vehicle = load_vehicle(vehicle_path or default_vehicle_path())
+        self._states: list = []
+        self._observed = threading.Condition()
+        self.logged: list[str] = []
+        self.rig = build_rig(self.vehicle, "rigid", ArduPilotConfig(port=0, **config), log=self.logged.append,
+                             waiting_observers=[self._observe])
+        self.client = Client(self.rig.port)
+        self.summary: ArduPilotSummary | None = None
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _observe(self, state) -> None:
+        with self._observed:
+            self._states.append(state)
+            self._observed.notify_all()
+
+    def states(self, count: int) -> list:
+        """The states of the first ``count`` lines sent (the observer runs just after each line goes out)."""
+        with self._observed:
+            assert self._observed.wait_for(lambda: len(self._states) >= count, REPLY_TIMEOUT_S), len(self._states)
+            return self._states[:count]
+
+    def _run(self) -> None:
+        self.summary = self.rig.run()
+
+    def stop(self) -> ArduPilotSummary:
+        self.rig.endpoint.stop()
+        self._thread.join(REPLY_TIMEOUT_S)
+        self.client.close()
+        assert self.summary is not None
+        return self.summary
+
+
+@pytest.fixture
+def served():
+    made: list[Served] = []
+
+    def make(vehicle_path: Path | None = None, **config) -> Served:
+        made.append(Served(vehicle_path, **config))
+        return made[-1]
+
+    yield make
+    for s in made:
+        if s.summary is None:
+            s.stop()
+
+
+def vehicle_file(tmp_path: Path, table: str) -> Path:
+    path = tmp_path / "mapped.toml"
+    path.write_text(f'base = "{default_vehicle_path()}"\nname = "mapped"\n{table}\n', encoding="utf-8")
+    return path
+
+
+# ------------------------------------------------------------------------------------------------ protocol
+def test_each_packet_gets_one_line_and_time_advances_one_frame(served):
+    s = served()
+    frame = 1.0 / RATE_HZ
+    for k in range(40):
+        line = s.client.exchange(servo_packet(k, [1000] * 4))
+        # the sum of k + 1 steps of 1/1200 s: a few ulps
+        assert abs(line["timestamp"] - (k + 1) * frame) < 1e-12, (k, line["timestamp"])
+    # ArduPilot may change SIM_RATE_HZ: the frame follows the packet's rate (2.5 ms = 3 of the model's steps)
+    t = line["timestamp"]
+    for k in range(40, 45):
+        line = s.client.exchange(servo_packet(k, [1000] * 4, frame_rate=400))
+        assert abs(line["timestamp"] - (t + (k - 39) / 400.0)) < 1e-12
+    assert s.client.receive(SILENCE_S) is None  # nothing unasked: exactly one line per packet
+    summary = s.stop()
+    assert summary.exchanges == summary.lockstep_exchanges == 45
+    assert summary.connections == 1 and summary.dropped == {} and summary.received == {"servo packet": 45}
+    assert s.states(45)[-1].time_s == summary.sim_time_s and len(s._states) == 45
+
+
+def test_the_line_is_compact_and_parses_as_sim_json_reads_it(served):
+    s = served()
+    s.client.send(servo_packet(0, [1000] * 4))
+    raw = s.client.receive()
+    text = raw.decode("ascii")
+    # SIM_JSON takes the text between the last two newlines: the line is preceded and terminated by one
+    assert text.startswith("\n{") and text.endswith("}\n") and text.count("\n") == 2
+    line = text.strip()
+    assert ": " not in line and ":[ " not in line  # sscanf needs the bracket or number right after the colon
+    parsed = json.loads(line)
+    assert set(parsed) == {"timestamp", "imu", "position", "velocity", "quaternion"}
+    assert set(parsed["imu"]) == {"gyro", "accel_body"}
+    for section, key, size in (("", "timestamp", 1), ("imu", "gyro", 3), ("imu", "accel_body", 3),
+                               ("", "position", 3), ("", "velocity", 3), ("", "quaternion", 4)):
+        expected = parsed[section][key] if section else parsed[key]
+        assert sim_json_value(line, section, key, size) == (expected if size > 1 else [expected])
+
+
+def test_at_rest_on_the_ground_the_line_is_the_truth_in_ned_and_frd(served):
+    s = served()
+    for k in range(600):  # 0.5 s with the motors at 1000 us: the vehicle settles on its landing gear
+        line = s.client.exchange(servo_packet(k, [1000] * 4))
+    state = s.states(600)[-1]
+    # the accelerometer reads the specific force, -g along body z (down) at rest and level: 1e-3 m/s^2 leaves room
+    # for the last of the landing gear's settling (its damped bounce has decayed far below that within 0.5 s)
+    ax, ay, az = line["imu"]["accel_body"]
+    assert abs(ax) < 1e-3 and abs(ay) < 1e-3 and abs(az + GRAVITY_M_S2) < 1e-3, line["imu"]["accel_body"]
+    assert max(map(abs, line["imu"]["gyro"])) < 1e-3
+    assert max(map(abs, line["velocity"])) < 1e-3
+    # the body origin is above the ground: negative down, by less than the lowest foot's depth below it
+    lowest_foot = max(f[2] for f in s.vehicle.landing_gear.feet_m)
+    assert -lowest_foot - 0.01 < line["position"][2] < 0.0
+    q = line["quaternion"]
+    assert abs(math.fsum(v * v for v in q) - 1.0) < 1e-12 and q[0] > 0.9999
+    # the same numbers as the state the line was made of (JSON keeps doubles exactly)
+    assert line["position"] == state.position_ned_m.tolist() and line["velocity"] == state.velocity_ned_m_s.tolist()
+    assert line["quaternion"] == state.attitude_wxyz.tolist() and line["timestamp"] == state.time_s
+    assert line["imu"]["gyro"] == state.angular_velocity_frd_rad_s.tolist()
+
+
+def test_pwm_1000_holds_the_rotors_and_a_high_pwm_spins_them_up_and_lifts(served):
+    s = served()
+    for k in range(120):
+        s.client.exchange(servo_packet(k, [1000] * 4))
+    rest = s.states(120)[-1]
+    assert rest.rotor_speed_rad_s.tolist() == [0.0] * 4
+    pwm, start = 1800, rest.time_s
+    for k in range(120, 720):  # 0.5 s at 1800 us
+        line = s.client.exchange(servo_packet(k, [pwm] * 4))
+    state = s.states(720)[-1]
+    u = (pwm - 1000) / 1000.0  # the linear map 1000..2000 us -> 0..1
+    rotor = s.vehicle.rotor
+    expected = u * rotor.max_speed_rad_s * (1.0 - math.exp(-(state.time_s - start) / rotor.motor_time_constant_s))
+    for speed in state.rotor_speed_rad_s.tolist():  # the exact first-order response: float rounding only
+        assert abs(speed / expected - 1.0) < 1e-9, (speed, expected)
+    assert u * rotor.max_speed_rad_s > 1.2 * rotor.hover_speed_rad_s  # well above hover: it climbs
+    assert line["velocity"][2] < -0.5 and line["position"][2] < rest.position_ned_m[2] - 0.05
+    assert line["imu"]["accel_body"][2] < -GRAVITY_M_S2  # thrust beyond the weight, along -z
+
+
+def test_the_vehicle_files_channel_map_drives_motors_and_swivels(served, tmp_path):
+    path = vehicle_file(tmp_path, "[ardupilot]\nmotor_channels = [7, 6, 5, 4]\nswivel_channels = [0, 1]")
+    s = served(path)
+    pwm = [1000] * 16
+    pwm[7], pwm[6], pwm[5], pwm[4] = 1200, 1400, 1600, 1800  # rotors 1..4
+    pwm[0], pwm[1] = 2000, 1250  # swivels of rotors 1 and 3: +1 and -0.5
+    for k in range(600):
+        s.client.exchange(servo_packet(k, pwm))
+    state = s.states(600)[-1]
+    speeds = state.rotor_speed_rad_s.tolist()
+    ratios = [w / speeds[3] for w in speeds]
+    assert [round(r, 9) for r in ratios] == [round(u / 0.8, 9) for u in (0.2, 0.4, 0.6, 0.8)]  # w ~ u (first order)
+    swivel_max = math.radians(s.vehicle.rotor.swivel_max_deg)
+    swivel = state.swivel_rad.tolist()  # rotors 1..4: 1 and 3 swivel; sign: the vehicle's tilt direction per rotor
+    assert abs(abs(swivel[0]) - swivel_max) < 1e-3 * swivel_max and abs(abs(swivel[2]) - 0.5 * swivel_max) < 1e-3 * swivel_max
+    assert swivel[1] == swivel[3] == 0.0
+    assert s.stop().dropped == {}
+
+
+def test_32_channel_packets_drive_channels_beyond_16(served, tmp_path):
+    s = served(vehicle_file(tmp_path, "[ardupilot]\nmotor_channels = [16, 17, 18, 31]"))
+    pwm = [1000] * 16 + [1500] * 16
+    for k in range(240):
+        line = s.client.exchange(servo_packet(k, pwm, channels=32))
+        assert abs(line["timestamp"] - (k + 1) / RATE_HZ) < 1e-12
+    assert min(s.states(240)[-1].rotor_speed_rad_s.tolist()) > 0.0
+    # the same map with a 16-channel packet: those motors are not in it, 0 and counted
+    for k in range(240, 250):
+        s.client.exchange(servo_packet(k, pwm[:16]))
+    summary = s.stop()
+    assert summary.dropped == {"actuator on a channel the packet lacks": 10}
+    driven, undriven = s.states(240)[-1], s.states(250)[-1]
+    assert all(a < b for a, b in zip(undriven.rotor_speed_rad_s.tolist(), driven.rotor_speed_rad_s.tolist()))
+
+
+def test_a_frame_count_going_back_is_a_restart_the_vehicle_back_at_its_start(served):
+    s = served()
+    s.client.send(servo_packet(0, [1000] * 4))
+    first = s.client.receive()
+    for k in range(1, 600):
+        line = s.client.exchange(servo_packet(k, [1800] * 4))
+    assert line["position"][2] < -0.1  # off the ground
+    s.client.send(servo_packet(0, [1000] * 4))  # ArduPilot restarted: its counter starts again at 0
+    assert s.client.receive() == first  # the same start, the same commands: the same line, byte for byte
+    line = s.client.exchange(servo_packet(1, [1000] * 4))
+    assert abs(line["timestamp"] - 2.0 / RATE_HZ) < 1e-12
+    summary = s.stop()
+    assert summary.restarts == 1 and summary.connections == 2 and summary.skipped_frames == 0
+    assert any("ArduPilot restarted" in text for text in s.logged), s.logged
+
+
+def test_skipped_counts_are_counted_and_each_packet_steps_once(served):
+    s = served()
+    counts = [0, 1, 2, 5, 6, 10, 11]
+    for i, k in enumerate(counts):
+        line = s.client.exchange(servo_packet(k, [1000] * 4))
+        assert abs(line["timestamp"] - (i + 1) / RATE_HZ) < 1e-12
+    summary = s.stop()
+    assert summary.skipped_frames == 2 + 3 and summary.restarts == 0 and summary.exchanges == len(counts)
+    assert "ArduPilot frames: 0 restart(s), 5 skipped, 0 resent (answered again)" in summary.text()
+
+
+def test_a_resent_frame_is_answered_again_without_stepping(served):
+    s = served()
+    for k in range(4):
+        s.client.send(servo_packet(k, [1500] * 4))
+        last = s.client.receive()
+    s.client.send(servo_packet(3, [1500] * 4))  # SIM_JSON resends after 1 s without a line, same frame_count
+    assert s.client.receive() == last
+    line = s.client.exchange(servo_packet(4, [1500] * 4))
+    assert abs(line["timestamp"] - 5.0 / RATE_HZ) < 1e-12  # five steps for five frames, not six
+    summary = s.stop()
+    assert summary.duplicates == 1 and summary.exchanges == 5 and summary.skipped_frames == 0
+
+
+MALFORMED = {
+    "unknown magic": servo_packet(0, [1500] * 4, magic=12345),
+    "wrong packet size": servo_packet(0, [1500] * 4)[:-2],  # 16 channels less one
+    "zero frame rate": servo_packet(0, [1500] * 4, frame_rate=0),
+}
+
+
+def test_malformed_packets_are_dropped_counted_and_the_server_goes_on(served):
+    s = served()
+    s.client.exchange(servo_packet(0, [1000] * 4))
+    bad = [*MALFORMED.values(), struct.pack("<HHI16H", MAGIC_32, RATE_HZ, 1, *[1000] * 16),  # 32's magic, 16's size
+           struct.pack("<HHI32H", MAGIC_16, RATE_HZ, 1, *[1000] * 32), b"", b"\x1a"]
+    for data in bad:
+        s.client.send(data)
+    assert s.client.receive(SILENCE_S) is None  # none answered
+    line = s.client.exchange(servo_packet(1, [1000] * 4))  # the next good one is, as the next frame
+    assert abs(line["timestamp"] - 2.0 / RATE_HZ) < 1e-12
+    summary = s.stop()
+    assert summary.dropped == {"unknown magic": 1, "wrong packet size": 5, "zero frame rate": 1}
+    assert summary.exchanges == 2 and summary.restarts == summary.skipped_frames == 0
+    assert sum("dropped" in text and "(reported once; counted)" in text for text in s.logged) == 3
+
+
+def test_out_of_range_pwm_is_clamped_and_counted(served):
+    s = served()
+    for k in range(120):
+        s.client.exchange(servo_packet(k, [2300, 900, 1000, 1000]))
+    speeds = s.states(120)[-1].rotor_speed_rad_s.tolist()
+    assert speeds[1:] == [0.0] * 3 and speeds[0] > 0.0
+    top = s.vehicle.rotor.max_speed_rad_s * (1.0 - math.exp(-0.1 / s.vehicle.rotor.motor_time_constant_s))
+    assert abs(speeds[0] / top - 1.0) < 1e-9  # u clamped to 1
+    assert s.stop().dropped == {"out-of-range PWM value": 120}
+
+
+# ------------------------------------------------------------------------------------------------ the command
+def test_serve_ardupilot_listens_on_9002_plus_10_instances_and_ends_at_the_duration(tmp_path):
+    instance = 3
+    proc = subprocess.Popen([*MODULE_CMD, "serve", "--autopilot", "ardupilot", "--instance", str(instance),
+                             "--model", "rigid", "--duration", "0.05", "--record", str(tmp_path / "a.rrd")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    client = Client(9002 + 10 * instance)
+    try:
+        assert "ardupilot: waiting for servo packets on UDP 127.0.0.1:9032" in _read_until(proc, "waiting for servo")
+        for k in range(60):  # 50 ms at 1200 Hz; the last packet's line is the one at the duration
+            client.send(servo_packet(k, [1000] * 4))
+            assert client.receive() is not None, k
+        out, err = proc.communicate(timeout=60)
+    finally:
+        client.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, (out, err)
+    assert "SITL ended: duration 0.05 s reached" in out and "60 exchanges, 60 in lockstep, 1 connection(s)" in out
+    assert "ArduPilot frames: 0 restart(s), 0 skipped, 0 resent (answered again)" in out
+    assert (tmp_path / "a.rrd").stat().st_size > 0
+
+
+def _read_until(proc: subprocess.Popen, text: str, timeout_s: float = 120.0) -> str:
+    """Lines of ``proc``'s stdout up to the one containing ``text`` (a reader thread: readline has no time-out)."""
+    lines: list[str] = []
+    found = threading.Event()
+
+    def read() -> None:
+        for line in proc.stdout:
+            lines.append(line)
+            if text in line:
+                found.set()
+                return
+        found.set()
+
+    threading.Thread(target=read, daemon=True).start()
+    assert found.wait(timeout_s), lines
+    return "".join(lines)
+
+
+@pytest.mark.parametrize("flag", [["--no-lockstep"], ["--home", "48.6,2.4,90"]], ids=["no-lockstep", "home"])
+def test_flags_ardupilot_does_not_take_are_one_line_errors(flag):
+    proc = subprocess.run([*MODULE_CMD, "serve", "--autopilot", "ardupilot", *flag], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, (proc.returncode, proc.stderr)
+    assert proc.stderr.startswith(f"xsf-sitl: error: {flag[0]} is not for --autopilot ardupilot")
+
+
+def test_a_bad_ardupilot_table_is_a_one_line_error_naming_the_field(tmp_path):
+    path = vehicle_file(tmp_path, "[ardupilot]\nmotor_channels = [0, 1, 2, 32]")
+    proc = subprocess.run([*MODULE_CMD, "serve", "--autopilot", "ardupilot", "--vehicle", str(path)],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "ardupilot.motor_channels must be a list of 4 channel numbers 0..31" in proc.stderr
