@@ -405,3 +405,141 @@ def test_a_bad_ardupilot_table_is_a_one_line_error_naming_the_field(tmp_path):
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
     assert "ardupilot.motor_channels must be a list of 4 channel numbers 0..31" in proc.stderr
+
+
+# ------------------------------------------------------------------------------------------------ ArduCopter SITL
+ARDUPILOT_BUILD = os.environ.get("XSF_ARDUPILOT_BUILD", "")
+AP_INSTANCE = int(os.environ.get("XSF_ARDUPILOT_INSTANCE", "0"))  # arducopter -I N: TCP 5760 + 10 N, UDP 9002 + 10 N
+AP_DURATION_S = 8.0  # simulated seconds served; ArduCopter runs at --speedup 1, so about as many wall seconds
+AP_BOOT_TIMEOUT_S = 60.0  # wall clock: ArduCopter up and listening on its MAVLink port
+AP_RUN_TIMEOUT_S = 90.0  # wall clock: the served duration, on a loaded machine
+AP_STOP_S = 3.0  # ArduCopter leaves 1-3 s after SIGTERM; then it is killed
+AP_LEVEL_DEG = 0.5  # |roll|, |pitch| of ArduCopter's attitude at rest (we send level to 1e-6 deg): its own IMU
+# noise and calibration offsets (SIM_JSON's defaults: 0.001 m/s^2, 0.006 deg), the AHRS settling; measured 0.01 deg
+AP_CLOCK_MS = 250.0  # ArduCopter's clock at our end against our duration: SYSTEM_TIME every 100 ms, and its stream's
+# scheduling
+JSON_FIELDS = ["timestamp", "imu: gyro", "imu: accel_body", "position", "quaternion", "velocity"]  # SIM_JSON's order
+
+
+def _arducopter() -> Path | None:
+    if not ARDUPILOT_BUILD:
+        return None
+    binary = Path(ARDUPILOT_BUILD).expanduser().resolve() / "bin" / "arducopter"
+    return binary if binary.is_file() else None
+
+
+def _copter_defaults() -> Path | None:
+    """ArduPilot's Tools/autotest/default_params/copter.parm, two folders above build/sitl."""
+    if _arducopter() is None:
+        return None
+    parm = Path(ARDUPILOT_BUILD).expanduser().resolve().parents[1] / "Tools/autotest/default_params/copter.parm"
+    return parm if parm.is_file() else None
+
+
+needs_arducopter = pytest.mark.skipif(
+    _copter_defaults() is None,
+    reason="no ArduCopter SITL build: set XSF_ARDUPILOT_BUILD=/path/to/ardupilot/build/sitl (the folder holding "
+           "bin/arducopter, in a checkout with Tools/autotest/default_params/copter.parm; `./waf configure --board "
+           "sitl && ./waf copter`)" if not ARDUPILOT_BUILD else
+           f"XSF_ARDUPILOT_BUILD={ARDUPILOT_BUILD} holds no bin/arducopter beside Tools/autotest/default_params",
+)
+
+
+def _stop(proc: subprocess.Popen, grace_s: float = AP_STOP_S) -> None:
+    """SIGTERM, then SIGKILL of the process group it leads (started with start_new_session=True)."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(grace_s)
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(proc.pid, signal.SIGKILL)
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        proc.wait(5.0)
+
+
+def _mavlink(port: int, deadline: float):
+    """pymavlink on ArduCopter's SERIAL0 (TCP), retried until it listens."""
+    from pymavlink import mavutil
+
+    while True:
+        try:
+            return mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=255, source_component=190,
+                                              autoreconnect=False)
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)  # not listening yet: try again (there is no event to wait on from outside)
+
+
+@needs_arducopter
+def test_arducopter_takes_our_json_and_runs_in_lockstep(tmp_path):
+    """ArduCopter (``--model JSON``) against ``serve --autopilot ardupilot``: it takes our lines (prints "JSON
+    received:" with the six fields, never "Failed to parse"), sends HEARTBEATs, its clock is ours (the served
+    duration, and it stops when we do: SIM_JSON blocks for each line), every packet answered in order (no restart,
+    skip or resend) and its attitude at rest is level."""
+    from pymavlink import mavutil
+
+    serve_out, ap_out = tmp_path / "serve.txt", tmp_path / "arducopter.txt"
+    serve = subprocess.Popen([*MODULE_CMD, "serve", "--autopilot", "ardupilot", "--instance", str(AP_INSTANCE),
+                              "--model", "rigid", "--duration", f"{AP_DURATION_S:g}"], stdout=subprocess.PIPE,
+                             stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    ardupilot = None
+    try:
+        ready = _read_until(serve, "waiting for servo packets")
+        assert f"UDP 127.0.0.1:{9002 + 10 * AP_INSTANCE}" in ready, ready
+        with open(ap_out, "w") as log:
+            ardupilot = subprocess.Popen([str(_arducopter()), "--model", "JSON:127.0.0.1", "--speedup", "1",
+                                          f"-I{AP_INSTANCE}", "--defaults", str(_copter_defaults())],
+                                         cwd=tmp_path, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                         start_new_session=True)
+        link = _mavlink(5760 + 10 * AP_INSTANCE, time.monotonic() + AP_BOOT_TIMEOUT_S)
+        heartbeats, clock_ms, attitude = 0, [], None
+        deadline = time.monotonic() + AP_RUN_TIMEOUT_S
+        asked = False
+        while serve.poll() is None and time.monotonic() < deadline:
+            msg = link.recv_match(blocking=True, timeout=0.5)
+            if msg is None:
+                continue
+            kind = msg.get_type()
+            if kind == "HEARTBEAT" and msg.get_srcComponent() == mavutil.mavlink.MAV_COMP_ID_AUTOPILOT1:
+                heartbeats += 1
+                if not asked:  # ATTITUDE and SYSTEM_TIME at 10 Hz
+                    for message in (mavutil.mavlink.MAVLINK_MSG_ID_ATTITUDE, mavutil.mavlink.MAVLINK_MSG_ID_SYSTEM_TIME):
+                        link.mav.command_long_send(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                   mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, message, 100000,
+                                                   0, 0, 0, 0, 0)
+                    asked = True
+            elif kind == "SYSTEM_TIME":
+                clock_ms.append(msg.time_boot_ms)
+            elif kind == "ATTITUDE":
+                attitude = msg
+        assert serve.poll() is not None, "serve did not reach its duration"
+        out = serve.stdout.read()
+        # ArduCopter's clock once we have stopped answering: it advances only on our lines (2 s of waiting, a
+        # fixed span: what is checked is that nothing comes)
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end:
+            msg = link.recv_match(type="SYSTEM_TIME", blocking=True, timeout=0.5)
+            if msg is not None:
+                clock_ms.append(msg.time_boot_ms)
+        link.close()
+    finally:
+        for proc in (ardupilot, serve):
+            if proc is not None:
+                _stop(proc)
+    text = ap_out.read_text(errors="replace")
+    assert serve.returncode == 0, out
+    assert f"SITL ended: duration {AP_DURATION_S:g} s reached" in out, out
+    frames = round(AP_DURATION_S * RATE_HZ)
+    assert f"{frames} exchanges, {frames} in lockstep, 1 connection(s)" in out, out
+    assert "dropped or clamped: none" in out and "ArduPilot frames: 0 restart(s), 0 skipped, 0 resent" in out, out
+    received = text.split("JSON received:", 1)
+    assert len(received) == 2, text
+    assert [line.strip() for line in received[1].strip().splitlines()[:6]] == JSON_FIELDS, text
+    assert "Failed to parse" not in text and "Did not contain all mandatory fields" not in text, text
+    assert heartbeats >= 3, heartbeats  # 1 Hz, over the served seconds
+    # its time is ours: it reaches our duration and goes no further (free-running, it would be past the wall time
+    # since its start, 2 s more than the run)
+    assert clock_ms and abs(max(clock_ms) - AP_DURATION_S * 1000.0) < AP_CLOCK_MS, clock_ms[-5:]
+    assert attitude is not None and max(abs(math.degrees(attitude.roll)), abs(math.degrees(attitude.pitch))) \
+        < AP_LEVEL_DEG, attitude
