@@ -11,7 +11,9 @@ standard gravity 9.80665 m/s^2.
 The protocol tests are a small scripted client speaking that packet format over real UDP on loopback to the
 endpoint of ``sitl/rig.py`` (rigid model: the protocol does not depend on the model, and it builds in a quarter
 second).  The last test runs a real ArduCopter SITL when ``XSF_ARDUPILOT_BUILD`` names its build (the folder
-holding ``bin/arducopter``; README "ArduPilot SITL (JSON backend)"), and is skipped otherwise.
+holding ``bin/arducopter``; README "ArduPilot SITL (JSON backend)"), and is skipped otherwise; it serves the
+rigid model (``XSF_ARDUPILOT_MODEL=flexible`` for the other) as ArduPilot instance ``XSF_ARDUPILOT_INSTANCE``
+(default 0: TCP 5760, UDP 9002), about 16 s.
 """
 
 from __future__ import annotations
@@ -35,6 +37,8 @@ import pytest
 from xsf_sitl.sitl.ardupilot import ArduPilotConfig, ArduPilotSummary
 from xsf_sitl.sitl.rig import build_rig
 from xsf_sitl.vehicle import GRAVITY_M_S2, default_vehicle_path, load_vehicle
+
+from .rrd import column, read_rrd
 
 MODULE_CMD = [sys.executable, "-m", "xsf_sitl"]
 MAGIC_16, MAGIC_32 = 18458, 29569  # SIM_JSON.h's servo_packet_16 / servo_packet_32
@@ -349,6 +353,19 @@ def test_out_of_range_pwm_is_clamped_and_counted(served):
     assert s.stop().dropped == {"out-of-range PWM value": 120}
 
 
+def test_a_frame_rate_the_step_does_not_divide_steps_the_nearest_whole_steps_said_once(served):
+    s = served()
+    step = s.rig.sim.step_s  # 1/1200 s: the rigid model's step for serve's 1200 Hz
+    for k, rate in enumerate([601, 601, 602, 1200]):  # ArduPilot adjusts its rate when it falls behind
+        line = s.client.exchange(servo_packet(k, [1000] * 4, frame_rate=rate))
+        assert line["timestamp"] == s.states(k + 1)[-1].time_s
+    steps = [round(1.0 / r / step) for r in (601, 601, 602, 1200)]  # 2, 2, 2, 1
+    assert abs(line["timestamp"] - sum(steps) * step) < 1e-12 and steps == [2, 2, 2, 1]
+    s.stop()
+    said = [text for text in s.logged if "does not divide" in text]
+    assert len(said) == 1 and "601 Hz" in said[0] and "1666.67 us instead of 1663.89 us" in said[0], said
+
+
 # ------------------------------------------------------------------------------------------------ the command
 def test_serve_ardupilot_listens_on_9002_plus_10_instances_and_ends_at_the_duration(tmp_path):
     instance = 3
@@ -359,7 +376,7 @@ def test_serve_ardupilot_listens_on_9002_plus_10_instances_and_ends_at_the_durat
     try:
         assert "ardupilot: waiting for servo packets on UDP 127.0.0.1:9032" in _read_until(proc, "waiting for servo")
         for k in range(60):  # 50 ms at 1200 Hz; the last packet's line is the one at the duration
-            client.send(servo_packet(k, [1000] * 4))
+            client.send(servo_packet(k, [1000 + 10 * k, 1600, 1600, 1600]))
             assert client.receive() is not None, k
         out, err = proc.communicate(timeout=60)
     finally:
@@ -370,7 +387,14 @@ def test_serve_ardupilot_listens_on_9002_plus_10_instances_and_ends_at_the_durat
     assert proc.returncode == 0, (out, err)
     assert "SITL ended: duration 0.05 s reached" in out and "60 exchanges, 60 in lockstep, 1 connection(s)" in out
     assert "ArduPilot frames: 0 restart(s), 0 skipped, 0 resent (answered again)" in out
-    assert (tmp_path / "a.rrd").stat().st_size > 0
+    # the recording of the PX4 path: each state with the commands held from it (here the packet answering it)
+    chunks = read_rrd(tmp_path / "a.rrd")
+    times, actuators = column(chunks["/world/series/actuators"], "Scalars:scalars")
+    assert len(actuators) == 60 and abs(times[-1] - 59 / RATE_HZ) < 1e-6  # ns timeline
+    for k in (0, 30, 59):
+        assert actuators[k] == pytest.approx([0.01 * k, 0.6, 0.6, 0.6, 0.0, 0.0], abs=1e-12)
+    _, accel = column(chunks["/world/series/imu/accel_m_s2"], "Scalars:scalars")
+    assert accel[0] == pytest.approx([0.0, 0.0, -GRAVITY_M_S2], abs=1e-9)  # the truth sent at rest
 
 
 def _read_until(proc: subprocess.Popen, text: str, timeout_s: float = 120.0) -> str:
@@ -410,6 +434,7 @@ def test_a_bad_ardupilot_table_is_a_one_line_error_naming_the_field(tmp_path):
 # ------------------------------------------------------------------------------------------------ ArduCopter SITL
 ARDUPILOT_BUILD = os.environ.get("XSF_ARDUPILOT_BUILD", "")
 AP_INSTANCE = int(os.environ.get("XSF_ARDUPILOT_INSTANCE", "0"))  # arducopter -I N: TCP 5760 + 10 N, UDP 9002 + 10 N
+AP_MODEL = os.environ.get("XSF_ARDUPILOT_MODEL", "rigid")  # rigid for speed; flexible runs in real time too
 AP_DURATION_S = 8.0  # simulated seconds served; ArduCopter runs at --speedup 1, so about as many wall seconds
 AP_BOOT_TIMEOUT_S = 60.0  # wall clock: ArduCopter up and listening on its MAVLink port
 AP_RUN_TIMEOUT_S = 90.0  # wall clock: the served duration, on a loaded machine
@@ -481,7 +506,7 @@ def test_arducopter_takes_our_json_and_runs_in_lockstep(tmp_path):
 
     serve_out, ap_out = tmp_path / "serve.txt", tmp_path / "arducopter.txt"
     serve = subprocess.Popen([*MODULE_CMD, "serve", "--autopilot", "ardupilot", "--instance", str(AP_INSTANCE),
-                              "--model", "rigid", "--duration", f"{AP_DURATION_S:g}"], stdout=subprocess.PIPE,
+                              "--model", AP_MODEL, "--duration", f"{AP_DURATION_S:g}"], stdout=subprocess.PIPE,
                              stderr=subprocess.STDOUT, text=True, start_new_session=True)
     ardupilot = None
     try:

@@ -12,16 +12,16 @@ line, at once, and nothing is sent unasked (``wire/ardupilot_json.py`` has both 
   resending because it had no line for 1 s (SIM_JSON's ``recv_fdm``), answered with the same line again, without
   stepping (ArduPilot reads it as a frame of zero time); a jump ahead is counted as skipped frames and stepped
   once; a count that goes back is a restarted ArduPilot: the vehicle is put back at its start (on the ground,
-  t = 0; ArduPilot prints "Detected physics reset" on the time going back) and the restart is counted;
+  t = 0) and the restart is counted;
 - a datagram that is not a servo packet (an unknown magic, a size that is not its magic's, a zero frame rate) is
-  dropped, counted and reported once per kind, as on the PX4 link; clamped PWM values likewise.
+  dropped, counted and reported once per kind, as on the PX4 link; clamped PWM values likewise;
 - ArduPilot paces the exchange itself (its ``--speedup``): the endpoint never sleeps.  UDP has no connection to
   lose: the run ends on ``stop()``, at ``duration_s`` of simulated time, after ``autopilot_timeout_s`` without a
   packet (if set), or when the simulation stops.
 
 Sensors: the truth, at the IMU's position (``SensorSuite`` without noise: the specific force
 ``true_specific_force`` and the body rates, clipped only at the vehicle's IMU range) and the NED state, since
-ArduPilot's SITL adds its own sensor errors (its SIM_ACC_*, SIM_GYR_* parameters) and derives its barometer, GPS
+ArduPilot's SITL adds its own sensor errors (its SIM_ACCn_*, SIM_GYRn_* parameters) and derives its barometer, GPS
 and magnetometer from the position and attitude.  The wind and its turbulence seed are the simulation's, as on
 the PX4 path.  Observers as in ``endpoint.SitlVehicle``: ``waiting_observers`` get each state once its line is
 sent (while ArduPilot computes), ``observers`` once the packet answering it is in (``motors`` and ``swivels`` are
@@ -106,14 +106,12 @@ class ArduPilotVehicle:
         self._line = b""
         self._frame: int | None = None  # frame_count of the last packet answered
         self._steps: dict[int, float] = {}  # frame rate -> the time a frame advances
+        self._uneven_reported = False  # a frame rate the model's step does not divide has been reported
         self._stop = False
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((config.bind, config.resolved_port))
+        self.port: int = self.sock.getsockname()[1]  # the bound port (config.port 0: any free one)
         self._readable = ReadableWait(self.sock)
-
-    @property
-    def port(self) -> int:
-        return self.sock.getsockname()[1]
 
     def stop(self) -> None:
         """Ask ``run()`` to end within ``POLL_S`` (safe from a signal handler or another thread)."""
@@ -264,14 +262,15 @@ class ArduPilotVehicle:
 
     def _frame_time(self, frame_rate_hz: int) -> float:
         """The time one frame at ``frame_rate_hz`` advances: 1 / frame_rate, as a whole number of the model's steps
-        (the nearest, at least one; a rate that the step does not divide is reported once)."""
+        (the nearest, at least one; the first rate that the step does not divide is reported)."""
         if frame_rate_hz not in self._steps:
             h = self.sim.step_s
             wanted = 1.0 / frame_rate_hz
             steps = max(1, round(wanted / h))
             self._steps[frame_rate_hz] = steps * h
-            if abs(steps * h - wanted) > 1e-9 * max(1.0, wanted):
+            if abs(steps * h - wanted) > 1e-9 * max(1.0, wanted) and not self._uneven_reported:
+                self._uneven_reported = True
                 self.log(f"ardupilot: the model's step {h * 1e6:.2f} us does not divide ArduPilot's frame at "
                          f"{frame_rate_hz} Hz (serve --rate {frame_rate_hz} picks one that does): each frame "
-                         f"advances {steps * h * 1e6:.2f} us instead of {wanted * 1e6:.2f} us")
+                         f"advances {steps * h * 1e6:.2f} us instead of {wanted * 1e6:.2f} us (reported once)")
         return self._steps[frame_rate_hz]

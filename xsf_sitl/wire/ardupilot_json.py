@@ -20,7 +20,7 @@ read).  Fields (SI units, the frames SIM_JSON reads them in, which are the simul
     timestamp       s, simulation time (ArduPilot's clock follows its differences)
     imu.gyro        rad/s, body FRD
     imu.accel_body  m/s^2, specific force, body FRD (at rest and level: (0, 0, -g))
-    position        m, NED from where ArduPilot's home is (its -l / SIM_OPOS)
+    position        m, NED from ArduPilot's home (arducopter --home)
     velocity        m/s, NED
     quaternion      (w, x, y, z), body -> NED (SIM_JSON: ``Quaternion::rotation_matrix``, its body-to-earth DCM)
 
