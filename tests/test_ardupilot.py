@@ -504,7 +504,7 @@ def test_arducopter_takes_our_json_and_runs_in_lockstep(tmp_path):
     skip or resend) and its attitude at rest is level."""
     from pymavlink import mavutil
 
-    serve_out, ap_out = tmp_path / "serve.txt", tmp_path / "arducopter.txt"
+    ap_out = tmp_path / "arducopter.txt"
     serve = subprocess.Popen([*MODULE_CMD, "serve", "--autopilot", "ardupilot", "--instance", str(AP_INSTANCE),
                               "--model", AP_MODEL, "--duration", f"{AP_DURATION_S:g}"], stdout=subprocess.PIPE,
                              stderr=subprocess.STDOUT, text=True, start_new_session=True)
