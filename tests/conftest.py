@@ -16,7 +16,7 @@ def pytest_sessionstart(session) -> None:
 # (the simulator, the firmware, PX4-like autopilots, MAVSDK, MAVProxy) and take seconds to minutes.
 FLIGHT_MODULES = {
     "test_bench", "test_cli", "test_clients", "test_compare", "test_faults", "test_fuzz", "test_px4_sitl",
-    "test_recording", "test_signing", "test_sitl", "test_sweep", "test_uploader",
+    "test_ardupilot", "test_recording", "test_signing", "test_sitl", "test_sweep", "test_uploader",
 }
 
 

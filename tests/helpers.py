@@ -4,8 +4,11 @@ send exactly what is on the wire (the ground-station client itself is ``xsf_sitl
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import signal
+import subprocess
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -156,3 +159,15 @@ def last_point_ned(mission_path: Path) -> np.ndarray:
     positioned = [i for i in load_mission(mission_path).items if i.frame in GLOBAL_FRAMES and (i.x or i.y)]
     last = positioned[-1]
     return ned_of(last.x, last.y)[:2]
+
+
+def stop_process_group(proc: subprocess.Popen, grace_s: float) -> None:
+    """SIGTERM, then SIGKILL of the process group ``proc`` leads (started with start_new_session=True)."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(grace_s)
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(proc.pid, signal.SIGKILL)
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        proc.wait(5.0)

@@ -18,12 +18,10 @@ rigid model (``XSF_ARDUPILOT_MODEL=flexible`` for the other) as ArduPilot instan
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import os
 import re
-import signal
 import socket
 import struct
 import subprocess
@@ -38,6 +36,7 @@ from xsf_sitl.sitl.ardupilot import ArduPilotConfig, ArduPilotSummary
 from xsf_sitl.sitl.rig import build_rig
 from xsf_sitl.vehicle import GRAVITY_M_S2, default_vehicle_path, load_vehicle
 
+from .helpers import stop_process_group
 from .rrd import column, read_rrd
 
 MODULE_CMD = [sys.executable, "-m", "xsf_sitl"]
@@ -470,16 +469,8 @@ needs_arducopter = pytest.mark.skipif(
 )
 
 
-def _stop(proc: subprocess.Popen, grace_s: float = AP_STOP_S) -> None:
-    """SIGTERM, then SIGKILL of the process group it leads (started with start_new_session=True)."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            proc.wait(grace_s)
-    with contextlib.suppress(ProcessLookupError, PermissionError):
-        os.killpg(proc.pid, signal.SIGKILL)
-    with contextlib.suppress(subprocess.TimeoutExpired):
-        proc.wait(5.0)
+def _stop(proc: subprocess.Popen) -> None:
+    stop_process_group(proc, AP_STOP_S)
 
 
 def _mavlink(port: int, deadline: float):

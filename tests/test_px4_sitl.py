@@ -23,11 +23,9 @@ beta), ``px4_sitl_default``.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 import re
-import signal
 import struct
 import subprocess
 import sys
@@ -41,6 +39,8 @@ from pymavlink import mavutil  # noqa: E402
 from firmware_bridge.px4.params import gps_age_ms, px4_parameters  # noqa: E402
 from xsf_sitl.dynamics.aero import ekf2_drag_coefficients  # noqa: E402
 from xsf_sitl.vehicle import default_vehicle_path, load_vehicle  # noqa: E402
+
+from .helpers import stop_process_group  # noqa: E402
 
 if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # mavutil was imported before MAVLINK20 was set
     mavutil.set_dialect(mavutil.current_dialect)
@@ -111,16 +111,8 @@ needs_px4 = pytest.mark.skipif(
 )
 
 
-def _stop(proc: subprocess.Popen, grace_s: float = 10.0) -> None:
-    """SIGTERM, then SIGKILL of the process group it leads (started with start_new_session=True)."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            proc.wait(grace_s)
-    with contextlib.suppress(ProcessLookupError, PermissionError):
-        os.killpg(proc.pid, signal.SIGKILL)
-    with contextlib.suppress(subprocess.TimeoutExpired):
-        proc.wait(5.0)
+def _stop(proc: subprocess.Popen) -> None:
+    stop_process_group(proc, 10.0)
 
 
 class Px4Link:
