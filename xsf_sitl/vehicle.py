@@ -677,11 +677,12 @@ class _Section:
             raise VehicleError(f"unknown key(s) in {where}: {', '.join(unknown)}", self._path(unknown[0]))
 
 
-def _arm_torsion(s: "_Section", arm_modes: int) -> dict[str, Any]:
+def _arm_torsion(s: "_Section", youngs_modulus_pa: float, bending_damping: tuple[float, ...]) -> dict[str, Any]:
     """The arm's torsion fields, each optional: an isotropic tube (G = E / 2 (1 + ISOTROPIC_POISSON)), one torsion
-    mode, damped like the first bending mode (``DEFAULT_ARM_DAMPING`` without bending modes)."""
+    mode, damped like the first bending mode (``DEFAULT_ARM_DAMPING`` without bending modes); ``youngs_modulus_pa``
+    and ``bending_damping`` as read from the same table."""
     shear = (s.number("shear_modulus_pa", positive=True) if "shear_modulus_pa" in s.data
-             else s.number("youngs_modulus_pa", positive=True) / (2.0 * (1.0 + ISOTROPIC_POISSON)))
+             else youngs_modulus_pa / (2.0 * (1.0 + ISOTROPIC_POISSON)))
     modes = s.integer("torsion_modes", minimum=0) if "torsion_modes" in s.data else 1
     if modes > 1:
         raise s._error("torsion_modes", f"must be 0 or 1 (the first torsion mode), got {modes}")
@@ -690,7 +691,7 @@ def _arm_torsion(s: "_Section", arm_modes: int) -> dict[str, Any]:
         if ratio >= 1.0:
             raise s._error("torsion_damping_ratio", f"must be a damping ratio in [0, 1), got {ratio!r}")
     else:
-        ratio = (s.ratios("damping_ratio", arm_modes) or (DEFAULT_ARM_DAMPING,))[0]
+        ratio = (bending_damping or (DEFAULT_ARM_DAMPING,))[0]
     return {"shear_modulus_pa": shear, "torsion_modes": modes, "torsion_damping_ratio": ratio}
 
 
@@ -706,18 +707,20 @@ def _vehicle_from_dict(data: dict[str, Any], source: str) -> Vehicle:
 
     s = top.table("arm")
     arm_modes = s.integer("modes", minimum=0)
+    youngs = s.number("youngs_modulus_pa", positive=True)
+    damping = s.ratios("damping_ratio", arm_modes)
     arm = Arm(
         length_m=s.number("length_m", positive=True),
         root_radius_m=s.number("root_radius_m", non_negative=True),
         outer_diameter_m=s.number("outer_diameter_m", positive=True),
         wall_thickness_m=s.number("wall_thickness_m", positive=True),
         density_kg_m3=s.number("density_kg_m3", positive=True),
-        youngs_modulus_pa=s.number("youngs_modulus_pa", positive=True),
+        youngs_modulus_pa=youngs,
         tip_mass_kg=s.number("tip_mass_kg", non_negative=True),
         tip_rotary_inertia_kg_m2=s.number("tip_rotary_inertia_kg_m2", non_negative=True),
         modes=arm_modes,
-        damping_ratio=s.ratios("damping_ratio", arm_modes),
-        **_arm_torsion(s, arm_modes),
+        damping_ratio=damping,
+        **_arm_torsion(s, youngs, damping),
     )
     s.finish()
 

@@ -179,11 +179,11 @@ class _Model:
         psid = np.asarray(T.spin_sign) * context.rotor[:, R_SPEED]
         ring = float(np.sum(T.hub_m)) * self.vehicle.rotor.hub_radius_of_gyration_m**2
         linear, angular = np.zeros(3), np.zeros(3)
+        masses = np.tile(T.blade_m, shapes.blades.shape[1])  # each blade's points, blade after blade
         for j in range(ROTORS):
             n, centre = shapes.rotor_axes[j], shapes.rotor_centres[j]
             points = shapes.blades[j].reshape(-1, 3)
             velocity = psid[j] * np.cross(n, points - centre)
-            masses = np.tile(T.blade_m, shapes.blades.shape[1])
             linear += masses @ velocity
             angular += masses @ np.cross(points, velocity) + psid[j] * ring * n
         return linear, angular
