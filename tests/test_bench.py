@@ -79,10 +79,16 @@ def test_bench_px4_row_flies_the_whole_run():
     # boot (a few s) + take-off + the 10 s hold + landing: well over 15 s simulated
     assert row["sim_seconds"] > 15.0 and row["realtime_factor"] > 0.0
     split = row["split_us"]
-    assert set(split) == SPLIT_KEYS | {"simulator_cpu_us"}
-    parts = sum(v for k, v in split.items() if k not in ("wall_us", "simulator_cpu_us"))
+    assert set(split) == SPLIT_KEYS | {"simulator_cpu_us", "autopilot_cpu_us"}
+    parts = sum(v for k, v in split.items() if k not in ("wall_us", "simulator_cpu_us", "autopilot_cpu_us"))
     assert math.isclose(parts, split["wall_us"], rel_tol=1e-6), split
     assert 0.0 < split["simulator_cpu_us"] <= split["wall_us"] * 1.05  # CPU time of this process, not of PX4
+    # PX4's CPU time per exchange (its threads, from /proc): it does work every exchange, so it is positive, and it
+    # is at most what all the cores could give it in the wall time of an exchange
+    cores = len(os.sched_getaffinity(0))
+    assert 0.0 < split["autopilot_cpu_us"] <= split["wall_us"] * cores * 1.05, split
+    # the ceiling it sets is above the speed reached (the run paid for the simulator too)
+    assert row["autopilot_ceiling_realtime_factor"] > row["realtime_factor"], row
 
 
 def test_bench_busy_row_shape():

@@ -7,10 +7,12 @@
 "logging_percent", "open_close_s", "overhead_percent"}], "peak_rss_mb": ...}``, with ``--busy`` also ``"busy": [{"model",
 "transport", "realtime_factor", "quiet_realtime_factor", "busy_over_quiet", "split_us"}]`` (beside one CPU-bound
 process, each right after a quiet run of the same case) and, when ``XSF_PX4_BUILD`` names a PX4 SITL build,
-``"px4": [{"model", "flight", "sim_seconds", "wall_seconds", "realtime_factor", "exchanges", "split_us"}]`` (rigid
-and flexible: ``bench_px4``).  ``split_us`` is a lockstep exchange's wall time in microseconds: ``wall_us`` =
-``dynamics_us`` + ``sensors_us`` + ``wire_us`` (MAVLink packing, sending, parsing) + ``wait_us`` (for the autopilot)
-+ ``rest_us``; the px4 row adds ``simulator_cpu_us`` (``sitl.endpoint.ExchangeTimes``).
+``"px4": [{"model", "flight", "sim_seconds", "wall_seconds", "realtime_factor", "exchanges",
+"autopilot_ceiling_realtime_factor", "split_us"}]`` (rigid and flexible: ``bench_px4``).  ``split_us`` is a lockstep
+exchange's wall time in microseconds: ``wall_us`` = ``dynamics_us`` + ``sensors_us`` + ``wire_us`` (MAVLink packing,
+sending, parsing) + ``wait_us`` (for the autopilot) + ``rest_us``; the px4 row adds ``simulator_cpu_us``
+(``sitl.endpoint.ExchangeTimes``) and ``autopilot_cpu_us``, PX4's CPU time per exchange, whose spread over the cores
+bounds the real-time factor (``autopilot_ceiling_realtime_factor``).
 Each case hovers in the air at 607 rad/s (its default step for that mode count) and is timed after a warm-up, in
 chunks of 0.1 s of simulated time so the Python call overhead is amortised as in a long run.  The step is then
 split (``step_split``): the assembly of M and f (with the tangent stiffness and damping; the forces are computed in
@@ -267,11 +269,86 @@ PX4_INSTANCE = 7  # the px4 row's PX4 instance: simulator TCP 4560 + 7, MAVLink 
 PX4_TAKEOFF_M, PX4_HOLD_S = 3.0, 10.0
 
 
+def _px4_ground_station(instance: int, takeoff_m: float, hold_s: float, report) -> None:
+    """The px4 row's ground station, in its own process as a user's would be: over PX4's API link (UDP 14540 +
+    ``instance``) arm once the pre-arm checks pass, take off, hold ``hold_s`` of PX4's (lockstep, simulated) time
+    once PX4's local position is ``takeoff_m`` - 0.3 m above where it armed, land; end at the disarm.  Of the
+    frames PX4 streams only HEARTBEAT, SYS_STATUS and LOCAL_POSITION_NED are decoded (the others are skipped by
+    their MAVLink 2 header).  Sends the last phase reached through the pipe end ``report``."""
+    import socket
+
+    from ..wire.mavlink import mavlink
+
+    wanted = {mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_SYS_STATUS,
+              mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED}
+    mav = mavlink.MAVLink(None, 255, 190)
+    api = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    api.bind(("127.0.0.1", 14540 + instance))
+    api.settimeout(0.2)
+    phase, peer, armed, prearm, rest, hold_from, due = "boot", None, False, False, None, None, 0.0
+    height, boot_s = 0.0, 0.0
+    try:
+        while phase != "done":
+            try:
+                data, peer = api.recvfrom(65536)
+            except socket.timeout:
+                data = b""
+            at = 0
+            while at + 12 <= len(data) and data[at] == 0xFD:  # MAVLink 2 frames, one after another
+                size = 12 + data[at + 1] + (13 if data[at + 2] & 1 else 0)
+                frame = data[at:at + size]
+                at += size
+                msgid = frame[7] | frame[8] << 8 | frame[9] << 16
+                if frame[5] != instance + 1 or frame[6] != 1 or msgid not in wanted:
+                    continue
+                for msg in mav.parse_buffer(frame) or []:
+                    kind = msg.get_type()
+                    if kind == "HEARTBEAT":
+                        armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+                    elif kind == "SYS_STATUS":
+                        prearm = bool(msg.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK)
+                    elif kind == "LOCAL_POSITION_NED":
+                        height, boot_s = -msg.z, 1e-3 * msg.time_boot_ms
+            if peer is None:
+                continue
+            command, nan = None, math.nan
+            if phase == "boot" and prearm:
+                rest, phase = height, "arm"
+            elif phase == "arm":
+                command = (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0, 0, 0, 0, 0, 0)
+                if armed:
+                    phase = "takeoff"
+            elif phase == "takeoff":
+                command = (mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, nan)
+                if height - rest > takeoff_m - 0.3:
+                    hold_from, phase = boot_s, "hold"
+            elif phase == "hold" and boot_s - hold_from >= hold_s:
+                phase = "land"
+            elif phase == "land":
+                command = (mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, nan, nan, nan, nan)
+                if not armed:
+                    phase = "done"
+            now = time.monotonic()
+            if now >= due:  # a GCS heartbeat and the pending command once a second (wall clock)
+                api.sendto(mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(mav),
+                           peer)
+                if command is not None:
+                    api.sendto(mav.command_long_encode(instance + 1, 1, command[0], 0, *command[1:]).pack(mav), peer)
+                due = now + 1.0
+        report.send(phase)
+    except Exception as exc:  # reported by the row
+        report.send(f"error in {phase}: {exc!r}")
+    finally:
+        api.close()
+
+
 def bench_px4(build: str, vehicle: Vehicle, model: str, timeout_s: float = 600.0) -> dict:
     """A real PX4 SITL (``build``: PX4-Autopilot/build/px4_sitl_default) in lockstep, ``serve --speed 0`` as the
-    README's "Fly it with PX4 SITL" runs it: from PX4's start, arm, take off to MIS_TAKEOFF_ALT 3 m, hold 10 s of
-    simulated time, land, to PX4's disarm.  The real-time factor of that whole run, and the exchange's split."""
-    import socket
+    README's "Fly it with PX4 SITL" runs it, flown by a ground station in its own process
+    (``_px4_ground_station``): from PX4's start, arm, take off to MIS_TAKEOFF_ALT 3 m, hold 10 s of simulated time,
+    land, to PX4's disarm.  The real-time factor of that whole run, the exchange's split, and PX4's CPU time per
+    exchange from the first exchange to the last (``autopilot_cpu_us``, all of PX4's threads)."""
+    import multiprocessing
     import subprocess
     import tempfile
     import threading
@@ -279,86 +356,41 @@ def bench_px4(build: str, vehicle: Vehicle, model: str, timeout_s: float = 600.0
     from firmware_bridge.px4.params import px4_parameters
     from ..sitl.endpoint import SitlConfig
     from ..sitl.rig import build_rig
-    from ..wire.mavlink import mavlink
 
     config = SitlConfig(transport="tcp", instance=PX4_INSTANCE, speed=0.0, autopilot_timeout_s=120.0)
-    truth = {"t": 0.0, "height": 0.0}
-    rig = build_rig(vehicle, model, config, log=lambda line: None,
-                    observers=(lambda state: truth.update(t=state.time_s, height=-float(state.position_ned_m[2])),))
+    autopilot: dict = {"pid": None, "cpu_s": None}
+
+    def first_exchange(state) -> None:
+        if autopilot["cpu_s"] is None and autopilot["pid"] is not None:
+            autopilot["cpu_s"] = _process_cpu_s(autopilot["pid"])
+
+    rig = build_rig(vehicle, model, config, log=lambda line: None, observers=(first_exchange,))
     env = {k: v for k, v in os.environ.items() if not k.startswith("PX4_")}
     env.update({f"PX4_PARAM_{name}": str(value) for name, value in px4_parameters(vehicle)})
     env.update(PX4_SIM_MODEL="none_iris", PX4_PARAM_MIS_TAKEOFF_ALT=str(PX4_TAKEOFF_M))
-    flight: dict = {"phase": "boot", "error": None}
-    api = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    api.bind(("127.0.0.1", 14540 + PX4_INSTANCE))
-    api.settimeout(0.2)
+    context = multiprocessing.get_context("spawn")
+    report, report_in = context.Pipe(duplex=False)
+    station = context.Process(target=_px4_ground_station, args=(PX4_INSTANCE, PX4_TAKEOFF_M, PX4_HOLD_S, report_in))
+    station.start()
 
-    def drive() -> None:
-        """Over PX4's API link: arm once its pre-arm checks pass, take off, hold, land; stop at the disarm."""
-        mav = mavlink.MAVLink(None, 255, 190)
-        peer, armed, prearm, rest, hold_from, due = None, False, False, None, None, 0.0
-        try:
-            while flight["phase"] != "done":
-                try:
-                    data, peer = api.recvfrom(65536)
-                    messages = mav.parse_buffer(data) or []
-                except socket.timeout:
-                    messages = []
-                for msg in messages:
-                    if msg.get_srcSystem() != PX4_INSTANCE + 1 or msg.get_srcComponent() != 1:
-                        continue
-                    if msg.get_type() == "HEARTBEAT":
-                        armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-                    elif msg.get_type() == "SYS_STATUS":
-                        prearm = bool(msg.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK)
-                phase, now, nan = flight["phase"], time.monotonic(), math.nan
-                if peer is None:
-                    continue
-                command = None
-                if phase == "boot" and prearm:
-                    rest, flight["phase"] = truth["height"], "arm"
-                elif phase == "arm":
-                    command = (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0, 0, 0, 0, 0, 0)
-                    if armed:
-                        flight["phase"] = "takeoff"
-                elif phase == "takeoff":
-                    command = (mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, nan)
-                    if truth["height"] - rest > PX4_TAKEOFF_M - 0.3:
-                        hold_from, flight["phase"] = truth["t"], "hold"
-                elif phase == "hold" and truth["t"] - hold_from >= PX4_HOLD_S:
-                    flight["phase"] = "land"
-                elif phase == "land":
-                    command = (mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, nan, nan, nan, nan)
-                    if not armed:
-                        flight["phase"] = "done"
-                if now >= due:  # a GCS heartbeat and the pending command once a second (wall clock)
-                    api.sendto(mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
-                                                    0).pack(mav), peer)
-                    if command is not None:
-                        api.sendto(mav.command_long_encode(PX4_INSTANCE + 1, 1, command[0], 0,
-                                                           *command[1:]).pack(mav), peer)
-                    due = now + 1.0
-        except Exception as exc:  # reported by the row
-            flight["error"] = exc
-        finally:
-            rig.endpoint.stop()
+    def stop_when_landed() -> None:
+        station.join(timeout_s)
+        rig.endpoint.stop()
 
     with tempfile.TemporaryDirectory(prefix="xsf-bench-px4-") as work:
         px4 = subprocess.Popen([f"{build}/bin/px4", "-d", "-i", str(PX4_INSTANCE), "-w", f"{work}/rootfs",
                                 f"{build}/etc"], cwd=work, env=env, stdin=subprocess.DEVNULL,
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-        driver = threading.Thread(target=drive, daemon=True)
-        driver.start()
-        watchdog = threading.Timer(timeout_s, rig.endpoint.stop)
-        watchdog.start()
+        autopilot["pid"] = px4.pid
+        stopper = threading.Thread(target=stop_when_landed, daemon=True)
+        stopper.start()
         try:
             summary = rig.run()
         finally:
-            watchdog.cancel()
-            reached = flight["phase"]
-            flight["phase"] = "done"
-            driver.join(5.0)
-            api.close()
+            reached = report.recv() if report.poll(5.0 if station.is_alive() else 0.0) else "no report"
+            station.terminate()
+            station.join()
+            autopilot_cpu_s = _process_cpu_s(px4.pid) - (autopilot["cpu_s"] or 0.0)
             px4.terminate()
             try:
                 px4.wait(10.0)
@@ -367,12 +399,28 @@ def bench_px4(build: str, vehicle: Vehicle, model: str, timeout_s: float = 600.0
                 px4.wait()
     times, n = rig.endpoint.stats.times, summary.exchanges
     split = times.per_exchange_us(n)
-    return {"model": model, "flight": reached if flight["error"] is None else f"error: {flight['error']}",
+    autopilot_us = 1e6 * autopilot_cpu_s / max(n, 1)
+    cores = len(os.sched_getaffinity(0))
+    return {"model": model, "flight": reached,
             "sim_seconds": summary.sim_time_s, "wall_seconds": summary.wall_time_s,
             "realtime_factor": summary.realtime_factor, "exchanges": n,
+            # PX4's own CPU time bounds the run whatever the simulator costs: spread perfectly over the cores
+            # (lockstep serialises most of it, so the true bound is lower)
+            "autopilot_ceiling_realtime_factor": 1e6 * cores / (config.exchange_hz * autopilot_us),
             "split_us": {key: split[key] for key in SPLIT_KEYS[:-1]}
             | {"rest_us": split["wall_us"] - sum(split[key] for key in SPLIT_KEYS[1:-1]),
-               "simulator_cpu_us": split["cpu_us"]}}
+               "simulator_cpu_us": split["cpu_us"], "autopilot_cpu_us": autopilot_us}}
+
+
+def _process_cpu_s(pid: int) -> float:
+    """CPU time (user + system, all threads) a running process has used, from ``/proc/<pid>/stat``; NaN where
+    there is no /proc."""
+    try:
+        with open(f"/proc/{pid}/stat") as stat:
+            fields = stat.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return math.nan
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def bench_recording(vehicle: Vehicle, model: str, sim_seconds: float, repeats: int) -> dict:
@@ -448,7 +496,9 @@ def table(report: dict) -> str:
         split = r["split_us"]
         lines.append(f"real PX4 SITL in lockstep, {r['model']}: start to disarm ({r['flight']}) {r['sim_seconds']:.1f} s "
                      f"simulated in {r['wall_seconds']:.1f} s = {r['realtime_factor']:.2f} x real time; "
-                     f"{_split_text(split)}; simulator CPU {split['simulator_cpu_us']:.0f} of {split['wall_us']:.0f}")
+                     f"{_split_text(split)}; simulator CPU {split['simulator_cpu_us']:.0f} of {split['wall_us']:.0f}; "
+                     f"PX4 CPU {split['autopilot_cpu_us']:.0f} (all its threads): with a simulator that cost nothing "
+                     f"at most {r['autopilot_ceiling_realtime_factor']:.1f} x on this machine's cores")
     for r in report.get("busy", []):
         lines.append(f"  beside one CPU-bound process: {r['model']:<9}{r['transport']:>4} {r['realtime_factor']:6.2f} "
                      f"x real time = {100 * r['busy_over_quiet']:.0f} % of quiet ({r['quiet_realtime_factor']:.2f} x)"
