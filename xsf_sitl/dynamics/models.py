@@ -114,7 +114,7 @@ class _Model:
         self.flexible_layout = layout
         self.discretisation = disc
         self.actuator = actuator_parameters(vehicle)
-        self._tip_maps = None
+        self._tip_map: np.ndarray | None = None
 
     @property
     def blocks(self) -> tuple[int, int, int, int]:
@@ -143,13 +143,17 @@ class _Model:
         return out
 
     def tip_deflections(self, context: Context) -> tuple[np.ndarray, np.ndarray]:
-        """Arm tips (4, 2) (lateral, vertical) and blade tips (4, nb, 2) (lag, flap), m (``State``): each the tip
-        mode shapes times that direction's coordinates (``_tip_maps``)."""
-        if self._tip_maps is None:
-            self._tip_maps = _tip_maps(self.layout, self.discretisation)
-        arm_index, arm_phi, blade_index, blade_phi = self._tip_maps
-        q = context.x[7:]
-        return (q[arm_index] * arm_phi[:, None, :]).sum(axis=-1), (q[blade_index] * blade_phi).sum(axis=-1)
+        """Arm tips (4, 2) (lateral, vertical) and blade tips (4, nb, 2) (lag, flap), m (``State``): views of
+        ``tip_map`` q."""
+        tips = self.tip_map @ context.x[7:]
+        return tips[:2 * ROTORS].reshape(ROTORS, 2), tips[2 * ROTORS:].reshape(ROTORS, self.layout.blades, 2)
+
+    @property
+    def tip_map(self) -> np.ndarray:
+        """The matrix of the tip deflections in q (``_tip_map``), built on first use."""
+        if self._tip_map is None:
+            self._tip_map = _tip_map(self.layout, self.discretisation)
+        return self._tip_map
 
     def deformed_shapes(self, context: Context, stations_per_beam: int = 8) -> DeformedShapes:
         """The deformed arms and blades and the rotor centres and axes at the context's state, by the flexible
@@ -202,26 +206,21 @@ class _Model:
         return u
 
 
-def _tip_maps(layout: DofLayout, disc: Discretisation) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Index maps of the tip deflections (``_Model.tip_deflections``): the arms' coordinates (4, 2, nam) and tip
-    shapes (4, nam), the blades' coordinates (4, nb, 2, nbm) and tip shapes per direction (2, nbm); a lag direction
-    with fewer modes than the flap one has its missing entries at weight 0."""
-    nam, nl, nf = layout.arm_modes, layout.blade_lag_modes, layout.blade_modes
-    arm_index = np.zeros((ROTORS, 2, nam), dtype=np.int64)
-    blade_index = np.zeros((ROTORS, layout.blades, 2, nf), dtype=np.int64)
+def _tip_map(layout: DofLayout, disc: Discretisation) -> np.ndarray:
+    """T with T q = the tip deflections (``_Model.tip_deflections``): rows 2j, 2j + 1 arm j's lateral and vertical
+    tip (its tip shapes on that direction's coordinates), then blade (j, b)'s lag and flap tip, blade after blade
+    (``2 * ROTORS + 2 * (j * nb + b)``).  No rows' columns for the rigid model (no coordinates): zeros."""
+    nam, nl, nf, nb = layout.arm_modes, layout.blade_lag_modes, layout.blade_modes, layout.blades
+    tip_map = np.zeros((2 * ROTORS * (1 + nb), layout.flexible_dofs))
     for j in range(ROTORS):
         for d in range(2):
-            arm_index[j, d] = layout.arm(j) - 6 + d * nam + np.arange(nam)
-        for b in range(layout.blades):
-            o = layout.blade(j, b) - 6
-            blade_index[j, b, 0] = o + np.minimum(np.arange(nf), max(nl - 1, 0))
-            blade_index[j, b, 1] = o + nl + np.arange(nf)
-    arm_phi = np.stack([a.table.phi_tip[:nam] if nam else np.zeros(0) for a in disc.arms])
-    blade_phi = np.zeros((2, nf))
-    if nf:
-        blade_phi[0, :nl] = disc.blade_table.phi_tip[:nl]
-        blade_phi[1] = disc.blade_table.phi_tip[:nf]
-    return arm_index, arm_phi, blade_index, blade_phi
+            first = layout.arm(j) - 6 + d * nam
+            tip_map[2 * j + d, first:first + nam] = disc.arms[j].table.phi_tip[:nam]
+        for b in range(nb):
+            o, row = layout.blade(j, b) - 6, 2 * ROTORS + 2 * (j * nb + b)
+            tip_map[row, o:o + nl] = disc.blade_table.phi_tip[:nl]
+            tip_map[row + 1, o + nl:o + nl + nf] = disc.blade_table.phi_tip[:nf]
+    return tip_map
 
 
 class FlexibleModel(_Model):

@@ -181,7 +181,10 @@ class Simulation:
         self.stop_outside_linear_range = bool(stop_outside_linear_range)
         self._outside_s = 0.0
         self._worst = (0.0, "")  # (tip deflection / length, body)
-        self._arm_lengths_m = self.vehicle.arm_lengths_m
+        lengths = [length for length in self.vehicle.arm_lengths_m for _ in range(2)]
+        lengths += [self.vehicle.blade.length_m] * (system.tip_map.shape[0] - len(lengths))
+        # each tip deflection over its body's length (``models.tip_map`` rows): the linear-range check's ratios
+        self._tip_ratio_map = system.tip_map / np.array(lengths)[:, None]
         self._first_exceeded_s: float | None = None
         self.context = system.new_context()
         self._workspace = system.workspace()
@@ -275,7 +278,7 @@ class Simulation:
 
         ``dt`` must be a whole number of integration steps.
         """
-        command = _vector(motors, 4, "motors").tolist() + _vector(swivels, self._swivels, "swivels").tolist()
+        command = _floats(motors, 4, "motors") + _floats(swivels, self._swivels, "swivels")
         if min(command[:4]) < 0.0 or max(command[:4]) > 1.0:  # (plain floats: numpy's reductions on 4 values
             # cost more than the rest of a step call)
             raise ValueError(f"motor commands must lie in [0, 1], got {_listing(command[:4])}")
@@ -298,10 +301,7 @@ class Simulation:
         state = self.state
         if not self.layout.flexible_dofs:
             return state
-        ratio = max(max((max(map(abs, tip)) / length for tip, length in
-                         zip(state.arm_tip_deflection_m.tolist(), self._arm_lengths_m)), default=0.0),
-                    max(map(abs, state.blade_tip_deflection_m.ravel().tolist()), default=0.0)
-                    / self.vehicle.blade.length_m)
+        ratio = float(np.max(np.abs(self._tip_ratio_map @ self.context.x[7:])))
         if ratio <= self._worst[0] and ratio <= LINEAR_BEAM_LIMIT:  # the common case, without the per-body list
             return state
         body, deflection, limit = max(self._tip_deflections(state), key=lambda b: b[1] / b[2])
@@ -357,28 +357,29 @@ class Simulation:
     # ------------------------------------------------------------------ reading
     @property
     def state(self) -> State:
+        """The context's state, in arrays of its own (views of one copy per context array)."""
         c = self.context
-        x, u, a = c.x, c.u, c.a
+        x, u, a = c.x.copy(), c.u.copy(), c.a.copy()
+        rotor, aero = c.rotor.T.copy(), c.aero.T.copy()  # a row per column of the context's (4, k) arrays
         arm_tip, blade_tip = self.system.tip_deflections(c)
-        speed = c.rotor[:, R_SPEED].copy()
         return State(
             time_s=c.time_s,
-            position_ned_m=x[0:3].copy(),
-            velocity_ned_m_s=u[0:3].copy(),
-            acceleration_ned_m_s2=a[0:3].copy(),
-            attitude_wxyz=x[3:7].copy(),
-            angular_velocity_frd_rad_s=u[3:6].copy(),
-            angular_acceleration_frd_rad_s2=a[3:6].copy(),
-            modal_coords=x[7:].copy(),
-            modal_rates=u[6:].copy(),
+            position_ned_m=x[0:3],
+            velocity_ned_m_s=u[0:3],
+            acceleration_ned_m_s2=a[0:3],
+            attitude_wxyz=x[3:7],
+            angular_velocity_frd_rad_s=u[3:6],
+            angular_acceleration_frd_rad_s2=a[3:6],
+            modal_coords=x[7:],
+            modal_rates=u[6:],
             arm_tip_deflection_m=arm_tip,
             blade_tip_deflection_m=blade_tip,
-            rotor_speed_rad_s=speed,
-            rotor_azimuth_rad=c.rotor[:, R_AZIMUTH].copy(),
-            swivel_rad=c.rotor[:, R_SWIVEL].copy(),
-            rotor_thrust_n=c.aero[:, AIR_THRUST].copy(),
-            rotor_torque_nm=c.aero[:, AIR_TORQUE].copy(),
-            rotor_inflow_m_s=c.aero[:, AIR_INFLOW].copy(),
+            rotor_speed_rad_s=rotor[R_SPEED],
+            rotor_azimuth_rad=rotor[R_AZIMUTH],
+            swivel_rad=rotor[R_SWIVEL],
+            rotor_thrust_n=aero[AIR_THRUST],
+            rotor_torque_nm=aero[AIR_TORQUE],
+            rotor_inflow_m_s=aero[AIR_INFLOW],
             wind_ned_m_s=c.wind_ned_m_s.copy(),
         )
 
@@ -421,6 +422,19 @@ def _vector(values: Sequence[float], length: int, name: str) -> np.ndarray:
     if not all(map(math.isfinite, arr.tolist())):
         raise ValueError(f"{name} must be finite, got {_listing(arr)}")
     return arr
+
+
+def _floats(values: Sequence[float], length: int, name: str) -> list[float]:
+    """``_vector(values, length, name)`` as a list of floats, without numpy for a list or tuple of numbers (the
+    commands of every step call)."""
+    if isinstance(values, (list, tuple)) and len(values) == length:
+        try:
+            out = [float(v) for v in values]
+        except TypeError:  # nested sequences: _vector's rules
+            out = None
+        if out is not None and all(map(math.isfinite, out)):
+            return out
+    return _vector(values, length, name).tolist()
 
 
 def _listing(values: np.ndarray) -> str:

@@ -67,7 +67,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from pygeomag import GeoMag, decimal_year_from_date
 
-from ..wire.rotation import Vector3, body_to_ned, clip, cross3, dot3, ned_to_body, rotation_matrix
+from ..wire.rotation import Matrix3, Vector3, body_to_ned, clip, cross3, dot3, ned_to_body, rotation_matrix
 from ..wire.geodesy import (
     CELSIUS_OFFSET_K,
     DEFAULT_HOME,
@@ -165,6 +165,8 @@ class SensorSuite:
         self._home_ecef_m = geodetic_to_ecef(home.latitude_deg, home.longitude_deg, home.altitude_m)
         self._ned_to_ecef = ned_to_ecef_rotation(home)
         self._truth_state: State | None = None  # the state of the last true_specific_force, and its result
+        self._rotation_state: State | None = None  # the state of the last _rotation, and its result
+        self._rotation_of_state: Matrix3 = rotation_matrix((1.0, 0.0, 0.0, 0.0))
         self._truth_frd_m_s2: Vector3 = (0.0, 0.0, 0.0)
 
         cfg = self.config
@@ -205,10 +207,17 @@ class SensorSuite:
         call."""
         return np.array(self._specific_force(state))
 
+    def _rotation(self, state: State) -> Matrix3:
+        """The body-to-NED rotation matrix of ``state`` (rows as tuples), cached for the last state."""
+        if state is not self._rotation_state:
+            self._rotation_of_state = rotation_matrix(state.attitude_wxyz.tolist())
+            self._rotation_state = state
+        return self._rotation_of_state
+
     def _specific_force(self, state: State) -> Vector3:
         """:meth:`true_specific_force` as floats, cached for the last state."""
         if state is not self._truth_state:
-            rot = rotation_matrix(state.attitude_wxyz.tolist())
+            rot = self._rotation(state)
             omega = state.angular_velocity_frd_rad_s.tolist()
             r = self._imu_position_m
             a = cross3(state.angular_acceleration_frd_rad_s2.tolist(), r)
@@ -220,7 +229,7 @@ class SensorSuite:
         return self._truth_frd_m_s2
 
     def _board_altitude_m(self, state: State) -> float:
-        down = rotation_matrix(state.attitude_wxyz.tolist())[2]  # the last row of R: the down component of R r
+        down = self._rotation(state)[2]  # the last row of R: the down component of R r
         return self.home.altitude_m - (float(state.position_ned_m[2]) + dot3(down, self._imu_position_m))
 
     # ------------------------------------------------------------------ sensors
@@ -269,7 +278,7 @@ class SensorSuite:
 
     def mag(self, state: State) -> MagSample:
         """The Earth's field at home in body axes, with white noise."""
-        field = ned_to_body(rotation_matrix(state.attitude_wxyz.tolist()), self._earth_field)
+        field = ned_to_body(self._rotation(state), self._earth_field)
         if self.noise:
             sigma, z = self.config.mag_noise_tesla, self._mag_rng.standard_normal(3).tolist()
             field = (field[0] + sigma * z[0], field[1] + sigma * z[1], field[2] + sigma * z[2])
