@@ -92,15 +92,14 @@ def test_bench_px4_row_flies_the_whole_run():
 
 
 def test_bench_busy_row_shape():
-    """A --busy row (rigid, short): the lockstep beside one CPU-bound process, against a quiet run of the case."""
-    from xsf_sitl.commands.bench import bench_busy, bench_lockstep
+    """A --busy row (rigid, short, two pairs): the lockstep beside one CPU-bound process, against a quiet run of the
+    case before each; the medians of what the pairs measured."""
+    from xsf_sitl.commands.bench import bench_busy
     from xsf_sitl.vehicle import default_vehicle_path, load_vehicle
 
-    vehicle = load_vehicle(default_vehicle_path())
-    quiet = bench_lockstep(vehicle, "rigid", "udp", 1.0)
-    row = bench_busy(vehicle, "rigid", "udp", 1.0, quiet)
-    assert set(row) == {"model", "transport", "realtime_factor", "quiet_realtime_factor", "busy_over_quiet",
+    row = bench_busy(load_vehicle(default_vehicle_path()), "rigid", "udp", 1.0, pairs=2)
+    assert set(row) == {"model", "transport", "pairs", "realtime_factor", "quiet_realtime_factor", "busy_over_quiet",
                         "split_us"}
-    assert row["realtime_factor"] > 0.0 and row["quiet_realtime_factor"] == quiet["realtime_factor"]
-    assert math.isclose(row["busy_over_quiet"], row["realtime_factor"] / quiet["realtime_factor"], rel_tol=1e-9)
+    assert row["pairs"] == 2 and row["realtime_factor"] > 0.0 and row["quiet_realtime_factor"] > 0.0
+    assert 0.0 < row["busy_over_quiet"] < 10.0  # a ratio of two real-time factors of the same case
     assert set(row["split_us"]) == SPLIT_KEYS

@@ -5,9 +5,9 @@
 "us_per_step", "steps_per_s", "assembly_us", "aero_us", "solve_us", "rest_us", ...}], "lockstep": [{"model", "transport",
 "exchange_hz", "realtime_factor", "exchanges_per_s", "split_us"}], "recording": [{"model", "sim_seconds", "recorder_percent",
 "logging_percent", "open_close_s", "overhead_percent"}], "peak_rss_mb": ...}``, with ``--busy`` also ``"busy": [{"model",
-"transport", "realtime_factor", "quiet_realtime_factor", "busy_over_quiet", "split_us"}]`` (beside one CPU-bound
-process, each right after a quiet run of the same case) and, when ``XSF_PX4_BUILD`` names a PX4 SITL build,
-``"px4": [{"model", "flight", "sim_seconds", "wall_seconds", "realtime_factor", "exchanges",
+"transport", "pairs", "realtime_factor", "quiet_realtime_factor", "busy_over_quiet", "split_us"}]`` (beside one
+CPU-bound process, each right after a quiet run of the same case, medians of ``pairs`` such pairs) and, when
+``XSF_PX4_BUILD`` names a PX4 SITL build, ``"px4": [{"model", "flight", "sim_seconds", "wall_seconds", "realtime_factor", "exchanges",
 "autopilot_ceiling_realtime_factor", "split_us"}]`` (rigid and flexible: ``bench_px4``).  ``split_us`` is a lockstep
 exchange's wall time in microseconds: ``wall_us`` = ``dynamics_us`` + ``sensors_us`` + ``wire_us`` (MAVLink packing,
 sending, parsing) + ``wait_us`` (for the autopilot) + ``rest_us``; the px4 row adds ``simulator_cpu_us``
@@ -27,6 +27,7 @@ import math
 import os
 import platform
 import resource
+import statistics
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -248,21 +249,31 @@ def _split(marks: Sequence[tuple[float, ...]]) -> dict[str, float]:
     return split
 
 
-def bench_busy(vehicle: Vehicle, model: str, transport: str, seconds: float, quiet: dict) -> dict:
+BUSY_PAIRS = 3  # quiet and busy runs alternated this many times per case: single runs on a shared host vary by +-30 %
+
+
+def bench_busy(vehicle: Vehicle, model: str, transport: str, seconds: float, pairs: int = BUSY_PAIRS) -> dict:
     """The lockstep of ``bench_lockstep`` beside one CPU-bound process (``python -c "while True: pass"``, pinned
-    nowhere), against the ``quiet`` row measured just before it."""
+    nowhere), each busy run right after a quiet run of the same case, ``pairs`` times: the medians of the busy and
+    quiet real-time factors and of the pairs' ratios, and the split of the middle busy run."""
     import subprocess
 
-    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
-    try:
-        busy = bench_lockstep(vehicle, model, transport, seconds)
-    finally:
-        hog.kill()
-        hog.wait()
-    return {"model": model, "transport": transport, "realtime_factor": busy["realtime_factor"],
-            "quiet_realtime_factor": quiet["realtime_factor"],
-            "busy_over_quiet": busy["realtime_factor"] / max(quiet["realtime_factor"], 1e-12),
-            "split_us": busy["split_us"]}
+    quiet, busy = [], []
+    for _ in range(pairs):
+        quiet.append(bench_lockstep(vehicle, model, transport, seconds))
+        hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+        try:
+            busy.append(bench_lockstep(vehicle, model, transport, seconds))
+        finally:
+            hog.kill()
+            hog.wait()
+    busy_x = [row["realtime_factor"] for row in busy]
+    quiet_x = [row["realtime_factor"] for row in quiet]
+    typical = sorted(busy, key=lambda row: row["realtime_factor"])[pairs // 2]
+    return {"model": model, "transport": transport, "pairs": pairs, "realtime_factor": statistics.median(busy_x),
+            "quiet_realtime_factor": statistics.median(quiet_x),
+            "busy_over_quiet": statistics.median(b / max(q, 1e-12) for q, b in zip(quiet_x, busy_x)),
+            "split_us": typical["split_us"]}
 
 
 PX4_INSTANCE = 7  # the px4 row's PX4 instance: simulator TCP 4560 + 7, MAVLink API link UDP 14540 + 7
@@ -456,8 +467,7 @@ def run(quick: bool = False, vehicle_path: str | None = None, busy: bool = False
     if build and os.path.isfile(os.path.join(build, "bin", "px4")):
         extra["px4"] = [bench_px4(build, vehicle, model) for model in ("rigid", "flexible")]
     if busy:  # each busy run right after a quiet one of the same case, so both see the same machine
-        extra["busy"] = [bench_busy(vehicle, model, transport, lockstep_s[model],
-                                    bench_lockstep(vehicle, model, transport, lockstep_s[model]))
+        extra["busy"] = [bench_busy(vehicle, model, transport, lockstep_s[model], 1 if quick else BUSY_PAIRS)
                          for model in ("rigid", "flexible") for transport in ("udp", "tcp")]
     return extra | {
         "machine": f"{platform.processor() or platform.machine()}, {platform.python_implementation()} "
@@ -501,8 +511,8 @@ def table(report: dict) -> str:
                      f"at most {r['autopilot_ceiling_realtime_factor']:.1f} x on this machine's cores")
     for r in report.get("busy", []):
         lines.append(f"  beside one CPU-bound process: {r['model']:<9}{r['transport']:>4} {r['realtime_factor']:6.2f} "
-                     f"x real time = {100 * r['busy_over_quiet']:.0f} % of quiet ({r['quiet_realtime_factor']:.2f} x)"
-                     f"; {_split_text(r['split_us'])}")
+                     f"x real time = {100 * r['busy_over_quiet']:.0f} % of quiet ({r['quiet_realtime_factor']:.2f} x); "
+                     f"medians of {r['pairs']} pairs; {_split_text(r['split_us'])}")
     lines.append(f"peak RSS {report['peak_rss_mb']:.0f} MB")
     return "\n".join(lines)
 
