@@ -213,10 +213,10 @@ def _tip_map(layout: DofLayout, disc: Discretisation) -> np.ndarray:
     nam, nl, nf, nb = layout.arm_modes, layout.blade_lag_modes, layout.blade_modes, layout.blades
     tip_map = np.zeros((2 * ROTORS * (1 + nb), layout.flexible_dofs))
     for j in range(ROTORS):
-        for d in range(2):
+        for d in range(2 if nam else 0):  # (a direction without modes has no shape table)
             first = layout.arm(j) - 6 + d * nam
             tip_map[2 * j + d, first:first + nam] = disc.arms[j].table.phi_tip[:nam]
-        for b in range(nb):
+        for b in range(nb if nf else 0):
             o, row = layout.blade(j, b) - 6, 2 * ROTORS + 2 * (j * nb + b)
             tip_map[row, o:o + nl] = disc.blade_table.phi_tip[:nl]
             tip_map[row + 1, o + nl:o + nl + nf] = disc.blade_table.phi_tip[:nf]
