@@ -288,7 +288,7 @@ def _px4_ground_station(instance: int, takeoff_m: float, hold_s: float, report) 
     their MAVLink 2 header).  Sends the last phase reached through the pipe end ``report``."""
     import socket
 
-    from ..wire.mavlink import mavlink
+    from ..wire.mavlink import mavlink, parse_datagram
 
     wanted = {mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_SYS_STATUS,
               mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED}
@@ -312,7 +312,7 @@ def _px4_ground_station(instance: int, takeoff_m: float, hold_s: float, report) 
                 msgid = frame[7] | frame[8] << 8 | frame[9] << 16
                 if frame[5] != instance + 1 or frame[6] != 1 or msgid not in wanted:
                     continue
-                for msg in mav.parse_buffer(frame) or []:
+                for msg in parse_datagram(mav, frame):
                     kind = msg.get_type()
                     if kind == "HEARTBEAT":
                         armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)

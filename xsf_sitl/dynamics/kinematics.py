@@ -52,8 +52,7 @@ def deformed_shapes(
     blade_r = np.ascontiguousarray(blade_stations_m, dtype=float)
     hub = disc.blade_hub_radius_m
     arm_phi = np.stack([a.shapes_at(x, layout.arm_modes) for a, x in zip(disc.arms, arm_x)])
-    blade_phi = (disc.blade_table.shapes.values(blade_r - hub) if disc.blade_table is not None
-                 else np.zeros((0, blade_r.size)))
+    blade_phi = disc.blade_shapes_at(blade_r - hub, layout.blade_modes)
     arms = np.zeros((ROTORS, arm_x.shape[1], 3))
     blades = np.zeros((ROTORS, layout.blades, blade_r.size, 3))
     centres, axes = np.zeros((ROTORS, 3)), np.zeros((ROTORS, 3))

@@ -294,6 +294,12 @@ class Discretisation:
     arm_tip_inertia_kg_m2: float
     blade_hub_radius_m: float  # the blade root's distance from the rotor axis
 
+    def blade_shapes_at(self, span: np.ndarray, modes: int) -> np.ndarray:
+        """The blade's first ``modes`` mode shapes at the stations ``span`` (m from its root), (modes, span.size);
+        none without a table (as ``ArmModes.shapes_at``)."""
+        return (self.blade_table.shapes.values(span)[:modes] if self.blade_table is not None
+                else np.zeros((0, span.size)))
+
 
 def rotor_polar_inertia(vehicle: Vehicle) -> float:
     """Polar moment of inertia of one spinning rotor (hub + its undeformed blades) about its axis."""

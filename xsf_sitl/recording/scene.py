@@ -50,8 +50,7 @@ def scene_strips(sim: Simulation, exaggeration: float) -> Strips:
                       else np.array([0.0, a.length_m]) for a in disc.arms])  # each arm's stations
     blade_r = blade.hub_radius_m + span
     arm_phi = np.stack([a.shapes_at(x, layout.arm_modes) for a, x in zip(disc.arms, arm_x)])
-    blade_phi = (disc.blade_table.shapes.values(span)[: layout.blade_modes] if disc.blade_table is not None
-                 else np.zeros((0, blade_r.size)))
+    blade_phi = disc.blade_shapes_at(span, layout.blade_modes)
     arm_phi, blade_phi = np.ascontiguousarray(arm_phi), np.ascontiguousarray(blade_phi)
     k = float(exaggeration)
     arms = np.empty((ROTORS, arm_x.shape[1], 3))
