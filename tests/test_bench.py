@@ -93,13 +93,19 @@ def test_bench_px4_row_flies_the_whole_run():
 
 def test_bench_busy_row_shape():
     """A --busy row (rigid, short, two pairs): the lockstep beside one CPU-bound process, against a quiet run of the
-    case before each; the medians of what the pairs measured."""
+    case before each; the medians of what the pairs measured; and a quiet run on one core, after which this process
+    may use all its cores again."""
+    import os
+
     from xsf_sitl.commands.bench import bench_busy
     from xsf_sitl.vehicle import default_vehicle_path, load_vehicle
 
+    cores = os.sched_getaffinity(0)
     row = bench_busy(load_vehicle(default_vehicle_path()), "rigid", "udp", 1.0, pairs=2)
     assert set(row) == {"model", "transport", "pairs", "realtime_factor", "quiet_realtime_factor", "busy_over_quiet",
-                        "split_us"}
+                        "split_us", "one_core_realtime_factor"}
     assert row["pairs"] == 2 and row["realtime_factor"] > 0.0 and row["quiet_realtime_factor"] > 0.0
+    assert row["one_core_realtime_factor"] > 0.0
+    assert os.sched_getaffinity(0) == cores
     assert 0.0 < row["busy_over_quiet"] < 10.0  # a ratio of two real-time factors of the same case
     assert set(row["split_us"]) == SPLIT_KEYS

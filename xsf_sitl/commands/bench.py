@@ -5,8 +5,9 @@
 "us_per_step", "steps_per_s", "assembly_us", "aero_us", "solve_us", "rest_us", ...}], "lockstep": [{"model", "transport",
 "exchange_hz", "realtime_factor", "exchanges_per_s", "split_us"}], "recording": [{"model", "sim_seconds", "recorder_percent",
 "logging_percent", "open_close_s", "overhead_percent"}], "peak_rss_mb": ...}``, with ``--busy`` also ``"busy": [{"model",
-"transport", "pairs", "realtime_factor", "quiet_realtime_factor", "busy_over_quiet", "split_us"}]`` (beside one
-CPU-bound process, each right after a quiet run of the same case, medians of ``pairs`` such pairs) and, when
+"transport", "pairs", "realtime_factor", "quiet_realtime_factor", "busy_over_quiet", "split_us",
+"one_core_realtime_factor"}]`` (beside one CPU-bound process, each right after a quiet run of the same case, medians
+of ``pairs`` such pairs; and quiet with the simulator and the autopilot on one core) and, when
 ``XSF_PX4_BUILD`` names a PX4 SITL build, ``"px4": [{"model", "flight", "sim_seconds", "wall_seconds", "realtime_factor", "exchanges",
 "autopilot_ceiling_realtime_factor", "split_us"}]`` (rigid and flexible: ``bench_px4``).  ``split_us`` is a lockstep
 exchange's wall time in microseconds: ``wall_us`` = ``dynamics_us`` + ``sensors_us`` + ``wire_us`` (MAVLink packing,
@@ -191,15 +192,26 @@ def _echo_autopilot(transport: str, port: int, frames: int, bound) -> None:
 
 
 def bench_lockstep(vehicle: Vehicle, model: str, transport: str, seconds: float,
-                   exchange_hz: float = 1.0 / EXCHANGE_PERIOD_S) -> dict:
-    """Lockstep exchanges per second against a PX4-like autopilot process, over loopback TCP or UDP."""
+                   exchange_hz: float = 1.0 / EXCHANGE_PERIOD_S, one_core: bool = False) -> dict:
+    """Lockstep exchanges per second against a PX4-like autopilot process, over loopback TCP or UDP; ``one_core``:
+    the simulator and the autopilot both on one core (the lowest this process may use)."""
     import multiprocessing
 
+    cores = os.sched_getaffinity(0)
+    if one_core:  # set before the rig and the autopilot exist: the autopilot inherits it, both waits see one core
+        os.sched_setaffinity(0, {min(cores)})
+    try:
+        return _lockstep(vehicle, model, transport, seconds, exchange_hz, multiprocessing.get_context("spawn"))
+    finally:
+        os.sched_setaffinity(0, cores)
+
+
+def _lockstep(vehicle: Vehicle, model: str, transport: str, seconds: float, exchange_hz: float, context) -> dict:
+    """``bench_lockstep`` on the cores this process may use now; ``context``: multiprocessing's, for the autopilot."""
     from ..sitl.endpoint import SitlConfig
     from ..sitl.rig import build_rig
 
     frames = int(seconds * exchange_hz)
-    context = multiprocessing.get_context("spawn")
     bound, bound_in = context.Pipe(duplex=False)
     sim, _ = hovering(vehicle, model)
     config = SitlConfig(transport=transport, port=0, speed=0.0, exchange_hz=exchange_hz, autopilot_timeout_s=2.0)
@@ -273,7 +285,9 @@ def bench_busy(vehicle: Vehicle, model: str, transport: str, seconds: float, pai
     return {"model": model, "transport": transport, "pairs": pairs, "realtime_factor": statistics.median(busy_x),
             "quiet_realtime_factor": statistics.median(quiet_x),
             "busy_over_quiet": statistics.median(b / max(q, 1e-12) for q, b in zip(quiet_x, busy_x)),
-            "split_us": typical["split_us"]}
+            "split_us": typical["split_us"],
+            "one_core_realtime_factor": bench_lockstep(vehicle, model, transport, seconds, one_core=True)[
+                "realtime_factor"]}
 
 
 PX4_INSTANCE = 7  # the px4 row's PX4 instance: simulator TCP 4560 + 7, MAVLink API link UDP 14540 + 7
@@ -512,7 +526,8 @@ def table(report: dict) -> str:
     for r in report.get("busy", []):
         lines.append(f"  beside one CPU-bound process: {r['model']:<9}{r['transport']:>4} {r['realtime_factor']:6.2f} "
                      f"x real time = {100 * r['busy_over_quiet']:.0f} % of quiet ({r['quiet_realtime_factor']:.2f} x); "
-                     f"medians of {r['pairs']} pairs; {_split_text(r['split_us'])}")
+                     f"medians of {r['pairs']} pairs; {_split_text(r['split_us'])}; "
+                     f"both on one core, no other process: {r['one_core_realtime_factor']:.2f} x")
     lines.append(f"peak RSS {report['peak_rss_mb']:.0f} MB")
     return "\n".join(lines)
 
