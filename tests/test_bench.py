@@ -95,8 +95,6 @@ def test_bench_busy_row_shape():
     """A --busy row (rigid, short, two pairs): the lockstep beside one CPU-bound process, against a quiet run of the
     case before each; the medians of what the pairs measured; and a quiet run on one core, after which this process
     may use all its cores again."""
-    import os
-
     from xsf_sitl.commands.bench import bench_busy
     from xsf_sitl.vehicle import default_vehicle_path, load_vehicle
 
@@ -106,6 +104,21 @@ def test_bench_busy_row_shape():
                         "split_us", "one_core_realtime_factor"}
     assert row["pairs"] == 2 and row["realtime_factor"] > 0.0 and row["quiet_realtime_factor"] > 0.0
     assert row["one_core_realtime_factor"] > 0.0
-    assert os.sched_getaffinity(0) == cores
     assert 0.0 < row["busy_over_quiet"] < 10.0  # a ratio of two real-time factors of the same case
     assert set(row["split_us"]) == SPLIT_KEYS
+    assert os.sched_getaffinity(0) == cores
+
+
+def test_one_core_run_gives_the_cores_back_when_it_fails(monkeypatch):
+    """A one-core lockstep run that raises still leaves this thread all the cores it had."""
+    from xsf_sitl.commands import bench
+
+    def fail(*args):
+        assert len(os.sched_getaffinity(0)) == 1  # the run itself sees one core
+        raise RuntimeError("the benchmark's autopilot did not bind")
+
+    cores = os.sched_getaffinity(0)
+    monkeypatch.setattr(bench, "_lockstep", fail)
+    with pytest.raises(RuntimeError, match="did not bind"):
+        bench.bench_lockstep(None, "rigid", "udp", 1.0, one_core=True)
+    assert os.sched_getaffinity(0) == cores

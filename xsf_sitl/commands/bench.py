@@ -194,14 +194,17 @@ def _echo_autopilot(transport: str, port: int, frames: int, bound) -> None:
 def bench_lockstep(vehicle: Vehicle, model: str, transport: str, seconds: float,
                    exchange_hz: float = 1.0 / EXCHANGE_PERIOD_S, one_core: bool = False) -> dict:
     """Lockstep exchanges per second against a PX4-like autopilot process, over loopback TCP or UDP; ``one_core``:
-    the simulator and the autopilot both on one core (the lowest this process may use)."""
+    the simulator (this thread) and the autopilot both on one core, the lowest this thread may use."""
     import multiprocessing
 
+    context = multiprocessing.get_context("spawn")
+    if not one_core:
+        return _lockstep(vehicle, model, transport, seconds, exchange_hz, context)
     cores = os.sched_getaffinity(0)
-    if one_core:  # set before the rig and the autopilot exist: the autopilot inherits it, both waits see one core
-        os.sched_setaffinity(0, {min(cores)})
+    # set before the rig and the autopilot exist: the autopilot inherits it, and both waits see one core
+    os.sched_setaffinity(0, {min(cores)})
     try:
-        return _lockstep(vehicle, model, transport, seconds, exchange_hz, multiprocessing.get_context("spawn"))
+        return _lockstep(vehicle, model, transport, seconds, exchange_hz, context)
     finally:
         os.sched_setaffinity(0, cores)
 
@@ -267,7 +270,9 @@ BUSY_PAIRS = 3  # quiet and busy runs alternated this many times per case: singl
 def bench_busy(vehicle: Vehicle, model: str, transport: str, seconds: float, pairs: int = BUSY_PAIRS) -> dict:
     """The lockstep of ``bench_lockstep`` beside one CPU-bound process (``python -c "while True: pass"``, pinned
     nowhere), each busy run right after a quiet run of the same case, ``pairs`` times: the medians of the busy and
-    quiet real-time factors and of the pairs' ratios, and the split of the middle busy run."""
+    quiet real-time factors and of the pairs' ratios, the split of the middle busy run, and one more quiet run with
+    the simulator and the autopilot on one core (``one_core_realtime_factor``): beside the CPU-bound process the two
+    end up sharing a core, so that run shows what a busy machine leaves them."""
     import subprocess
 
     quiet, busy = [], []
