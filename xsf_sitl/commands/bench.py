@@ -197,16 +197,14 @@ def bench_lockstep(vehicle: Vehicle, model: str, transport: str, seconds: float,
     the simulator (this thread) and the autopilot both on one core, the lowest this thread may use."""
     import multiprocessing
 
-    context = multiprocessing.get_context("spawn")
-    if not one_core:
-        return _lockstep(vehicle, model, transport, seconds, exchange_hz, context)
     cores = os.sched_getaffinity(0)
-    # set before the rig and the autopilot exist: the autopilot inherits it, and both waits see one core
-    os.sched_setaffinity(0, {min(cores)})
+    if one_core:  # set before the rig and the autopilot exist: the autopilot inherits it, and both waits see one core
+        os.sched_setaffinity(0, {min(cores)})
     try:
-        return _lockstep(vehicle, model, transport, seconds, exchange_hz, context)
+        return _lockstep(vehicle, model, transport, seconds, exchange_hz, multiprocessing.get_context("spawn"))
     finally:
-        os.sched_setaffinity(0, cores)
+        if one_core:
+            os.sched_setaffinity(0, cores)
 
 
 def _lockstep(vehicle: Vehicle, model: str, transport: str, seconds: float, exchange_hz: float, context) -> dict:

@@ -165,9 +165,9 @@ class SensorSuite:
         self._home_ecef_m = geodetic_to_ecef(home.latitude_deg, home.longitude_deg, home.altitude_m)
         self._ned_to_ecef = ned_to_ecef_rotation(home)
         self._truth_state: State | None = None  # the state of the last true_specific_force, and its result
+        self._truth_frd_m_s2: Vector3 = (0.0, 0.0, 0.0)
         self._rotation_state: State | None = None  # the state of the last _rotation, and its result
         self._rotation_of_state: Matrix3 = rotation_matrix((1.0, 0.0, 0.0, 0.0))
-        self._truth_frd_m_s2: Vector3 = (0.0, 0.0, 0.0)
 
         cfg = self.config
         turn_on = self._imu_rng.standard_normal(6)
